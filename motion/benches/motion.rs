@@ -1,0 +1,2 @@
+// placeholder so the workspace parses; the motion helper replaces it
+fn main() {}

@@ -1,0 +1,37 @@
+//! `motion`: the pure computational core of snapcell's motion path.
+//!
+//! Everything here is deterministic and free of IPC, clocks and I/O (except
+//! the explicit DMP file [`file::load`]/[`file::save`]). The per-sample step
+//! functions ([`coupled::CoupledDmp::step`], [`control::Controller::step`],
+//! [`plant::Plant::step`]) do not allocate: they work on fixed arrays of
+//! [`MAX_JOINTS`] values with a runtime joint count `n` in `1..=MAX_JOINTS`.
+//!
+//! Modules:
+//! - [`dmp`]: DMP parameters, fitting by locally weighted regression, rollout.
+//! - [`coupled`]: step-by-step DMP execution with temporal coupling (Paper II).
+//! - [`control`]: the 2DOF control law and the high-gain baseline, with limits.
+//! - [`plant`]: a simulated joint plant (double integrator) with delay, noise
+//!   and scripted human-like perturbations.
+//! - [`paper2`]: the Paper II 1-DoF simulation scenario.
+//! - [`file`]: DMP files (JSON) with validation and atomic save.
+//! - [`margin`]: delay margin of the PD loop around a double integrator.
+//! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
+
+pub mod control;
+pub mod coupled;
+pub mod dmp;
+pub mod file;
+pub mod margin;
+pub mod paper2;
+pub mod plant;
+pub mod rng;
+
+/// Maximum number of joints handled by one primitive (a 7-joint arm).
+pub const MAX_JOINTS: usize = 7;
+
+/// A fixed-size per-joint vector; only the first `n` entries are meaningful,
+/// the rest are kept at zero.
+pub type Joints = [f64; MAX_JOINTS];
+
+/// Sample time used throughout the thesis (250 Hz), in seconds.
+pub const DT: f64 = 0.004;
