@@ -1,0 +1,134 @@
+//! Spawning children that die with the launcher, and reaping them with
+//! their CPU time.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use crate::policy::ExitKind;
+
+/// A running child.
+#[derive(Debug)]
+pub struct Child {
+    /// Its pid (also its process group id).
+    pub pid: i32,
+}
+
+/// How a child ended, with the CPU time it used.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reaped {
+    /// How it ended.
+    pub exit: ExitKind,
+    /// User + system CPU time (s).
+    pub cpu_s: f64,
+}
+
+/// Finds `binary`: a path (relative to the config file's folder) if it
+/// contains a `/`; otherwise in `$SNAPCELL_BIN_DIR`, beside the running
+/// `snapcell`, then on `$PATH`.
+pub fn locate(binary: &str, config_dir: &Path) -> Result<PathBuf, String> {
+    if binary.contains('/') {
+        let p = config_dir.join(binary);
+        return if p.is_file() {
+            Ok(p)
+        } else {
+            Err(format!("'{}' does not exist", p.display()))
+        };
+    }
+    let mut dirs: Vec<PathBuf> = Vec::new();
+    if let Some(d) = std::env::var_os("SNAPCELL_BIN_DIR") {
+        dirs.push(PathBuf::from(d));
+    }
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(d) = exe.parent()
+    {
+        dirs.push(d.to_path_buf());
+        // `cargo test` runs from target/debug/deps: the binaries are one up.
+        if d.ends_with("deps")
+            && let Some(up) = d.parent()
+        {
+            dirs.push(up.to_path_buf());
+        }
+    }
+    if let Some(path) = std::env::var_os("PATH") {
+        dirs.extend(std::env::split_paths(&path));
+    }
+    dirs.iter()
+        .map(|d| d.join(binary))
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            format!(
+                "'{binary}' not found beside snapcell, in $SNAPCELL_BIN_DIR or on $PATH (build it with `cargo build --workspace`)"
+            )
+        })
+}
+
+/// Spawns `path` as its own process group, with SIGKILL as its
+/// parent-death signal, so it dies with the launcher even after `kill -9`.
+pub fn spawn(path: &Path, args: &[String], envs: &[(&str, &str)]) -> std::io::Result<Child> {
+    let parent = std::process::id() as i32;
+    let mut cmd = Command::new(path);
+    cmd.args(args).stdin(Stdio::null());
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::setpgid(0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL, 0, 0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The launcher may have died before prctl took effect.
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    let child = cmd.spawn()?;
+    // The std handle is dropped without waiting; `reap` waits by pid.
+    Ok(Child {
+        pid: child.id() as i32,
+    })
+}
+
+impl Child {
+    /// Sends `sig` to the child's whole process group.
+    pub fn signal_group(&self, sig: i32) {
+        // SAFETY: plain syscall.
+        unsafe { libc::kill(-self.pid, sig) };
+    }
+
+    /// Reaps the child if it has exited (never blocks).
+    pub fn try_reap(&self) -> Option<Reaped> {
+        let mut status = 0;
+        // SAFETY: zeroed rusage is valid; wait4 writes it.
+        let mut usage: libc::rusage = unsafe { core::mem::zeroed() };
+        let r = unsafe { libc::wait4(self.pid, &mut status, libc::WNOHANG, &mut usage) };
+        if r == self.pid {
+            let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
+            Some(Reaped {
+                exit: ExitKind::from_wait_status(status),
+                cpu_s: tv(usage.ru_utime) + tv(usage.ru_stime),
+            })
+        } else {
+            None
+        }
+    }
+
+    /// CPU time used so far (s), from `/proc/<pid>/stat`.
+    pub fn cpu_s(&self) -> Option<f64> {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid)).ok()?;
+        // Fields after the parenthesised command name; utime and stime are 14 and 15.
+        let rest = &stat[stat.rfind(')')? + 2..];
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        let utime: f64 = fields.get(11)?.parse().ok()?;
+        let stime: f64 = fields.get(12)?.parse().ok()?;
+        // SAFETY: plain sysconf query.
+        let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+        Some((utime + stime) / hz)
+    }
+}

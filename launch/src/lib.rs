@@ -1,0 +1,7 @@
+//! The `snapcell` command and the supervisor of the cell.
+
+pub mod child;
+pub mod commands;
+pub mod policy;
+pub mod report;
+pub mod supervisor;

@@ -1,0 +1,201 @@
+//! The JSON report of a headless run.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use shared_types::{CycleStats, Percentiles};
+
+/// Percentiles in microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct PercentilesUs {
+    /// Observations.
+    pub count: u64,
+    /// Median (µs).
+    pub p50: f64,
+    /// 99th percentile (µs).
+    pub p99: f64,
+    /// 99.9th percentile (µs).
+    pub p999: f64,
+    /// Maximum (µs).
+    pub max: f64,
+}
+
+impl From<Percentiles> for PercentilesUs {
+    fn from(p: Percentiles) -> Self {
+        let us = |ns: u64| ns as f64 / 1e3;
+        Self {
+            count: p.count,
+            p50: us(p.p50_ns),
+            p99: us(p.p99_ns),
+            p999: us(p.p999_ns),
+            max: us(p.max_ns),
+        }
+    }
+}
+
+/// Clock overruns: wake-ups later than the threshold (not misses).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Overruns {
+    /// How many.
+    pub count: u64,
+    /// The largest (ms late).
+    pub max_ms: f64,
+    /// The most recent (ms late).
+    pub last_ms: f64,
+    /// Ticks skipped because a wake-up was more than a period late.
+    pub skipped_ticks: u64,
+}
+
+/// Latency of each hop of the 250 Hz path.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Hops {
+    /// robot-io → dmp.
+    pub robot_io_to_dmp: PercentilesUs,
+    /// dmp → controller.
+    pub dmp_to_controller: PercentilesUs,
+    /// controller → robot-io.
+    pub controller_to_robot_io: PercentilesUs,
+}
+
+/// One process in the report.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ProcessReport {
+    /// Name in the config.
+    pub name: String,
+    /// Last pid.
+    pub pid: u32,
+    /// Final supervised state.
+    pub state: String,
+    /// Restarts during the run.
+    pub restarts: u32,
+    /// Every exit during the run (including the final one).
+    pub exits: Vec<String>,
+    /// Why it last exited.
+    pub last_exit: String,
+    /// CPU time over the run, all its instances (s).
+    pub cpu_s: f64,
+    /// CPU time as a share of one core over the run (%).
+    pub cpu_percent: f64,
+    /// Work items it reported.
+    pub processed: u64,
+    /// Faults it reported.
+    pub faults: u64,
+    /// Times it was reported unresponsive.
+    pub unresponsive: u32,
+}
+
+/// One supervisor event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// Milliseconds since the launcher started.
+    pub t_ms: u64,
+    /// Process (or `cell`).
+    pub process: String,
+    /// What happened.
+    pub what: String,
+}
+
+/// The report of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    /// Instance name.
+    pub instance: String,
+    /// Config file.
+    pub config: String,
+    /// Nominal rate (Hz).
+    pub rate_hz: u32,
+    /// Wall time from cell running to shutdown (s).
+    pub duration_s: f64,
+    /// Cycles executed by robot-io.
+    pub cycles: u64,
+    /// Cycles in which a command was expected.
+    pub expected: u64,
+    /// Commands that did not arrive within the budget.
+    pub misses: u64,
+    /// Commands rejected as invalid.
+    pub rejected: u64,
+    /// Clock overruns.
+    pub overruns: Overruns,
+    /// Deviation of each period from nominal.
+    pub period_jitter_us: PercentilesUs,
+    /// Lateness of the clock's wake-ups against their absolute deadlines.
+    pub wake_latency_us: PercentilesUs,
+    /// State published → command received.
+    pub state_to_command_us: PercentilesUs,
+    /// Per hop.
+    pub hops_us: Hops,
+    /// Safe stops entered.
+    pub safe_stops: u64,
+    /// Largest |acceleration| applied to any joint.
+    pub max_applied_accel: f64,
+    /// Processes in start order.
+    pub processes: Vec<ProcessReport>,
+    /// Total CPU of the cell's processes, share of one core (%).
+    pub cpu_percent_total: f64,
+    /// Supervisor events.
+    pub events: Vec<Event>,
+    /// True when the cell ran and shut down as asked.
+    pub ok: bool,
+    /// Why the run ended.
+    pub ended_by: String,
+}
+
+impl RunReport {
+    /// Fills the cycle figures from robot-io's statistics.
+    pub fn set_cycle_stats(&mut self, s: &CycleStats) {
+        self.cycles = s.cycles;
+        self.expected = s.expected;
+        self.misses = s.misses;
+        self.rejected = s.rejected;
+        self.overruns = Overruns {
+            count: s.overruns,
+            max_ms: s.overrun_max_ns as f64 / 1e6,
+            last_ms: s.overrun_last_ns as f64 / 1e6,
+            skipped_ticks: s.skipped_ticks,
+        };
+        self.period_jitter_us = s.period_jitter.into();
+        self.wake_latency_us = s.wake_latency.into();
+        self.state_to_command_us = s.state_to_command.into();
+        self.hops_us = Hops {
+            robot_io_to_dmp: s.hop_state_dmp.into(),
+            dmp_to_controller: s.hop_dmp_controller.into(),
+            controller_to_robot_io: s.hop_controller_robot.into(),
+        };
+        self.safe_stops = s.safe_stops;
+        self.max_applied_accel = s.max_applied_accel;
+    }
+
+    /// Writes the report as JSON atomically (temporary file, then rename),
+    /// so a reader never sees half a report.
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        write_atomic(path, text.as_bytes())
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .ok_or_else(|| std::io::Error::other("report path has no file name"))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}

@@ -1,0 +1,745 @@
+//! The supervisor behind `snapcell up`: starts the processes in dependency
+//! order, watches their exits and heartbeats, restarts them by policy,
+//! puts the arm into safe stop when a critical process fails, serves the
+//! command channel, and shuts the cell down in order.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use runtime::cleanup;
+use runtime::clock::monotonic_ns;
+use runtime::config::{CellConfig, ConfigError, ProcessConfig};
+use runtime::ipc::{CellNode, CommandServer, IpcError, Pub, Sub};
+use runtime::process::CONFIG_ENV;
+use runtime::signals;
+use shared_types::services::{CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE};
+use shared_types::{
+    CellMode, CellStatus, CommandResponse, CycleStats, FixedStr, Heartbeat, JointState,
+    MAX_PROCESSES, ProcessState, ProcessStatus, RobotMode, SupervisedState,
+};
+
+use crate::child::{self, Child};
+use crate::commands::{self, CellCommand};
+use crate::policy::{Decision, RestartTracker};
+use crate::report::{Event, ProcessReport, RunReport};
+
+/// The supervisor's tick.
+const TICK: Duration = Duration::from_millis(5);
+/// How long the ordered shutdown waits for the arm to come to rest.
+const REST_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Options of `snapcell up`.
+#[derive(Debug, Clone, Default)]
+pub struct UpOptions {
+    /// The config file.
+    pub config: PathBuf,
+    /// Instance name override.
+    pub instance: Option<String>,
+    /// Stop after this long (headless runs).
+    pub duration: Option<Duration>,
+    /// Write the JSON report here.
+    pub report: Option<PathBuf>,
+}
+
+/// Why `snapcell up` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum UpError {
+    /// Bad config (exit status 2).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Bad usage (exit status 2).
+    #[error("{0}")]
+    Usage(String),
+    /// The instance runs already.
+    #[error("instance '{instance}' is already running (live processes: {pids})")]
+    AlreadyRunning {
+        /// Instance.
+        instance: String,
+        /// Their pids.
+        pids: String,
+    },
+    /// Transport failure.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A process could not be started or did not become ready.
+    #[error("cannot start process '{process}': {reason}")]
+    Start {
+        /// Process.
+        process: String,
+        /// Why.
+        reason: String,
+    },
+    /// The report could not be written.
+    #[error("cannot write report '{path}': {source}")]
+    Report {
+        /// Path.
+        path: String,
+        /// OS error.
+        source: std::io::Error,
+    },
+}
+
+struct Proc {
+    name: String,
+    cfg: ProcessConfig,
+    path: PathBuf,
+    child: Option<Child>,
+    state: SupervisedState,
+    tracker: RestartTracker,
+    restarts: u32,
+    exits: Vec<String>,
+    last_exit: String,
+    restart_at: Option<Instant>,
+    spawned_at: Option<Instant>,
+    last_hb: Option<Instant>,
+    processed: u64,
+    faults: u64,
+    detail: FixedStr<160>,
+    cpu_done_s: f64,
+    cpu_live_s: f64,
+    unresponsive: u32,
+}
+
+impl Proc {
+    fn status(&self, now: Instant) -> ProcessStatus {
+        ProcessStatus {
+            name: FixedStr::new(&self.name),
+            pid: self.child.as_ref().map_or(0, |c| c.pid as u32),
+            state: self.state.code(),
+            restarts: self.restarts,
+            critical: u32::from(self.cfg.critical),
+            heartbeat_age_ms: self
+                .last_hb
+                .map_or(u32::MAX, |t| now.duration_since(t).as_millis() as u32),
+            processed: self.processed,
+            faults: self.faults,
+            last_exit: FixedStr::new(&self.last_exit),
+            detail: self.detail,
+        }
+    }
+
+    fn alive(&self) -> bool {
+        self.child.is_some()
+    }
+}
+
+/// The running cell.
+pub struct Supervisor {
+    cfg: CellConfig,
+    config_file: String,
+    config_text: String,
+    procs: Vec<Proc>,
+    _node: CellNode,
+    heartbeats: Sub<Heartbeat>,
+    states: Sub<JointState>,
+    stats: Sub<CycleStats>,
+    status: Pub<CellStatus>,
+    server: CommandServer,
+    mode: CellMode,
+    status_seq: u64,
+    t0: Instant,
+    running_since: Option<Instant>,
+    events: Vec<Event>,
+    last_stats: Option<CycleStats>,
+    robot_mode: Option<RobotMode>,
+    stop_asked: Option<String>,
+    fatal: Option<String>,
+}
+
+impl Supervisor {
+    /// Validates the config, removes what crashed runs left, and opens the
+    /// launcher's ports. Nothing is started yet.
+    pub fn prepare(opts: &UpOptions) -> Result<Self, UpError> {
+        let mut cfg = CellConfig::load(&opts.config)?;
+        if let Some(i) = &opts.instance {
+            shared_types::services::validate_instance(i)
+                .map_err(|m| UpError::Usage(format!("--instance: {m}")))?;
+            cfg.cell.instance = i.clone();
+        }
+        let config_dir = opts
+            .config
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        let mut procs = Vec::new();
+        for name in cfg.start_order() {
+            let pc = cfg.processes[&name].clone();
+            let path = child::locate(&pc.binary, &config_dir).map_err(|reason| {
+                UpError::Config(ConfigError::Invalid {
+                    file: opts.config.display().to_string(),
+                    key: format!("processes.{name}.binary"),
+                    message: reason,
+                })
+            })?;
+            procs.push(Proc {
+                tracker: RestartTracker::new(&pc),
+                name,
+                cfg: pc,
+                path,
+                child: None,
+                state: SupervisedState::Pending,
+                restarts: 0,
+                exits: Vec::new(),
+                last_exit: String::new(),
+                restart_at: None,
+                spawned_at: None,
+                last_hb: None,
+                processed: 0,
+                faults: 0,
+                detail: FixedStr::empty(),
+                cpu_done_s: 0.0,
+                cpu_live_s: 0.0,
+                unresponsive: 0,
+            });
+        }
+        if procs.len() > MAX_PROCESSES {
+            return Err(UpError::Usage(format!(
+                "{} processes; at most {MAX_PROCESSES}",
+                procs.len()
+            )));
+        }
+        runtime::ipc::quiet_iceoryx_logs();
+        signals::install();
+        let instance = cfg.cell.instance.clone();
+        let found = cleanup::remove_stale(&instance);
+        if !found.alive.is_empty() {
+            let pids: Vec<String> = found
+                .alive
+                .iter()
+                .map(|(p, n)| format!("{n} pid {p}"))
+                .collect();
+            return Err(UpError::AlreadyRunning {
+                instance,
+                pids: pids.join(", "),
+            });
+        }
+        if found.removed > 0 {
+            tracing::info!(
+                "removed the resources of {} dead node(s) of instance '{instance}' left by an earlier run",
+                found.removed
+            );
+        }
+        let node = CellNode::new(&instance, "launcher")?;
+        let heartbeats = node.subscriber(HEARTBEAT)?;
+        let states = node.subscriber(JOINT_STATE)?;
+        let stats = node.subscriber(CYCLE_STATS)?;
+        let status = node.publisher(CELL_STATUS)?;
+        let server = node.command_server()?;
+        let config_text = cfg.to_toml();
+        let mut sup = Self {
+            cfg,
+            config_file: opts.config.display().to_string(),
+            config_text,
+            procs,
+            _node: node,
+            heartbeats,
+            states,
+            stats,
+            status,
+            server,
+            mode: CellMode::Starting,
+            status_seq: 0,
+            t0: Instant::now(),
+            running_since: None,
+            events: Vec::new(),
+            last_stats: None,
+            robot_mode: None,
+            stop_asked: None,
+            fatal: None,
+        };
+        if found.removed > 0 {
+            sup.event(
+                "cell",
+                format!("removed {} stale node(s) of a crashed run", found.removed),
+            );
+        }
+        Ok(sup)
+    }
+
+    fn event(&mut self, process: &str, what: String) {
+        let t_ms = self.t0.elapsed().as_millis() as u64;
+        tracing::info!("[{t_ms} ms] {process}: {what}");
+        self.events.push(Event {
+            t_ms,
+            process: process.into(),
+            what,
+        });
+    }
+
+    fn set_mode(&mut self, mode: CellMode) {
+        if self.mode != mode {
+            self.mode = mode;
+            self.event("cell", format!("mode {mode}"));
+            self.publish_status();
+        }
+    }
+
+    fn cell_status(&self) -> CellStatus {
+        let now = Instant::now();
+        let mut s = CellStatus {
+            seq: self.status_seq,
+            stamp_ns: monotonic_ns(),
+            mode: self.mode.code(),
+            n_processes: self.procs.len() as u32,
+            launcher_pid: std::process::id(),
+            ..CellStatus::default()
+        };
+        for (slot, p) in s.processes.iter_mut().zip(&self.procs) {
+            *slot = p.status(now);
+        }
+        s
+    }
+
+    fn publish_status(&mut self) {
+        self.status_seq += 1;
+        let s = self.cell_status();
+        self.status.send(&s);
+    }
+
+    fn spawn(&mut self, i: usize) -> Result<(), String> {
+        let envs = [(CONFIG_ENV, self.config_text.as_str())];
+        let mut args = vec!["--name".to_string(), self.procs[i].name.clone()];
+        args.extend(self.procs[i].cfg.args.iter().cloned());
+        let child = child::spawn(&self.procs[i].path, &args, &envs)
+            .map_err(|e| format!("{}: {e}", self.procs[i].path.display()))?;
+        let p = &mut self.procs[i];
+        let pid = child.pid;
+        p.child = Some(child);
+        p.state = SupervisedState::Starting;
+        p.spawned_at = Some(Instant::now());
+        p.last_hb = None;
+        p.cpu_live_s = 0.0;
+        let name = p.name.clone();
+        self.event(&name, format!("started, pid {pid}"));
+        Ok(())
+    }
+
+    /// One pass of supervision: commands, heartbeats, exits, restarts,
+    /// stalls, status.
+    fn tick(&mut self) {
+        let status = self.cell_status();
+        let mut stop = None;
+        self.server.serve(|line| answer(line, &status, &mut stop));
+        if let Some(why) = stop
+            && self.stop_asked.is_none()
+        {
+            self.event("cell", format!("stop requested ({why})"));
+            self.stop_asked = Some(why);
+        }
+        if let Some(s) = self.states.latest() {
+            self.robot_mode = s.robot_mode();
+        }
+        if let Some(s) = self.stats.latest() {
+            self.last_stats = Some(s);
+        }
+        let now = Instant::now();
+        let mut ready_events = Vec::new();
+        let procs = &mut self.procs;
+        self.heartbeats.for_each(|hb| {
+            let Some(p) = procs.iter_mut().find(|p| p.name == hb.process.as_str()) else {
+                return;
+            };
+            if p.child.as_ref().map(|c| c.pid as u32) != Some(hb.pid) {
+                return; // from a previous instance of the process
+            }
+            p.last_hb = Some(now);
+            p.processed = hb.processed;
+            p.faults = hb.faults;
+            p.detail = hb.detail;
+            let ready = matches!(
+                hb.process_state(),
+                Some(ProcessState::Ready | ProcessState::Running | ProcessState::Faulted)
+            );
+            match p.state {
+                SupervisedState::Starting if ready => {
+                    p.state = SupervisedState::Running;
+                    let ms = p
+                        .spawned_at
+                        .map_or(0, |t| now.duration_since(t).as_millis());
+                    ready_events.push((p.name.clone(), format!("ready after {ms} ms")));
+                }
+                SupervisedState::Unresponsive => {
+                    p.state = SupervisedState::Running;
+                    ready_events.push((p.name.clone(), "responsive again".to_string()));
+                }
+                _ => {}
+            }
+        });
+        for (n, w) in ready_events {
+            self.event(&n, w);
+        }
+        self.reap_and_restart(now);
+        self.check_stalls(now);
+        self.update_mode();
+        self.publish_status();
+    }
+
+    fn reap_and_restart(&mut self, now: Instant) {
+        let mut exited = Vec::new();
+        for (i, p) in self.procs.iter_mut().enumerate() {
+            if let Some(c) = &p.child {
+                if let Some(cpu) = c.cpu_s() {
+                    p.cpu_live_s = cpu;
+                }
+                if let Some(r) = c.try_reap() {
+                    p.cpu_done_s += r.cpu_s;
+                    p.cpu_live_s = 0.0;
+                    p.child = None;
+                    exited.push((i, r.exit));
+                }
+            }
+        }
+        for (i, exit) in exited {
+            let reason = exit.describe();
+            let name = self.procs[i].name.clone();
+            self.procs[i].last_exit = reason.clone();
+            self.procs[i].exits.push(reason.clone());
+            let stopping = self.mode == CellMode::ShuttingDown;
+            if stopping {
+                self.procs[i].state = SupervisedState::Stopped;
+                self.event(&name, format!("stopped: {reason}"));
+                continue;
+            }
+            self.event(&name, format!("exited: {reason}"));
+            let removed = cleanup::remove_stale(&self.cfg.cell.instance).removed;
+            if removed > 0 {
+                self.event(&name, format!("removed {removed} stale node(s)"));
+            }
+            let now_ms = self.t0.elapsed().as_millis() as u64;
+            let decision = self.procs[i].tracker.on_exit(exit, now_ms);
+            let critical = self.procs[i].cfg.critical;
+            match decision {
+                Decision::RestartAfter(ms) => {
+                    self.procs[i].state = SupervisedState::Restarting;
+                    self.procs[i].restart_at = Some(now + Duration::from_millis(ms));
+                    self.event(&name, format!("restart in {ms} ms"));
+                }
+                Decision::NoRestart | Decision::BudgetExhausted => {
+                    self.procs[i].state = SupervisedState::Failed;
+                    let why = if decision == Decision::NoRestart {
+                        format!("not restarted (restart = {:?})", self.procs[i].cfg.restart)
+                    } else {
+                        format!(
+                            "not restarted: {} restarts within {} s",
+                            self.procs[i].cfg.max_restarts, self.procs[i].cfg.restart_window_s
+                        )
+                    };
+                    self.event(&name, why.clone());
+                    if critical && self.fatal.is_none() {
+                        self.fatal =
+                            Some(format!("critical process '{name}' failed: {reason}; {why}"));
+                    }
+                }
+            }
+            if critical {
+                self.set_mode(CellMode::SafeStop);
+            }
+        }
+        let due: Vec<usize> = self
+            .procs
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| {
+                p.state == SupervisedState::Restarting && p.restart_at.is_some_and(|t| t <= now)
+            })
+            .map(|(i, _)| i)
+            .collect();
+        for i in due {
+            self.procs[i].restart_at = None;
+            self.procs[i].restarts += 1;
+            if let Err(e) = self.spawn(i) {
+                let name = self.procs[i].name.clone();
+                self.procs[i].state = SupervisedState::Failed;
+                self.event(&name, format!("restart failed: {e}"));
+                if self.procs[i].cfg.critical {
+                    self.fatal = Some(format!("critical process '{name}' cannot restart: {e}"));
+                }
+            }
+        }
+    }
+
+    fn check_stalls(&mut self, now: Instant) {
+        let stall = Duration::from_millis(u64::from(self.cfg.cell.stall_timeout_ms));
+        let ready = Duration::from_millis(u64::from(self.cfg.cell.ready_timeout_ms));
+        let mut events = Vec::new();
+        for p in &mut self.procs {
+            match p.state {
+                SupervisedState::Running
+                    if p.last_hb.is_some_and(|t| now.duration_since(t) > stall) =>
+                {
+                    p.state = SupervisedState::Unresponsive;
+                    p.unresponsive += 1;
+                    events.push((
+                        p.name.clone(),
+                        format!("unresponsive: no heartbeat for {} ms", stall.as_millis()),
+                    ));
+                }
+                SupervisedState::Starting
+                    if p.spawned_at.is_some_and(|t| now.duration_since(t) > ready) =>
+                {
+                    if let Some(c) = &p.child {
+                        c.signal_group(libc::SIGKILL);
+                    }
+                    events.push((
+                        p.name.clone(),
+                        format!("not ready within {} ms: killed", ready.as_millis()),
+                    ));
+                }
+                _ => {}
+            }
+        }
+        for (n, w) in events {
+            self.event(&n, w);
+        }
+    }
+
+    /// Running when every critical process runs; safe stop while one is down.
+    fn update_mode(&mut self) {
+        if matches!(self.mode, CellMode::Starting | CellMode::ShuttingDown) {
+            return;
+        }
+        let critical_ok = self.procs.iter().filter(|p| p.cfg.critical).all(|p| {
+            matches!(
+                p.state,
+                SupervisedState::Running | SupervisedState::Unresponsive
+            )
+        });
+        if critical_ok && self.mode == CellMode::SafeStop {
+            self.set_mode(CellMode::Running);
+        } else if !critical_ok && self.mode == CellMode::Running {
+            self.set_mode(CellMode::SafeStop);
+        }
+    }
+
+    fn sleep_tick(&mut self) {
+        std::thread::sleep(TICK);
+        self.tick();
+    }
+
+    /// Starts every process in dependency order, each after the previous
+    /// reported readiness.
+    pub fn start(&mut self) -> Result<(), UpError> {
+        self.publish_status();
+        let ready_timeout = Duration::from_millis(u64::from(self.cfg.cell.ready_timeout_ms));
+        for i in 0..self.procs.len() {
+            let name = self.procs[i].name.clone();
+            self.spawn(i).map_err(|reason| UpError::Start {
+                process: name.clone(),
+                reason,
+            })?;
+            let t = Instant::now();
+            loop {
+                self.sleep_tick();
+                match self.procs[i].state {
+                    SupervisedState::Running => break,
+                    SupervisedState::Starting if t.elapsed() <= ready_timeout => {}
+                    _ => {
+                        let reason = if self.procs[i].last_exit.is_empty() {
+                            format!("not ready within {} ms", ready_timeout.as_millis())
+                        } else {
+                            format!("exited before it was ready: {}", self.procs[i].last_exit)
+                        };
+                        return Err(UpError::Start {
+                            process: name,
+                            reason,
+                        });
+                    }
+                }
+                if signals::stop_requested() {
+                    return Err(UpError::Start {
+                        process: name,
+                        reason: "interrupted".into(),
+                    });
+                }
+            }
+        }
+        self.running_since = Some(Instant::now());
+        self.set_mode(CellMode::Running);
+        Ok(())
+    }
+
+    /// Supervises until a stop is asked (signal, `ctl stop`, duration) or a
+    /// critical process fails for good.
+    pub fn supervise(&mut self, duration: Option<Duration>) {
+        let until = duration.map(|d| Instant::now() + d);
+        loop {
+            self.sleep_tick();
+            if signals::stop_requested() {
+                self.stop_asked.get_or_insert_with(|| "signal".into());
+            }
+            if until.is_some_and(|u| Instant::now() >= u) {
+                self.stop_asked
+                    .get_or_insert_with(|| "duration elapsed".into());
+            }
+            if self.stop_asked.is_some() || self.fatal.is_some() {
+                return;
+            }
+        }
+    }
+
+    /// Safe stop, then every process stopped in reverse start order
+    /// (SIGTERM, SIGKILL after the shutdown timeout), then cleanup.
+    pub fn shutdown(&mut self) {
+        self.set_mode(CellMode::ShuttingDown);
+        let t = Instant::now();
+        while t.elapsed() < REST_TIMEOUT
+            && self.procs.iter().any(|p| p.name == "robot-io" && p.alive())
+            && !matches!(self.robot_mode, Some(RobotMode::Stopped | RobotMode::Idle))
+        {
+            self.sleep_tick();
+        }
+        if self.procs.iter().any(|p| p.name == "robot-io" && p.alive()) {
+            let m = self.robot_mode.map_or("unknown".into(), |m| m.to_string());
+            self.event("robot-io", format!("arm {m} before shutdown"));
+        }
+        let timeout = Duration::from_millis(u64::from(self.cfg.cell.shutdown_timeout_ms));
+        for i in (0..self.procs.len()).rev() {
+            if let Some(c) = &self.procs[i].child {
+                c.signal_group(libc::SIGTERM);
+            } else {
+                if !matches!(self.procs[i].state, SupervisedState::Failed) {
+                    self.procs[i].state = SupervisedState::Stopped;
+                }
+                continue;
+            }
+            let t = Instant::now();
+            while self.procs[i].alive() && t.elapsed() < timeout {
+                // Force after a second Ctrl-C.
+                if signals::signal_count() >= 2 {
+                    break;
+                }
+                self.sleep_tick();
+            }
+            if let Some(c) = &self.procs[i].child {
+                let name = self.procs[i].name.clone();
+                c.signal_group(libc::SIGKILL);
+                self.event(&name, "did not stop in time: SIGKILL".into());
+                while self.procs[i].alive() {
+                    self.sleep_tick();
+                }
+            }
+        }
+        // The final statistics robot-io published on its way out.
+        if let Some(s) = self.stats.latest() {
+            self.last_stats = Some(s);
+        }
+        let removed = cleanup::remove_stale(&self.cfg.cell.instance).removed;
+        if removed > 0 {
+            self.event("cell", format!("removed {removed} stale node(s)"));
+        }
+    }
+
+    /// The report of the run so far.
+    pub fn report(&self) -> RunReport {
+        let wall = self
+            .running_since
+            .map_or(0.0, |t| t.elapsed().as_secs_f64());
+        let total = self.t0.elapsed().as_secs_f64().max(1e-9);
+        let mut r = RunReport {
+            instance: self.cfg.cell.instance.clone(),
+            config: self.config_file.clone(),
+            rate_hz: self.cfg.cell.rate_hz,
+            duration_s: wall,
+            events: self.events.clone(),
+            ok: self.fatal.is_none(),
+            ended_by: self
+                .fatal
+                .clone()
+                .or_else(|| self.stop_asked.clone())
+                .unwrap_or_default(),
+            ..RunReport::default()
+        };
+        if let Some(s) = &self.last_stats {
+            r.set_cycle_stats(s);
+        }
+        for p in &self.procs {
+            let cpu = p.cpu_done_s + p.cpu_live_s;
+            r.processes.push(ProcessReport {
+                name: p.name.clone(),
+                pid: p.child.as_ref().map_or(0, |c| c.pid as u32),
+                state: p.state.to_string(),
+                restarts: p.restarts,
+                exits: p.exits.clone(),
+                last_exit: p.last_exit.clone(),
+                cpu_s: cpu,
+                cpu_percent: 100.0 * cpu / total,
+                processed: p.processed,
+                faults: p.faults,
+                unresponsive: p.unresponsive,
+            });
+        }
+        r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();
+        r
+    }
+
+    /// Kills whatever still runs (used when start-up fails).
+    pub fn abort(&mut self) {
+        for p in &self.procs {
+            if let Some(c) = &p.child {
+                c.signal_group(libc::SIGKILL);
+            }
+        }
+        for i in 0..self.procs.len() {
+            while self.procs[i].alive() {
+                std::thread::sleep(TICK);
+                self.reap_and_restart(Instant::now());
+            }
+        }
+        cleanup::remove_stale(&self.cfg.cell.instance);
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        // No orphans, whatever path led here.
+        for p in &self.procs {
+            if let Some(c) = &p.child {
+                c.signal_group(libc::SIGKILL);
+            }
+        }
+    }
+}
+
+fn answer(line: &str, status: &CellStatus, stop: &mut Option<String>) -> CommandResponse {
+    let (ok, message) = match commands::parse(line) {
+        Ok(CellCommand::Status) => (true, "ok".to_string()),
+        Ok(CellCommand::Stop) => {
+            *stop = Some("ctl stop".into());
+            (
+                true,
+                "stopping: safe stop, then ordered shutdown".to_string(),
+            )
+        }
+        Err(e) => (false, e),
+    };
+    CommandResponse {
+        ok: u32::from(ok),
+        reserved: 0,
+        message: FixedStr::new(&message),
+        cell: *status,
+    }
+}
+
+/// `snapcell up`: runs the cell until stopped and returns its report.
+pub fn up(opts: &UpOptions) -> Result<RunReport, UpError> {
+    let mut sup = Supervisor::prepare(opts)?;
+    if let Err(e) = sup.start() {
+        sup.abort();
+        return Err(e);
+    }
+    let instance = sup.cfg.cell.instance.clone();
+    tracing::info!(
+        "cell '{instance}' running ({} processes); `snapcell status --instance {instance}` to look, Ctrl-C to stop",
+        sup.procs.len()
+    );
+    sup.supervise(opts.duration);
+    sup.shutdown();
+    let report = sup.report();
+    if let Some(path) = &opts.report {
+        report.write(path).map_err(|source| UpError::Report {
+            path: path.display().to_string(),
+            source,
+        })?;
+    }
+    Ok(report)
+}

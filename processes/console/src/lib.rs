@@ -1,0 +1,171 @@
+//! The console: talks to a running cell over its command channel.
+//!
+//! [`Console`] is the client `snapcell status` and `snapcell ctl` use; the
+//! rendering functions turn a [`CellStatus`] into a table or JSON.
+
+use std::time::Duration;
+
+use runtime::ipc::{CellNode, CommandClient, IpcError};
+use serde::Serialize;
+use shared_types::{CellStatus, CommandResponse};
+
+/// How long a command waits for the cell's answer.
+pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// A connection to the command channel of one cell instance.
+pub struct Console {
+    _node: CellNode,
+    client: CommandClient,
+}
+
+impl Console {
+    /// Connects to the cell `instance`; [`IpcError::NoCell`] when none runs.
+    pub fn connect(instance: &str) -> Result<Self, IpcError> {
+        runtime::ipc::quiet_iceoryx_logs();
+        let node = CellNode::new(instance, &format!("console-{}", std::process::id()))?;
+        let client = node.command_client()?;
+        Ok(Self {
+            _node: node,
+            client,
+        })
+    }
+
+    /// Sends a command line and returns the cell's answer.
+    pub fn call(&self, line: &str) -> Result<CommandResponse, IpcError> {
+        self.client.call(line, ANSWER_TIMEOUT)
+    }
+}
+
+/// One process as shown by `snapcell status --json`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ProcessView {
+    /// Name.
+    pub name: String,
+    /// Pid (0 when not running).
+    pub pid: u32,
+    /// Supervised state.
+    pub state: String,
+    /// Restarts.
+    pub restarts: u32,
+    /// Whether it is critical.
+    pub critical: bool,
+    /// Milliseconds since its last heartbeat (null: none yet).
+    pub heartbeat_age_ms: Option<u32>,
+    /// Work items it reported.
+    pub processed: u64,
+    /// Faults it reported.
+    pub faults: u64,
+    /// Why it last exited.
+    pub last_exit: String,
+    /// Its own status line.
+    pub detail: String,
+}
+
+/// The cell as shown by `snapcell status --json`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CellView {
+    /// Cell mode.
+    pub mode: String,
+    /// Launcher pid.
+    pub launcher_pid: u32,
+    /// Processes in start order.
+    pub processes: Vec<ProcessView>,
+}
+
+impl From<&CellStatus> for CellView {
+    fn from(s: &CellStatus) -> Self {
+        Self {
+            mode: s
+                .cell_mode()
+                .map_or_else(|| format!("unknown({})", s.mode), |m| m.to_string()),
+            launcher_pid: s.launcher_pid,
+            processes: s
+                .processes()
+                .iter()
+                .map(|p| ProcessView {
+                    name: p.name.to_string(),
+                    pid: p.pid,
+                    state: p
+                        .supervised_state()
+                        .map_or_else(|| format!("unknown({})", p.state), |m| m.to_string()),
+                    restarts: p.restarts,
+                    critical: p.critical != 0,
+                    heartbeat_age_ms: (p.heartbeat_age_ms != u32::MAX)
+                        .then_some(p.heartbeat_age_ms),
+                    processed: p.processed,
+                    faults: p.faults,
+                    last_exit: p.last_exit.to_string(),
+                    detail: p.detail.to_string(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The status as a fixed-width table.
+pub fn render_table(s: &CellStatus) -> String {
+    let v = CellView::from(s);
+    let mut out = format!("cell: {}  (launcher pid {})\n", v.mode, v.launcher_pid);
+    out.push_str(&format!(
+        "{:<12} {:>7} {:<13} {:>8} {:>6} {:<28} {}\n",
+        "PROCESS", "PID", "STATE", "RESTARTS", "HB ms", "LAST EXIT", "DETAIL"
+    ));
+    for p in &v.processes {
+        let hb = p
+            .heartbeat_age_ms
+            .map_or_else(|| "-".to_string(), |a| a.to_string());
+        let name = if p.critical {
+            format!("{}*", p.name)
+        } else {
+            p.name.clone()
+        };
+        out.push_str(&format!(
+            "{:<12} {:>7} {:<13} {:>8} {:>6} {:<28} {}\n",
+            name,
+            p.pid,
+            p.state,
+            p.restarts,
+            hb,
+            if p.last_exit.is_empty() {
+                "-"
+            } else {
+                &p.last_exit
+            },
+            p.detail
+        ));
+    }
+    out.push_str("(* critical: its failure puts the arm into safe stop)\n");
+    out
+}
+
+/// The status as pretty JSON.
+pub fn render_json(s: &CellStatus) -> String {
+    serde_json::to_string_pretty(&CellView::from(s)).expect("a CellView always serialises")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::{FixedStr, ProcessStatus, SupervisedState};
+
+    #[test]
+    fn renders_every_process() {
+        let mut s = CellStatus::default();
+        s.n_processes = 1;
+        s.processes[0] = ProcessStatus {
+            name: FixedStr::new("classifier"),
+            pid: 42,
+            state: SupervisedState::Running.code(),
+            restarts: 1,
+            last_exit: FixedStr::new("killed by signal 9 (SIGKILL)"),
+            heartbeat_age_ms: 12,
+            ..ProcessStatus::default()
+        };
+        let t = render_table(&s);
+        assert!(t.contains("classifier") && t.contains("killed by signal 9") && t.contains("42"));
+        let j: serde_json::Value = serde_json::from_str(&render_json(&s)).unwrap();
+        assert_eq!(j["processes"][0]["restarts"], 1);
+        assert_eq!(j["processes"][0]["state"], "running");
+        assert_eq!(j["mode"], "starting");
+    }
+}

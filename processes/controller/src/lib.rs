@@ -1,0 +1,155 @@
+//! controller: answers every motion reference with a joint command.
+//!
+//! The law itself is [`motion::control::Controller`]; this crate's core,
+//! [`Tracker`], maps wire samples to it and turns every rejected input into
+//! a command that asks robot-io for a safe stop, never a non-finite value.
+
+use motion::control::{ControlFault, Controller, ControllerConfig, Law};
+use motion::coupled::Reference;
+use motion::plant::Measurement;
+use runtime::config::{CellConfig, RobotSection};
+use shared_types::{JointCommand, JointState, MAX_JOINTS, MotionReference};
+
+/// The controller core: wire samples in, a command out.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    controller: Controller,
+    dt: f64,
+    last_fault: Option<ControlFault>,
+}
+
+/// The law and gains the config asks for.
+pub fn controller_config(cfg: &CellConfig) -> ControllerConfig {
+    let c = &cfg.controller;
+    let law = if c.law == "baseline" {
+        Law::Baseline
+    } else {
+        Law::TwoDof
+    };
+    let mut k = ControllerConfig::for_law(law);
+    if let Some(kp) = c.kp {
+        k.kp = kp;
+    }
+    if let Some(kv) = c.kv {
+        k.kv = kv;
+    }
+    k.velocity_filter_hz = (c.velocity_filter_hz > 0.0).then_some(c.velocity_filter_hz);
+    let n = cfg.robot.joints;
+    let min = |v: &[f64]| {
+        RobotSection::per_joint(v, n)[..n as usize]
+            .iter()
+            .fold(f64::INFINITY, |m, x| m.min(*x))
+    };
+    k.accel_limit = min(&cfg.robot.max_acceleration);
+    k.velocity_limit = min(&cfg.robot.max_velocity);
+    k
+}
+
+impl Tracker {
+    /// A tracker for the cell described by `cfg`.
+    pub fn new(cfg: &CellConfig) -> Result<Self, String> {
+        let controller = Controller::new(cfg.robot.joints as usize, controller_config(cfg))
+            .map_err(|e| format!("config key 'controller': {e}"))?;
+        Ok(Self {
+            controller,
+            dt: cfg.dt(),
+            last_fault: None,
+        })
+    }
+
+    /// Faults so far.
+    pub fn faults(&self) -> u64 {
+        self.controller.faults()
+    }
+
+    /// The last fault, if any.
+    pub fn last_fault(&self) -> Option<ControlFault> {
+        self.last_fault
+    }
+
+    /// The command answering `state` given `reference` (which must answer
+    /// the same state). A rejected input yields a zero command flagged
+    /// `safe_stop`, so robot-io brakes the arm.
+    pub fn step(&mut self, reference: &MotionReference, state: &JointState) -> JointCommand {
+        let n = state.n_joints as usize;
+        let mut cmd = JointCommand {
+            state_seq: reference.state_seq,
+            n_joints: state.n_joints,
+            safe_stop: 0,
+            qdd: [0.0; MAX_JOINTS],
+            faults: 0,
+            trace: reference.trace,
+        };
+        let r = Reference {
+            n: reference.n_joints as usize,
+            y_c: reference.y,
+            yd_c: reference.yd,
+            ydd_c: reference.ydd,
+            phase: reference.phase,
+            tau_a: reference.tau_a,
+            measurement_fault: false,
+        };
+        let m = Measurement {
+            y: state.q,
+            yd: state.qd,
+        };
+        let bad_joints = !(1..=MAX_JOINTS).contains(&n);
+        match (bad_joints, self.controller.step(&r, &m, self.dt)) {
+            (false, Ok(c)) => cmd.qdd = c.ydd_r,
+            (_, Err(f)) => {
+                self.last_fault = Some(f);
+                cmd.safe_stop = 1;
+            }
+            (true, Ok(_)) => cmd.safe_stop = 1,
+        }
+        cmd.faults = self.controller.faults();
+        cmd
+    }
+
+    /// Forgets the filter state (after a safe stop, before resuming).
+    pub fn reset(&mut self) {
+        self.controller.reset();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> CellConfig {
+        CellConfig::parse(include_str!("../../../config/cell.toml"), "cell.toml").unwrap()
+    }
+
+    #[test]
+    fn tracks_and_never_passes_a_nan() {
+        let cfg = config();
+        let mut t = Tracker::new(&cfg).unwrap();
+        let mut s = JointState::zeroed(cfg.robot.joints);
+        s.seq = 7;
+        let mut r = MotionReference {
+            state_seq: 7,
+            n_joints: cfg.robot.joints,
+            status: 0,
+            y: [0.0; MAX_JOINTS],
+            yd: [0.0; MAX_JOINTS],
+            ydd: [0.0; MAX_JOINTS],
+            phase: 0.0,
+            tau_a: 0.0,
+            tau: 0.0,
+            primitive: 0,
+            faults: 0,
+            trace: Default::default(),
+        };
+        r.y[0] = 0.01;
+        let c = t.step(&r, &s);
+        assert_eq!(c.state_seq, 7);
+        assert_eq!(c.safe_stop, 0);
+        assert!((c.qdd[0] - 25.0 * 0.01).abs() < 1e-12, "k_p (y_c - y_a)");
+        r.ydd[2] = f64::NAN;
+        let c = t.step(&r, &s);
+        assert_eq!(c.safe_stop, 1);
+        assert!(c.qdd.iter().all(|v| *v == 0.0));
+        assert_eq!(t.faults(), 1);
+        assert!(c.is_valid());
+    }
+}

@@ -1,0 +1,154 @@
+//! The reference generator: hold a latched position, or a sinusoidal jog
+//! about it.
+
+use shared_types::{
+    JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus, PathTrace, RobotMode,
+};
+
+/// What the generator produces.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Mode {
+    /// Hold the position latched when the arm began to follow.
+    Hold,
+    /// Move each joint by `amplitude · sin(2π t / period)` about the latch.
+    Sine {
+        /// Amplitude per joint.
+        amplitude: Joints,
+        /// Period (s).
+        period: f64,
+    },
+}
+
+/// The generator state.
+#[derive(Debug, Clone)]
+pub struct Generator {
+    mode: Mode,
+    latched: Option<Joints>,
+    start_time: f64,
+    faults: u32,
+}
+
+impl Generator {
+    /// A generator in `mode`.
+    pub fn new(mode: Mode) -> Self {
+        Self {
+            mode,
+            latched: None,
+            start_time: 0.0,
+            faults: 0,
+        }
+    }
+
+    /// Faults (rejected states) so far.
+    pub fn faults(&self) -> u32 {
+        self.faults
+    }
+
+    /// The reference answering `state`. The latch is (re)taken whenever the
+    /// arm is not following commands, so the reference always starts where
+    /// the arm is: a resume after a safe stop never jumps.
+    pub fn step(&mut self, state: &JointState) -> MotionReference {
+        let n = state.n_joints as usize;
+        let mut r = MotionReference {
+            state_seq: state.seq,
+            n_joints: state.n_joints,
+            status: MotionStatus::Holding.code(),
+            y: [0.0; MAX_JOINTS],
+            yd: [0.0; MAX_JOINTS],
+            ydd: [0.0; MAX_JOINTS],
+            phase: 0.0,
+            tau_a: 0.0,
+            tau: 0.0,
+            primitive: 0,
+            faults: self.faults,
+            trace: PathTrace::default(),
+        };
+        if !state.is_valid() {
+            self.faults += 1;
+            r.faults = self.faults;
+            r.status = MotionStatus::Fault.code();
+            if let Some(l) = self.latched {
+                r.y = l;
+            }
+            return r;
+        }
+        let following = matches!(
+            state.robot_mode(),
+            Some(RobotMode::Running | RobotMode::Holding)
+        );
+        if !following || self.latched.is_none() {
+            self.latched = Some(state.q);
+            self.start_time = state.sim_time;
+        }
+        let base = self.latched.unwrap_or(state.q);
+        r.y[..n].copy_from_slice(&base[..n]);
+        if let Mode::Sine { amplitude, period } = &self.mode {
+            let w = 2.0 * core::f64::consts::PI / period;
+            // The state's time is the start of the cycle the command acts on.
+            let t = state.sim_time - self.start_time;
+            let (s, c) = (w * t).sin_cos();
+            for j in 0..n {
+                r.y[j] += amplitude[j] * s;
+                r.yd[j] = amplitude[j] * w * c;
+                r.ydd[j] = -amplitude[j] * w * w * s;
+            }
+            r.status = MotionStatus::Executing.code();
+        }
+        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(seq: u64, q0: f64, mode: RobotMode) -> JointState {
+        let mut s = JointState::zeroed(2);
+        s.seq = seq;
+        s.q[0] = q0;
+        s.mode = mode.code();
+        s.sim_time = (seq - 1) as f64 * 0.004;
+        s
+    }
+
+    #[test]
+    fn holds_the_latched_position_and_relatches_after_a_stop() {
+        let mut g = Generator::new(Mode::Hold);
+        let r = g.step(&state(1, 0.5, RobotMode::Idle));
+        assert_eq!(r.y[0], 0.5);
+        assert_eq!(r.state_seq, 1);
+        let r = g.step(&state(2, 0.7, RobotMode::Running));
+        assert_eq!(r.y[0], 0.5, "latched while following");
+        let r = g.step(&state(3, 0.9, RobotMode::Stopped));
+        assert_eq!(r.y[0], 0.9, "relatched where the arm stopped");
+    }
+
+    #[test]
+    fn sine_starts_at_the_latch_with_analytic_derivatives() {
+        let mut amp = [0.0; MAX_JOINTS];
+        amp[1] = 0.1;
+        let mut g = Generator::new(Mode::Sine {
+            amplitude: amp,
+            period: 2.0,
+        });
+        let r = g.step(&state(1, 0.0, RobotMode::Idle));
+        assert_eq!(r.y[1], 0.0);
+        assert!((r.yd[1] - 0.1 * core::f64::consts::PI).abs() < 1e-12);
+        let r = g.step(&state(126, 0.0, RobotMode::Running)); // t = 0.5 s: quarter period
+        assert!((r.y[1] - 0.1).abs() < 1e-12);
+        assert!(r.yd[1].abs() < 1e-12);
+    }
+
+    #[test]
+    fn non_finite_state_is_a_counted_fault_and_holds() {
+        let mut g = Generator::new(Mode::Hold);
+        g.step(&state(1, 0.5, RobotMode::Idle));
+        let mut bad = state(2, 0.5, RobotMode::Running);
+        bad.qd[1] = f64::NAN;
+        let r = g.step(&bad);
+        assert_eq!(r.motion_status(), Some(MotionStatus::Fault));
+        assert_eq!(r.y[0], 0.5);
+        assert!(r.y.iter().all(|v| v.is_finite()));
+        assert_eq!(g.faults(), 1);
+    }
+}

@@ -1,0 +1,50 @@
+//! dmp: wakes on every joint state and answers it with a motion reference.
+
+use std::process::ExitCode;
+
+use dmp_process::generator::{Generator, Mode};
+use runtime::clock::monotonic_ns;
+use runtime::config::RobotSection;
+use runtime::{Flow, ProcessContext, ProcessError, Wake};
+use shared_types::services::{JOINT_STATE, MOTION_REFERENCE};
+
+fn main() -> ExitCode {
+    runtime::process::main("dmp", run)
+}
+
+fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
+    let cfg = ctx.config().dmp.clone();
+    let mode = match cfg.mode.as_str() {
+        "sine" => Mode::Sine {
+            amplitude: RobotSection::per_joint(&cfg.sine_amplitude, ctx.config().robot.joints),
+            period: cfg.sine_period_s,
+        },
+        _ => Mode::Hold,
+    };
+    let mut generator = Generator::new(mode);
+    let states = ctx.node().subscriber(JOINT_STATE)?;
+    let references = ctx.node().publisher(MOTION_REFERENCE)?;
+    ctx.ready();
+    ctx.run(&[&states], |ctx, wake| {
+        if wake == Wake::Input
+            && let Some(state) = states.latest()
+        {
+            let rx = monotonic_ns();
+            let faults = generator.faults();
+            let mut reference = generator.step(&state);
+            if generator.faults() > faults {
+                ctx.fault();
+                tracing::warn!(
+                    "state {} rejected: non-finite or bad joint count",
+                    state.seq
+                );
+            }
+            reference.trace.state_tx_ns = state.stamp_ns;
+            reference.trace.dmp_rx_ns = rx;
+            reference.trace.dmp_tx_ns = monotonic_ns();
+            references.send(&reference);
+            ctx.processed(1);
+        }
+        Flow::Continue
+    })
+}

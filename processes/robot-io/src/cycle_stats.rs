@@ -1,0 +1,161 @@
+//! Cycle statistics of the clock: period jitter, wake latency, misses,
+//! overruns, the state→command latency and each hop of the path.
+
+use runtime::stats::Histogram;
+use shared_types::{CycleStats, PathTrace};
+
+/// Collects the statistics of every cycle (allocation-free after `new`).
+#[derive(Debug, Clone)]
+pub struct CycleStatsCollector {
+    period_ns: u64,
+    overrun_threshold_ns: u64,
+    last_wake_ns: Option<u64>,
+    jitter: Histogram,
+    wake: Histogram,
+    latency: Histogram,
+    hop_dmp: Histogram,
+    hop_ctl: Histogram,
+    hop_robot: Histogram,
+    stats: CycleStats,
+}
+
+impl CycleStatsCollector {
+    /// A collector for `period_ns` cycles; wake-ups later than
+    /// `overrun_threshold_ns` count as overruns.
+    pub fn new(period_ns: u64, overrun_threshold_ns: u64) -> Self {
+        Self {
+            period_ns,
+            overrun_threshold_ns,
+            last_wake_ns: None,
+            jitter: Histogram::new(),
+            wake: Histogram::new(),
+            latency: Histogram::new(),
+            hop_dmp: Histogram::new(),
+            hop_ctl: Histogram::new(),
+            hop_robot: Histogram::new(),
+            stats: CycleStats {
+                period_ns: period_ns as u32,
+                ..CycleStats::default()
+            },
+        }
+    }
+
+    /// Records a wake-up at `wake_ns` for the tick due at `due_ns`; returns
+    /// the number of whole ticks the wake-up was late by (to be skipped).
+    pub fn on_wake(&mut self, due_ns: u64, wake_ns: u64) -> u64 {
+        self.stats.cycles += 1;
+        let late = wake_ns.saturating_sub(due_ns);
+        self.wake.record(late);
+        if let Some(prev) = self.last_wake_ns {
+            self.jitter
+                .record((wake_ns.saturating_sub(prev)).abs_diff(self.period_ns));
+        }
+        self.last_wake_ns = Some(wake_ns);
+        if late > self.overrun_threshold_ns {
+            self.stats.overruns += 1;
+            self.stats.overrun_last_ns = late;
+            self.stats.overrun_max_ns = self.stats.overrun_max_ns.max(late);
+        }
+        let skipped = late / self.period_ns;
+        self.stats.skipped_ticks += skipped;
+        skipped
+    }
+
+    /// Records a command received at `rx_ns` answering a state published at
+    /// `trace.state_tx_ns`.
+    pub fn on_command(&mut self, trace: &PathTrace, rx_ns: u64) {
+        self.latency.record(rx_ns.saturating_sub(trace.state_tx_ns));
+        if trace.dmp_rx_ns != 0 {
+            self.hop_dmp
+                .record(trace.dmp_rx_ns.saturating_sub(trace.state_tx_ns));
+        }
+        if trace.ctl_rx_ns != 0 && trace.dmp_tx_ns != 0 {
+            self.hop_ctl
+                .record(trace.ctl_rx_ns.saturating_sub(trace.dmp_tx_ns));
+        }
+        if trace.ctl_tx_ns != 0 {
+            self.hop_robot.record(rx_ns.saturating_sub(trace.ctl_tx_ns));
+        }
+    }
+
+    /// Counts a cycle in which a command was expected.
+    pub fn on_expected(&mut self) {
+        self.stats.expected += 1;
+    }
+
+    /// Counts a deadline miss.
+    pub fn on_miss(&mut self) {
+        self.stats.misses += 1;
+    }
+
+    /// Counts a rejected command.
+    pub fn on_rejected(&mut self) {
+        self.stats.rejected += 1;
+    }
+
+    /// Records the largest applied acceleration.
+    pub fn on_applied(&mut self, max_abs_accel: f64) {
+        if max_abs_accel > self.stats.max_applied_accel {
+            self.stats.max_applied_accel = max_abs_accel;
+        }
+    }
+
+    /// The statistics so far (percentiles computed now).
+    pub fn snapshot(&mut self, mode: u32, safe_stops: u64) -> CycleStats {
+        self.stats.mode = mode;
+        self.stats.safe_stops = safe_stops;
+        self.stats.period_jitter = self.jitter.percentiles();
+        self.stats.wake_latency = self.wake.percentiles();
+        self.stats.state_to_command = self.latency.percentiles();
+        self.stats.hop_state_dmp = self.hop_dmp.percentiles();
+        self.stats.hop_dmp_controller = self.hop_ctl.percentiles();
+        self.stats.hop_controller_robot = self.hop_robot.percentiles();
+        self.stats
+    }
+
+    /// The state→command latency histogram (for plots).
+    pub fn latency_histogram(&self) -> &Histogram {
+        &self.latency
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overruns_are_counted_apart_with_their_size() {
+        let mut c = CycleStatsCollector::new(4_000_000, 1_000_000);
+        assert_eq!(c.on_wake(4_000_000, 4_000_050), 0);
+        assert_eq!(c.on_wake(8_000_000, 8_000_010), 0);
+        // the OS stalled the clock for 9 ms
+        assert_eq!(c.on_wake(12_000_000, 21_000_000), 2);
+        c.on_expected();
+        let s = c.snapshot(1, 0);
+        assert_eq!(s.cycles, 3);
+        assert_eq!(s.overruns, 1);
+        assert_eq!(s.overrun_max_ns, 9_000_000);
+        assert_eq!(s.skipped_ticks, 2);
+        assert_eq!(s.misses, 0, "an overrun is not a miss");
+        assert_eq!(s.period_jitter.count, 2);
+        assert!(s.period_jitter.max_ns >= 8_999_000);
+    }
+
+    #[test]
+    fn hop_latencies_from_the_trace() {
+        let mut c = CycleStatsCollector::new(4_000_000, 1_000_000);
+        let t = PathTrace {
+            state_tx_ns: 1_000_000,
+            dmp_rx_ns: 1_040_000,
+            dmp_tx_ns: 1_045_000,
+            ctl_rx_ns: 1_085_000,
+            ctl_tx_ns: 1_090_000,
+        };
+        c.on_command(&t, 1_130_000);
+        let s = c.snapshot(1, 0);
+        assert_eq!(s.state_to_command.max_ns, 130_000);
+        assert_eq!(s.hop_state_dmp.max_ns, 40_000);
+        assert_eq!(s.hop_dmp_controller.max_ns, 40_000);
+        assert_eq!(s.hop_controller_robot.max_ns, 40_000);
+    }
+}

@@ -1,0 +1,10 @@
+//! robot-io: the clock of the cell and the owner of the arm.
+//!
+//! The pure core lives here: the simulated arm ([`arm`]), the gate that
+//! decides what reaches the arm each cycle and brings it to a safe stop
+//! ([`gate`]), and the cycle statistics ([`cycle_stats`]). The binary wires
+//! them to the 4 ms clock and the shared-memory ports.
+
+pub mod arm;
+pub mod cycle_stats;
+pub mod gate;

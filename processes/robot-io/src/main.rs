@@ -1,0 +1,191 @@
+//! robot-io: publishes the arm's state every period, waits (within the
+//! budget) for the command answering it, and applies it through the gate.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use robot_io::arm::{ArmParams, SimArm};
+use robot_io::cycle_stats::CycleStatsCollector;
+use robot_io::gate::{Gate, Outcome};
+use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
+use runtime::config::RobotSection;
+use runtime::{ProcessContext, ProcessError, signals};
+use shared_types::services::{CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE};
+use shared_types::{CellMode, JointCommand, JointState, MAX_JOINTS, ProcessState};
+
+/// How often the cycle statistics are published (cycles).
+const STATS_EVERY: u64 = 50;
+
+fn main() -> ExitCode {
+    runtime::process::main("robot-io", run)
+}
+
+fn arm_from_config(ctx: &ProcessContext) -> SimArm {
+    let r = &ctx.config().robot;
+    let n = r.joints;
+    let params = ArmParams {
+        n: n as usize,
+        max_velocity: RobotSection::per_joint(&r.max_velocity, n),
+        max_acceleration: RobotSection::per_joint(&r.max_acceleration, n),
+        inertia: RobotSection::per_joint(&r.inertia, n),
+        viscous_friction: RobotSection::per_joint(&r.viscous_friction, n),
+        torque_noise: r.torque_noise,
+        seed: r.seed,
+    };
+    let mut q0 = [0.0; MAX_JOINTS];
+    for (q, v) in q0.iter_mut().zip(&r.initial_position) {
+        *q = *v;
+    }
+    SimArm::new(params, q0)
+}
+
+fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
+    let cfg = ctx.config().clone();
+    let n = cfg.robot.joints;
+    let period = cfg.period_ns();
+    let dt = cfg.dt();
+    let budget = u64::from(cfg.cell.command_budget_us) * 1_000;
+    let busy = cfg.cell.busy_poll;
+    let heartbeat_every = (u64::from(cfg.cell.heartbeat_ms) * 1_000_000 / period).max(1);
+
+    let states = ctx.node().publisher(JOINT_STATE)?;
+    let commands = ctx.node().subscriber(JOINT_COMMAND)?;
+    let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
+    let cell_status = ctx.node().subscriber(CELL_STATUS)?;
+
+    let mut arm = arm_from_config(ctx);
+    let mut gate = Gate::new(cfg.cell.hold_cycles);
+    let mut stats =
+        CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
+    let mut cell_mode = CellMode::Starting;
+    let mut seq: u64 = 0;
+
+    ctx.ready();
+    let mut due = monotonic_ns() + period;
+    while !signals::stop_requested() {
+        if busy {
+            spin_until_ns(due);
+        } else {
+            sleep_until_ns(due);
+        }
+        let wake = monotonic_ns();
+        if wake < due {
+            continue; // interrupted by a signal: check the stop flag, sleep again
+        }
+        let skipped = stats.on_wake(due, wake);
+        if skipped > 0 {
+            tracing::warn!(
+                "clock woke {:.1} ms late: {skipped} tick(s) skipped (overrun, not a miss)",
+                (wake - due) as f64 / 1e6
+            );
+        }
+        due += period * (1 + skipped);
+
+        if let Some(s) = cell_status.latest() {
+            cell_mode = s.cell_mode().unwrap_or(CellMode::SafeStop);
+        }
+
+        seq += 1;
+        let state = JointState {
+            seq,
+            stamp_ns: monotonic_ns(),
+            n_joints: n,
+            mode: gate.mode().code(),
+            q: *arm.q(),
+            qd: *arm.qd(),
+            tau: *arm.tau(),
+            sim_time: (seq - 1) as f64 * dt,
+        };
+        states.send(&state);
+
+        // Wait for the command answering this state, within the budget.
+        let expected = cell_mode == CellMode::Running;
+        let deadline = state.stamp_ns + budget;
+        let mut outcome = Outcome::Missing;
+        loop {
+            if let Some(cmd) = newest_answer(&commands, seq) {
+                let rx = monotonic_ns();
+                stats.on_command(&cmd.trace, rx);
+                outcome = classify(&cmd, n);
+                break;
+            }
+            let now = monotonic_ns();
+            if now >= deadline {
+                break;
+            }
+            if busy {
+                commands.clear_wakeups();
+            } else {
+                commands.wait_wakeup(Duration::from_nanos(deadline - now));
+            }
+        }
+        if expected {
+            stats.on_expected();
+            match outcome {
+                Outcome::Missing => stats.on_miss(),
+                Outcome::Rejected => {
+                    stats.on_rejected();
+                    ctx.fault();
+                }
+                _ => {}
+            }
+        }
+
+        let accel = gate.decide(outcome, cell_mode, &arm, dt);
+        let max_abs = accel[..n as usize]
+            .iter()
+            .fold(0.0f64, |m, a| m.max(a.abs()));
+        stats.on_applied(max_abs);
+        arm.step(&accel, dt);
+        ctx.processed(1);
+
+        if seq % STATS_EVERY == 0 {
+            stats_pub.send(&stats.snapshot(gate.mode().code(), gate.safe_stops()));
+        }
+        if seq % heartbeat_every == 0 {
+            let s = stats.snapshot(gate.mode().code(), gate.safe_stops());
+            ctx.set_detail(&format!(
+                "mode={} cycles={} misses={} overruns={} safe_stops={}",
+                gate.mode(),
+                s.cycles,
+                s.misses,
+                s.overruns,
+                s.safe_stops
+            ));
+            ctx.send_heartbeat();
+        }
+    }
+    ctx.set_state(ProcessState::Stopping);
+    let last = stats.snapshot(gate.mode().code(), gate.safe_stops());
+    stats_pub.send(&last);
+    tracing::info!(
+        "robot-io stopping after {} cycles: {} misses, {} overruns (max {:.2} ms), state->command p99 {:.0} us",
+        last.cycles,
+        last.misses,
+        last.overruns,
+        last.overrun_max_ns as f64 / 1e6,
+        last.state_to_command.p99_ns as f64 / 1e3
+    );
+    Ok(())
+}
+
+/// The newest command answering state `seq`, if it has arrived.
+fn newest_answer(commands: &runtime::Sub<JointCommand>, seq: u64) -> Option<JointCommand> {
+    let mut found = None;
+    commands.for_each(|c| {
+        if c.state_seq == seq {
+            found = Some(*c);
+        }
+    });
+    found
+}
+
+fn classify(cmd: &JointCommand, n: u32) -> Outcome {
+    if cmd.n_joints != n || !cmd.is_valid() {
+        Outcome::Rejected
+    } else if cmd.safe_stop != 0 {
+        Outcome::SafeStopRequested
+    } else {
+        Outcome::Command(cmd.qdd)
+    }
+}

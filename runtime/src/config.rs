@@ -1,0 +1,800 @@
+//! The cell configuration (`config/cell.toml`).
+//!
+//! One file describes the whole cell: its instance name, rates and budgets,
+//! the robot model and limits, the laws of each process, and how the
+//! launcher starts and supervises each process. Unknown keys are rejected;
+//! every error names the file, the key and what is wrong.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use shared_types::MAX_JOINTS;
+
+/// A configuration error: which file, which key, what is wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("config file '{file}': cannot read: {source}")]
+    Read {
+        /// The file.
+        file: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML or does not match the schema.
+    #[error("config file '{file}': key '{key}': {message}")]
+    Parse {
+        /// The file.
+        file: String,
+        /// Dotted path of the offending key (`<root>` for the whole file).
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A value is out of range or inconsistent with another.
+    #[error("config file '{file}': key '{key}': {message}")]
+    Invalid {
+        /// The file.
+        file: String,
+        /// Dotted path of the offending key.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl ConfigError {
+    /// The dotted key the error is about.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            ConfigError::Read { .. } => None,
+            ConfigError::Parse { key, .. } | ConfigError::Invalid { key, .. } => Some(key),
+        }
+    }
+}
+
+/// The whole cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellConfig {
+    /// Cell-wide settings.
+    pub cell: CellSection,
+    /// The robot and its backend.
+    pub robot: RobotSection,
+    /// The motion generator.
+    #[serde(default)]
+    pub dmp: DmpSection,
+    /// The feedback controller.
+    #[serde(default)]
+    pub controller: ControllerSection,
+    /// The snap-fit classifier.
+    #[serde(default)]
+    pub classifier: ClassifierSection,
+    /// The logger.
+    #[serde(default)]
+    pub logger: LoggerSection,
+    /// Supervised processes by name.
+    pub processes: BTreeMap<String, ProcessConfig>,
+}
+
+/// Cell-wide settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellSection {
+    /// Instance name: separates the shared memory of cells on one machine.
+    #[serde(default = "default_instance")]
+    pub instance: String,
+    /// Control rate of robot-io (Hz).
+    #[serde(default = "default_rate")]
+    pub rate_hz: u32,
+    /// How long robot-io waits for the command answering a state (µs).
+    #[serde(default = "default_budget")]
+    pub command_budget_us: u32,
+    /// A clock wake-up later than this is reported as an overrun (µs).
+    #[serde(default = "default_overrun")]
+    pub overrun_threshold_us: u32,
+    /// Cycles the last command is held when commands are missing, before the
+    /// safe stop begins.
+    #[serde(default = "default_hold")]
+    pub hold_cycles: u32,
+    /// Heartbeat period of every process (ms).
+    #[serde(default = "default_heartbeat")]
+    pub heartbeat_ms: u32,
+    /// A process with no heartbeat for this long is reported unresponsive (ms).
+    #[serde(default = "default_stall")]
+    pub stall_timeout_ms: u32,
+    /// How long a process may take to report readiness (ms).
+    #[serde(default = "default_ready")]
+    pub ready_timeout_ms: u32,
+    /// How long the ordered shutdown waits for a process before SIGKILL (ms).
+    #[serde(default = "default_shutdown")]
+    pub shutdown_timeout_ms: u32,
+    /// Busy-poll instead of sleeping on events (costs a whole core per process).
+    #[serde(default)]
+    pub busy_poll: bool,
+}
+
+/// The robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// Backend: `sim` (the built-in simulated arm).
+    #[serde(default = "default_backend")]
+    pub backend: String,
+    /// Robot model name (informational; selects the default limits).
+    #[serde(default = "default_model")]
+    pub model: String,
+    /// Number of joints (1..=7; 6 and 7 are the real arms).
+    pub joints: u32,
+    /// Initial joint positions (rad); missing joints start at 0.
+    #[serde(default)]
+    pub initial_position: Vec<f64>,
+    /// Velocity limit per joint (rad/s); one value applies to all.
+    pub max_velocity: Vec<f64>,
+    /// Acceleration limit per joint (rad/s²); one value applies to all.
+    pub max_acceleration: Vec<f64>,
+    /// Simulated link inertia per joint for the torque model (kg m²); one
+    /// value applies to all.
+    #[serde(default = "default_inertia")]
+    pub inertia: Vec<f64>,
+    /// Simulated viscous friction per joint (Nm s/rad); one value applies to all.
+    #[serde(default = "default_friction")]
+    pub viscous_friction: Vec<f64>,
+    /// Standard deviation of the simulated torque sensor noise (Nm).
+    #[serde(default)]
+    pub torque_noise: f64,
+    /// Seed of every random number of the simulated arm.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+impl RobotSection {
+    /// `values` expanded to one entry per joint (a single value applies to all).
+    pub fn per_joint(values: &[f64], joints: u32) -> [f64; MAX_JOINTS] {
+        let mut out = [0.0; MAX_JOINTS];
+        for (j, o) in out.iter_mut().enumerate().take(joints as usize) {
+            *o = if values.len() == 1 {
+                values[0]
+            } else {
+                values.get(j).copied().unwrap_or(0.0)
+            };
+        }
+        out
+    }
+}
+
+/// The motion generator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DmpSection {
+    /// What the generator does: `hold` the position latched when the arm
+    /// started following, or `sine`: a jog test that moves every joint
+    /// sinusoidally about that position.
+    #[serde(default = "default_dmp_mode")]
+    pub mode: String,
+    /// Amplitude of the `sine` jog per joint (rad); one value applies to all.
+    #[serde(default = "default_sine_amplitude")]
+    pub sine_amplitude: Vec<f64>,
+    /// Period of the `sine` jog (s).
+    #[serde(default = "default_sine_period")]
+    pub sine_period_s: f64,
+}
+
+impl Default for DmpSection {
+    fn default() -> Self {
+        Self {
+            mode: default_dmp_mode(),
+            sine_amplitude: default_sine_amplitude(),
+            sine_period_s: default_sine_period(),
+        }
+    }
+}
+
+/// The feedback controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// Control law: `twodof` (feedback plus feedforward of ÿ_c, Paper II) or
+    /// `baseline` (high-gain PD, Ijspeert et al. 2013).
+    #[serde(default = "default_law")]
+    pub law: String,
+    /// Position gain k_p (1/s²); default 25 for twodof, 1000 for baseline.
+    #[serde(default)]
+    pub kp: Option<f64>,
+    /// Velocity gain k_v (1/s); default 10 for twodof, 125 for baseline.
+    #[serde(default)]
+    pub kv: Option<f64>,
+    /// Cut-off of the low-pass filter on the measured velocity (Hz); 0 turns
+    /// the filter off.
+    #[serde(default = "default_velocity_filter")]
+    pub velocity_filter_hz: f64,
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        Self {
+            law: default_law(),
+            kp: None,
+            kv: None,
+            velocity_filter_hz: default_velocity_filter(),
+        }
+    }
+}
+
+/// The snap-fit classifier.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClassifierSection {
+    /// Detector: `torque-rate` (the classic threshold on |dτ/dt|).
+    #[serde(default = "default_detector")]
+    pub detector: String,
+    /// Threshold on the torque rate of any joint (Nm/s).
+    #[serde(default = "default_rate_threshold")]
+    pub torque_rate_threshold: f64,
+    /// Samples after a detection before another may fire.
+    #[serde(default = "default_refractory")]
+    pub refractory_samples: u32,
+}
+
+impl Default for ClassifierSection {
+    fn default() -> Self {
+        Self {
+            detector: default_detector(),
+            torque_rate_threshold: default_rate_threshold(),
+            refractory_samples: default_refractory(),
+        }
+    }
+}
+
+/// The logger.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct LoggerSection {
+    /// Directory for log files (none: count only).
+    #[serde(default)]
+    pub directory: Option<PathBuf>,
+}
+
+/// When the launcher restarts a process that exited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Never restart.
+    Never,
+    /// Restart after an exit that was not a clean exit 0.
+    OnFailure,
+    /// Restart after any exit.
+    Always,
+}
+
+/// How the launcher runs and supervises one process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessConfig {
+    /// Executable name (looked up beside `snapcell`) or path.
+    pub binary: String,
+    /// Extra arguments.
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// Whether the launcher starts it.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// Processes that must be ready before this one starts.
+    #[serde(default)]
+    pub depends_on: Vec<String>,
+    /// Whether its failure puts the arm into safe stop before the restart.
+    #[serde(default)]
+    pub critical: bool,
+    /// Restart policy.
+    #[serde(default = "default_restart")]
+    pub restart: RestartPolicy,
+    /// Restarts allowed within `restart_window_s` before giving up.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Window for `max_restarts` (s).
+    #[serde(default = "default_window")]
+    pub restart_window_s: u32,
+    /// Delay before the first restart (ms); doubles on each further restart
+    /// within the window, up to `backoff_max_ms`.
+    #[serde(default = "default_backoff")]
+    pub backoff_ms: u32,
+    /// Upper bound of the back-off (ms).
+    #[serde(default = "default_backoff_max")]
+    pub backoff_max_ms: u32,
+    /// Real-time options.
+    #[serde(default)]
+    pub realtime: RealtimeConfig,
+}
+
+/// Real-time options of one process. Where the OS refuses one, the process
+/// says so once and carries on.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// `mlockall` current and future pages.
+    #[serde(default)]
+    pub lock_memory: bool,
+    /// SCHED_FIFO priority (1..=99); none: normal scheduling.
+    #[serde(default)]
+    pub fifo_priority: Option<u32>,
+    /// CPUs to pin to; empty: no pinning.
+    #[serde(default)]
+    pub cpu_affinity: Vec<usize>,
+}
+
+fn default_instance() -> String {
+    "default".into()
+}
+fn default_rate() -> u32 {
+    250
+}
+fn default_budget() -> u32 {
+    2000
+}
+fn default_overrun() -> u32 {
+    1000
+}
+fn default_hold() -> u32 {
+    5
+}
+fn default_heartbeat() -> u32 {
+    100
+}
+fn default_stall() -> u32 {
+    1000
+}
+fn default_ready() -> u32 {
+    5000
+}
+fn default_shutdown() -> u32 {
+    3000
+}
+fn default_backend() -> String {
+    "sim".into()
+}
+fn default_model() -> String {
+    "sim-7dof".into()
+}
+fn default_inertia() -> Vec<f64> {
+    vec![0.5]
+}
+fn default_friction() -> Vec<f64> {
+    vec![0.2]
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_dmp_mode() -> String {
+    "hold".into()
+}
+fn default_sine_amplitude() -> Vec<f64> {
+    vec![0.2]
+}
+fn default_sine_period() -> f64 {
+    2.0
+}
+fn default_law() -> String {
+    "twodof".into()
+}
+fn default_velocity_filter() -> f64 {
+    20.0
+}
+fn default_true() -> bool {
+    true
+}
+fn default_detector() -> String {
+    "torque-rate".into()
+}
+fn default_rate_threshold() -> f64 {
+    50.0
+}
+fn default_refractory() -> u32 {
+    50
+}
+fn default_restart() -> RestartPolicy {
+    RestartPolicy::OnFailure
+}
+fn default_max_restarts() -> u32 {
+    5
+}
+fn default_window() -> u32 {
+    60
+}
+fn default_backoff() -> u32 {
+    100
+}
+fn default_backoff_max() -> u32 {
+    5000
+}
+
+impl CellConfig {
+    /// Reads, parses and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        Self::parse(&text, &file)
+    }
+
+    /// Parses and validates config text; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Parse {
+            file: file.into(),
+            key: "<root>".into(),
+            message: one_line(&e.to_string()),
+        })?;
+        let config: CellConfig = serde_path_to_error::deserialize(de).map_err(|e| {
+            let message = one_line(&e.inner().to_string());
+            let mut key = e.path().to_string();
+            // serde names an unknown field in the message, not in the path.
+            if let Some(field) = message
+                .strip_prefix("unknown field `")
+                .and_then(|rest| rest.split('`').next())
+            {
+                key = if key.is_empty() || key == "." {
+                    field.to_string()
+                } else {
+                    format!("{key}.{field}")
+                };
+            }
+            ConfigError::Parse {
+                file: file.into(),
+                key: path_or_root(&key),
+                message,
+            }
+        })?;
+        config.validate(file)?;
+        Ok(config)
+    }
+
+    /// The nominal period (ns).
+    pub fn period_ns(&self) -> u64 {
+        1_000_000_000 / u64::from(self.cell.rate_hz)
+    }
+
+    /// The cycle time (s).
+    pub fn dt(&self) -> f64 {
+        1.0 / f64::from(self.cell.rate_hz)
+    }
+
+    /// Serialises the (validated) config, e.g. to hand it to a child process.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a CellConfig always serialises")
+    }
+
+    /// The enabled processes in start order: every process after the
+    /// processes it depends on, ties by name.
+    pub fn start_order(&self) -> Vec<String> {
+        let mut order: Vec<String> = Vec::new();
+        let enabled: Vec<&String> = self
+            .processes
+            .iter()
+            .filter(|(_, p)| p.enabled)
+            .map(|(n, _)| n)
+            .collect();
+        while order.len() < enabled.len() {
+            let before = order.len();
+            for name in &enabled {
+                if order.contains(name) {
+                    continue;
+                }
+                let deps = &self.processes[*name].depends_on;
+                if deps
+                    .iter()
+                    .all(|d| order.contains(d) || !self.processes[d].enabled)
+                {
+                    order.push((*name).clone());
+                }
+            }
+            assert!(order.len() > before, "validate() rejects dependency cycles");
+        }
+        order
+    }
+
+    fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| ConfigError::Invalid {
+            file: file.into(),
+            key: key.into(),
+            message,
+        };
+        let c = &self.cell;
+        shared_types::services::validate_instance(&c.instance)
+            .map_err(|m| bad("cell.instance", m))?;
+        if !(1..=2000).contains(&c.rate_hz) {
+            return Err(bad(
+                "cell.rate_hz",
+                format!("{} is out of range 1..=2000", c.rate_hz),
+            ));
+        }
+        let period_us = 1_000_000 / c.rate_hz;
+        if c.command_budget_us == 0 || c.command_budget_us >= period_us {
+            return Err(bad(
+                "cell.command_budget_us",
+                format!(
+                    "{} µs must be above 0 and below the period of {period_us} µs",
+                    c.command_budget_us
+                ),
+            ));
+        }
+        if c.overrun_threshold_us == 0 {
+            return Err(bad("cell.overrun_threshold_us", "must be above 0".into()));
+        }
+        if c.hold_cycles > 10 * c.rate_hz {
+            return Err(bad(
+                "cell.hold_cycles",
+                format!("{} is more than 10 s of cycles", c.hold_cycles),
+            ));
+        }
+        for (key, v, lo, hi) in [
+            ("cell.heartbeat_ms", c.heartbeat_ms, 10, 10_000),
+            ("cell.stall_timeout_ms", c.stall_timeout_ms, 50, 600_000),
+            ("cell.ready_timeout_ms", c.ready_timeout_ms, 100, 600_000),
+            (
+                "cell.shutdown_timeout_ms",
+                c.shutdown_timeout_ms,
+                100,
+                600_000,
+            ),
+        ] {
+            if !(lo..=hi).contains(&v) {
+                return Err(bad(key, format!("{v} is out of range {lo}..={hi}")));
+            }
+        }
+        if c.stall_timeout_ms < 2 * c.heartbeat_ms {
+            return Err(bad(
+                "cell.stall_timeout_ms",
+                format!(
+                    "{} ms must be at least twice cell.heartbeat_ms ({} ms)",
+                    c.stall_timeout_ms, c.heartbeat_ms
+                ),
+            ));
+        }
+
+        let r = &self.robot;
+        if r.backend != "sim" {
+            return Err(bad(
+                "robot.backend",
+                format!("unknown backend '{}'; known: sim", r.backend),
+            ));
+        }
+        if !(1..=MAX_JOINTS as u32).contains(&r.joints) {
+            return Err(bad(
+                "robot.joints",
+                format!("{} is out of range 1..={MAX_JOINTS}", r.joints),
+            ));
+        }
+        let n = r.joints as usize;
+        if r.initial_position.len() > n {
+            return Err(bad(
+                "robot.initial_position",
+                format!("has {} values for {n} joints", r.initial_position.len()),
+            ));
+        }
+        check_finite(&r.initial_position, "robot.initial_position", &bad, None)?;
+        for (key, values) in [
+            ("robot.max_velocity", &r.max_velocity),
+            ("robot.max_acceleration", &r.max_acceleration),
+            ("robot.inertia", &r.inertia),
+        ] {
+            if values.len() != 1 && values.len() != n {
+                return Err(bad(
+                    key,
+                    format!("needs 1 value or {n} (one per joint), has {}", values.len()),
+                ));
+            }
+            check_finite(values, key, &bad, Some(|v: f64| v > 0.0))?;
+        }
+        if r.viscous_friction.len() != 1 && r.viscous_friction.len() != n {
+            return Err(bad(
+                "robot.viscous_friction",
+                format!(
+                    "needs 1 value or {n} (one per joint), has {}",
+                    r.viscous_friction.len()
+                ),
+            ));
+        }
+        check_finite(
+            &r.viscous_friction,
+            "robot.viscous_friction",
+            &bad,
+            Some(|v: f64| v >= 0.0),
+        )?;
+        if !(r.torque_noise.is_finite() && r.torque_noise >= 0.0) {
+            return Err(bad(
+                "robot.torque_noise",
+                format!("{} must be a finite value >= 0", r.torque_noise),
+            ));
+        }
+
+        if !matches!(self.dmp.mode.as_str(), "hold" | "sine") {
+            return Err(bad(
+                "dmp.mode",
+                format!("unknown mode '{}'; known: hold, sine", self.dmp.mode),
+            ));
+        }
+        if self.dmp.sine_amplitude.len() != 1 && self.dmp.sine_amplitude.len() != n {
+            return Err(bad(
+                "dmp.sine_amplitude",
+                format!(
+                    "needs 1 value or {n} (one per joint), has {}",
+                    self.dmp.sine_amplitude.len()
+                ),
+            ));
+        }
+        check_finite(&self.dmp.sine_amplitude, "dmp.sine_amplitude", &bad, None)?;
+        if !(self.dmp.sine_period_s.is_finite() && self.dmp.sine_period_s >= 0.1) {
+            return Err(bad(
+                "dmp.sine_period_s",
+                format!("{} must be a finite value >= 0.1", self.dmp.sine_period_s),
+            ));
+        }
+        let k = &self.controller;
+        if !matches!(k.law.as_str(), "twodof" | "baseline") {
+            return Err(bad(
+                "controller.law",
+                format!("unknown law '{}'; known: twodof, baseline", k.law),
+            ));
+        }
+        for (key, v) in [("controller.kp", k.kp), ("controller.kv", k.kv)] {
+            if let Some(v) = v
+                && !(v.is_finite() && v >= 0.0)
+            {
+                return Err(bad(key, format!("{v} must be a finite value >= 0")));
+            }
+        }
+        if !(k.velocity_filter_hz.is_finite() && k.velocity_filter_hz >= 0.0) {
+            return Err(bad(
+                "controller.velocity_filter_hz",
+                format!("{} must be a finite value >= 0", k.velocity_filter_hz),
+            ));
+        }
+        let cl = &self.classifier;
+        if cl.detector != "torque-rate" {
+            return Err(bad(
+                "classifier.detector",
+                format!("unknown detector '{}'; known: torque-rate", cl.detector),
+            ));
+        }
+        if !(cl.torque_rate_threshold.is_finite() && cl.torque_rate_threshold > 0.0) {
+            return Err(bad(
+                "classifier.torque_rate_threshold",
+                format!("{} must be a finite value > 0", cl.torque_rate_threshold),
+            ));
+        }
+
+        if self.processes.len() > shared_types::MAX_PROCESSES {
+            return Err(bad(
+                "processes",
+                format!(
+                    "{} processes; at most {} are supported",
+                    self.processes.len(),
+                    shared_types::MAX_PROCESSES
+                ),
+            ));
+        }
+        for (name, p) in &self.processes {
+            let key = |k: &str| format!("processes.{name}.{k}");
+            if name.is_empty() || name.len() > 31 || name.contains(|c: char| c.is_whitespace()) {
+                return Err(bad(
+                    &format!("processes.{name}"),
+                    "a process name has 1 to 31 characters and no spaces".into(),
+                ));
+            }
+            if p.binary.trim().is_empty() {
+                return Err(bad(&key("binary"), "must not be empty".into()));
+            }
+            for d in &p.depends_on {
+                if !self.processes.contains_key(d) {
+                    return Err(bad(&key("depends_on"), format!("unknown process '{d}'")));
+                }
+                if d == name {
+                    return Err(bad(
+                        &key("depends_on"),
+                        "a process cannot depend on itself".into(),
+                    ));
+                }
+            }
+            if p.restart_window_s == 0 {
+                return Err(bad(&key("restart_window_s"), "must be above 0".into()));
+            }
+            if p.backoff_max_ms < p.backoff_ms {
+                return Err(bad(
+                    &key("backoff_max_ms"),
+                    format!(
+                        "{} is below backoff_ms ({})",
+                        p.backoff_max_ms, p.backoff_ms
+                    ),
+                ));
+            }
+            if let Some(prio) = p.realtime.fifo_priority
+                && !(1..=99).contains(&prio)
+            {
+                return Err(bad(
+                    &key("realtime.fifo_priority"),
+                    format!("{prio} is out of range 1..=99"),
+                ));
+            }
+            if let Some(cpu) = p.realtime.cpu_affinity.iter().find(|&&c| c >= 1024) {
+                return Err(bad(
+                    &key("realtime.cpu_affinity"),
+                    format!("CPU {cpu} is out of range 0..1024"),
+                ));
+            }
+        }
+        if let Some(cycle) = self.find_cycle() {
+            return Err(bad(
+                &format!("processes.{}.depends_on", cycle[0]),
+                format!("dependency cycle: {}", cycle.join(" -> ")),
+            ));
+        }
+        Ok(())
+    }
+
+    fn find_cycle(&self) -> Option<Vec<String>> {
+        fn visit(
+            cfg: &CellConfig,
+            name: &str,
+            stack: &mut Vec<String>,
+            done: &mut Vec<String>,
+        ) -> Option<Vec<String>> {
+            if let Some(pos) = stack.iter().position(|s| s == name) {
+                let mut cycle = stack[pos..].to_vec();
+                cycle.push(name.to_string());
+                return Some(cycle);
+            }
+            if done.iter().any(|d| d == name) {
+                return None;
+            }
+            stack.push(name.to_string());
+            for d in &cfg.processes[name].depends_on {
+                if let Some(c) = visit(cfg, d, stack, done) {
+                    return Some(c);
+                }
+            }
+            stack.pop();
+            done.push(name.to_string());
+            None
+        }
+        let mut done = Vec::new();
+        for name in self.processes.keys() {
+            if let Some(c) = visit(self, name, &mut Vec::new(), &mut done) {
+                return Some(c);
+            }
+        }
+        None
+    }
+}
+
+fn check_finite(
+    values: &[f64],
+    key: &str,
+    bad: &impl Fn(&str, String) -> ConfigError,
+    pred: Option<fn(f64) -> bool>,
+) -> Result<(), ConfigError> {
+    for (i, v) in values.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(bad(&format!("{key}[{i}]"), format!("{v} is not finite")));
+        }
+        if let Some(p) = pred
+            && !p(*v)
+        {
+            return Err(bad(&format!("{key}[{i}]"), format!("{v} is out of range")));
+        }
+    }
+    Ok(())
+}
+
+fn path_or_root(p: &str) -> String {
+    if p.is_empty() || p == "." {
+        "<root>".into()
+    } else {
+        p.into()
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}

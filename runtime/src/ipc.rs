@@ -1,0 +1,502 @@
+//! Ports with safe QoS on top of iceoryx2.
+//!
+//! Every publisher discards rather than blocks and every topic overwrites
+//! the oldest sample of a full subscriber buffer, so a stalled or killed
+//! subscriber can never hold up a publisher. A topic that wakes its
+//! subscribers has a paired event service of the same name; the publisher
+//! notifies after each send.
+
+use core::cell::Cell;
+use core::fmt::Debug;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::request_response::RequestResponseOpenError;
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+use shared_types::services::{self, COMMAND_MAX_CLIENTS, COMMAND_SERVICE};
+use shared_types::{CommandRequest, CommandResponse, Topic};
+
+type CommandFactory = request_response::PortFactory<Svc, CommandRequest, (), CommandResponse, ()>;
+
+/// The iceoryx2 service flavour of the cell: inter-process.
+pub type Svc = ipc::Service;
+
+/// Errors of the transport layer, with the service they concern.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// A node could not be created.
+    #[error("cannot create iceoryx2 node '{node}': {reason}")]
+    Node {
+        /// Node name.
+        node: String,
+        /// Underlying error.
+        reason: String,
+    },
+    /// A service could not be opened or created.
+    #[error("cannot open service '{service}': {reason}")]
+    Service {
+        /// Full service name.
+        service: String,
+        /// Underlying error.
+        reason: String,
+    },
+    /// A port could not be created.
+    #[error("cannot create a {port} on '{service}': {reason}")]
+    Port {
+        /// Port kind.
+        port: &'static str,
+        /// Full service name.
+        service: String,
+        /// Underlying error.
+        reason: String,
+    },
+    /// The command service does not exist: no cell of this instance runs.
+    #[error("no cell with instance name '{0}' is running")]
+    NoCell(String),
+    /// A request could not be sent or answered.
+    #[error("command '{line}': {reason}")]
+    Command {
+        /// The command line.
+        line: String,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// The iceoryx2 configuration of an instance: all its files carry the
+/// instance prefix, so instances never see each other's resources.
+pub fn instance_config(instance: &str) -> Config {
+    let mut config = Config::default();
+    let prefix = services::file_prefix(instance);
+    config.global.prefix =
+        FileName::new(prefix.as_bytes()).expect("a validated instance name is a valid file name");
+    config
+}
+
+/// Quiets iceoryx2's own console logger to errors unless `IOX2_LOG_LEVEL`
+/// says otherwise (the cell reports through `tracing`).
+pub fn quiet_iceoryx_logs() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// A node of one cell instance: the factory of every port of a process.
+pub struct CellNode {
+    node: Node<Svc>,
+    instance: String,
+}
+
+impl Debug for CellNode {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "CellNode({}/{})", self.instance, self.node.name())
+    }
+}
+
+impl CellNode {
+    /// Creates the node `name` in `instance`. Signal handling stays with the
+    /// caller (see [`crate::signals`]), never inside iceoryx2.
+    pub fn new(instance: &str, name: &str) -> Result<Self, IpcError> {
+        let err = |reason: String| IpcError::Node {
+            node: name.into(),
+            reason,
+        };
+        let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&instance_config(instance))
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| err(format!("{e:?}")))?;
+        Ok(Self {
+            node,
+            instance: instance.into(),
+        })
+    }
+
+    /// The instance this node belongs to.
+    pub fn instance(&self) -> &str {
+        &self.instance
+    }
+
+    /// The underlying iceoryx2 node.
+    pub fn raw(&self) -> &Node<Svc> {
+        &self.node
+    }
+
+    fn service_name(&self, name: &str) -> Result<(String, ServiceName), IpcError> {
+        let full = services::service_name(&self.instance, name);
+        let sn = ServiceName::new(&full).map_err(|e| IpcError::Service {
+            service: full.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        Ok((full, sn))
+    }
+
+    fn pubsub<T: ZeroCopySend + Debug + Copy + 'static>(
+        &self,
+        topic: Topic<T>,
+    ) -> Result<(String, publish_subscribe::PortFactory<Svc, T, ()>), IpcError> {
+        let (full, sn) = self.service_name(topic.name)?;
+        let q = topic.qos;
+        let service = self
+            .node
+            .service_builder(&sn)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(true)
+            .history_size(q.history)
+            .subscriber_max_buffer_size(q.max_buffer)
+            .subscriber_max_borrowed_samples(q.subscriber_borrowed)
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .max_nodes(q.max_nodes)
+            .open_or_create()
+            .map_err(|e| IpcError::Service {
+                service: full.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok((full, service))
+    }
+
+    fn event(&self, name: &str) -> Result<(String, event::PortFactory<Svc>), IpcError> {
+        let (full, sn) = self.service_name(name)?;
+        let event = self
+            .node
+            .service_builder(&sn)
+            .event()
+            .max_notifiers(8)
+            .max_listeners(16)
+            .max_nodes(24)
+            .event_id_max_value(16)
+            .open_or_create()
+            .map_err(|e| IpcError::Service {
+                service: format!("{full} (event)"),
+                reason: format!("{e:?}"),
+            })?;
+        Ok((full, event))
+    }
+
+    /// A publisher of `topic` that never blocks.
+    pub fn publisher<T: ZeroCopySend + Debug + Copy + 'static>(
+        &self,
+        topic: Topic<T>,
+    ) -> Result<Pub<T>, IpcError> {
+        let (full, service) = self.pubsub(topic)?;
+        let publisher = service
+            .publisher_builder()
+            .max_loaned_samples(topic.qos.publisher_loans)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| IpcError::Port {
+                port: "publisher",
+                service: full.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        let notifier = if topic.qos.notify {
+            let (_, event) = self.event(topic.name)?;
+            Some(
+                event
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| IpcError::Port {
+                        port: "notifier",
+                        service: full.clone(),
+                        reason: format!("{e:?}"),
+                    })?,
+            )
+        } else {
+            None
+        };
+        Ok(Pub {
+            publisher,
+            notifier,
+            sent: Cell::new(0),
+            failed: Cell::new(0),
+        })
+    }
+
+    /// A subscriber of `topic` (with its listener when the topic notifies)
+    /// with the topic's default buffer.
+    pub fn subscriber<T: ZeroCopySend + Debug + Copy + 'static>(
+        &self,
+        topic: Topic<T>,
+    ) -> Result<Sub<T>, IpcError> {
+        self.subscriber_with_buffer(topic, topic.qos.subscriber_buffer)
+    }
+
+    /// A subscriber of `topic` that buffers up to `buffer` samples (at most
+    /// the topic's `max_buffer`), for consumers that want every sample.
+    pub fn subscriber_with_buffer<T: ZeroCopySend + Debug + Copy + 'static>(
+        &self,
+        topic: Topic<T>,
+        buffer: usize,
+    ) -> Result<Sub<T>, IpcError> {
+        let (full, service) = self.pubsub(topic)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, topic.qos.max_buffer))
+            .create()
+            .map_err(|e| IpcError::Port {
+                port: "subscriber",
+                service: full.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        let listener = if topic.qos.notify {
+            let (_, event) = self.event(topic.name)?;
+            Some(
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| IpcError::Port {
+                        port: "listener",
+                        service: full.clone(),
+                        reason: format!("{e:?}"),
+                    })?,
+            )
+        } else {
+            None
+        };
+        Ok(Sub {
+            subscriber,
+            listener,
+            received: Cell::new(0),
+        })
+    }
+
+    fn command_factory(&self, create: bool) -> Result<CommandFactory, IpcError> {
+        let (full, sn) = self.service_name(COMMAND_SERVICE)?;
+        let builder = self
+            .node
+            .service_builder(&sn)
+            .request_response::<CommandRequest, CommandResponse>()
+            .enable_safe_overflow_for_requests(true)
+            .enable_safe_overflow_for_responses(true)
+            .max_active_requests_per_client(2)
+            .max_response_buffer_size(2)
+            .max_servers(2)
+            .max_clients(COMMAND_MAX_CLIENTS)
+            .max_nodes(COMMAND_MAX_CLIENTS + 4);
+        let service_err = |reason: String| IpcError::Service {
+            service: full.clone(),
+            reason,
+        };
+        if create {
+            builder
+                .open_or_create()
+                .map_err(|e| service_err(format!("{e:?}")))
+        } else {
+            builder.open().map_err(|e| match e {
+                RequestResponseOpenError::DoesNotExist => IpcError::NoCell(self.instance.clone()),
+                e => service_err(format!("{e:?}")),
+            })
+        }
+    }
+
+    /// The server side of the command channel (the launcher).
+    pub fn command_server(&self) -> Result<CommandServer, IpcError> {
+        let factory = self.command_factory(true)?;
+        let server = factory
+            .server_builder()
+            .create()
+            .map_err(|e| IpcError::Port {
+                port: "server",
+                service: COMMAND_SERVICE.into(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(CommandServer { server })
+    }
+
+    /// The client side of the command channel (`snapcell ctl`, the console).
+    /// Fails with [`IpcError::NoCell`] when no cell of this instance runs.
+    pub fn command_client(&self) -> Result<CommandClient, IpcError> {
+        let factory = self.command_factory(false)?;
+        let client = factory
+            .client_builder()
+            .create()
+            .map_err(|e| IpcError::Port {
+                port: "client",
+                service: COMMAND_SERVICE.into(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(CommandClient { client })
+    }
+}
+
+/// A non-blocking publisher, optionally paired with a notifier.
+pub struct Pub<T: ZeroCopySend + Debug + Copy + 'static> {
+    publisher: Publisher<Svc, T, ()>,
+    notifier: Option<Notifier<Svc>>,
+    sent: Cell<u64>,
+    failed: Cell<u64>,
+}
+
+impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
+    /// Sends `value` and wakes the listeners. Never blocks; a failure is
+    /// counted (see [`Pub::failed`]) and reported as `false`.
+    pub fn send(&self, value: &T) -> bool {
+        let ok = match self.publisher.loan_uninit() {
+            Ok(sample) => sample.write_payload(*value).send().is_ok(),
+            Err(_) => false,
+        };
+        if ok {
+            self.sent.set(self.sent.get() + 1);
+            if let Some(n) = &self.notifier {
+                // A full event buffer means the listener is already woken.
+                let _ = n.notify();
+            }
+        } else {
+            self.failed.set(self.failed.get() + 1);
+        }
+        ok
+    }
+
+    /// Samples sent.
+    pub fn sent(&self) -> u64 {
+        self.sent.get()
+    }
+
+    /// Sends that failed.
+    pub fn failed(&self) -> u64 {
+        self.failed.get()
+    }
+}
+
+/// A subscriber, optionally paired with the listener that wakes it.
+pub struct Sub<T: ZeroCopySend + Debug + Copy + 'static> {
+    subscriber: Subscriber<Svc, T, ()>,
+    listener: Option<Listener<Svc>>,
+    received: Cell<u64>,
+}
+
+impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
+    /// Drains the buffer and returns the newest sample, if any arrived.
+    pub fn latest(&self) -> Option<T> {
+        let mut last = None;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            self.received.set(self.received.get() + 1);
+            last = Some(*sample.payload());
+        }
+        last
+    }
+
+    /// Calls `f` for every buffered sample, oldest first.
+    pub fn for_each(&self, mut f: impl FnMut(&T)) -> usize {
+        let mut n = 0;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            self.received.set(self.received.get() + 1);
+            f(sample.payload());
+            n += 1;
+        }
+        n
+    }
+
+    /// The listener, when the topic notifies.
+    pub fn listener(&self) -> Option<&Listener<Svc>> {
+        self.listener.as_ref()
+    }
+
+    /// Consumes pending wake-ups without blocking; returns how many there were.
+    pub fn clear_wakeups(&self) -> u64 {
+        match &self.listener {
+            Some(l) => l.try_wait(|_| {}).unwrap_or(0),
+            None => 0,
+        }
+    }
+
+    /// Waits up to `timeout` for a wake-up; true if one came.
+    pub fn wait_wakeup(&self, timeout: core::time::Duration) -> bool {
+        match &self.listener {
+            Some(l) => l
+                .timed_wait(|_| {}, timeout)
+                .map(|n| n > 0)
+                .unwrap_or(false),
+            None => false,
+        }
+    }
+
+    /// Samples received.
+    pub fn received(&self) -> u64 {
+        self.received.get()
+    }
+}
+
+/// Something that can wake the cycle loop: a subscriber with a listener.
+pub trait Trigger {
+    /// The listener to wait on.
+    fn listener(&self) -> Option<&Listener<Svc>>;
+    /// Consumes pending wake-ups without blocking; returns how many there were.
+    fn clear_wakeups(&self) -> u64;
+}
+
+impl<T: ZeroCopySend + Debug + Copy + 'static> Trigger for Sub<T> {
+    fn listener(&self) -> Option<&Listener<Svc>> {
+        Sub::listener(self)
+    }
+    fn clear_wakeups(&self) -> u64 {
+        Sub::clear_wakeups(self)
+    }
+}
+
+/// The server side of the command channel.
+pub struct CommandServer {
+    server: iceoryx2::port::server::Server<Svc, CommandRequest, (), CommandResponse, ()>,
+}
+
+impl CommandServer {
+    /// Answers every pending request with `answer(line)`; never blocks.
+    pub fn serve(&self, mut answer: impl FnMut(&str) -> CommandResponse) -> usize {
+        let mut n = 0;
+        while let Ok(Some(request)) = self.server.receive() {
+            let line = request.payload().line;
+            let response = answer(line.as_str());
+            let _ = request.send_copy(response);
+            n += 1;
+        }
+        n
+    }
+}
+
+/// The client side of the command channel.
+pub struct CommandClient {
+    client: iceoryx2::port::client::Client<Svc, CommandRequest, (), CommandResponse, ()>,
+}
+
+impl CommandClient {
+    /// Sends `line` and waits up to `timeout` for the answer.
+    pub fn call(
+        &self,
+        line: &str,
+        timeout: core::time::Duration,
+    ) -> Result<CommandResponse, IpcError> {
+        let err = |reason: String| IpcError::Command {
+            line: line.into(),
+            reason,
+        };
+        if line.len() > shared_types::FixedStr::<256>::capacity() {
+            return Err(err("longer than 256 bytes".into()));
+        }
+        let request = CommandRequest {
+            line: shared_types::FixedStr::new(line),
+        };
+        let pending = self
+            .client
+            .send_copy(request)
+            .map_err(|e| err(format!("cannot send: {e:?}")))?;
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            match pending.receive() {
+                Ok(Some(response)) => return Ok(*response.payload()),
+                Ok(None) => {}
+                Err(e) => return Err(err(format!("cannot receive: {e:?}"))),
+            }
+            if std::time::Instant::now() >= deadline {
+                return Err(err(format!(
+                    "no answer within {} ms (is the launcher stalled?)",
+                    timeout.as_millis()
+                )));
+            }
+            std::thread::sleep(core::time::Duration::from_millis(2));
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! The snapcell process SDK.
+//!
+//! What a user needs to write a process of the cell (their own detector, say):
+//! [`ipc`] ports with safe QoS, the event-driven cycle loop with heartbeat and
+//! readiness in [`process`], termination handling in [`signals`], real-time
+//! options in [`rt`], the cell config in [`config`], and the clock and
+//! latency statistics the 250 Hz path uses.
+
+pub mod cleanup;
+pub mod clock;
+pub mod config;
+pub mod ipc;
+pub mod process;
+pub mod rt;
+pub mod signals;
+pub mod stats;
+
+pub use config::CellConfig;
+pub use ipc::{CellNode, IpcError, Pub, Sub};
+pub use process::{Flow, ProcessContext, ProcessError, Wake};

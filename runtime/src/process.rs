@@ -1,0 +1,459 @@
+//! The process SDK: start-up, heartbeat and readiness, the event-driven
+//! cycle loop, shutdown.
+//!
+//! A process is a pure core plus a short `main`:
+//!
+//! ```no_run
+//! use runtime::process::{Flow, ProcessContext, Wake};
+//! use shared_types::services::{JOINT_STATE, SNAP_DETECTION};
+//!
+//! fn main() -> std::process::ExitCode {
+//!     runtime::process::main("my-detector", |ctx| {
+//!         let states = ctx.node().subscriber(JOINT_STATE)?;
+//!         ctx.ready();
+//!         ctx.run(&[&states], |ctx, wake| {
+//!             if wake == Wake::Input {
+//!                 if let Some(s) = states.latest() {
+//!                     ctx.processed(1);
+//!                     let _ = s; // step the core here
+//!                 }
+//!             }
+//!             Flow::Continue
+//!         })
+//!     })
+//! }
+//! ```
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use shared_types::services::HEARTBEAT;
+use shared_types::{FixedStr, Heartbeat, ProcessState};
+
+use crate::clock::monotonic_ns;
+use crate::config::{CellConfig, ConfigError, ProcessConfig};
+use crate::ipc::{CellNode, IpcError, Pub, Svc, Trigger};
+use crate::rt::{self, RealtimeGrant};
+use crate::signals;
+
+/// Environment variable through which the launcher hands every child the
+/// validated config (TOML text), so a restarted child runs with the same
+/// config as its first start even if the file changed since.
+pub const CONFIG_ENV: &str = "SNAPCELL_CONFIG_TOML";
+
+/// Exit status for usage and config errors.
+pub const EXIT_USAGE: u8 = 2;
+
+/// Errors of a process's start-up or loop.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessError {
+    /// Bad command line.
+    #[error("{0}")]
+    Usage(String),
+    /// Bad config.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Transport failure.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The wait set failed.
+    #[error("event loop of '{process}': {reason}")]
+    Loop {
+        /// Process name.
+        process: String,
+        /// What failed.
+        reason: String,
+    },
+    /// Anything else, with context.
+    #[error("{0}")]
+    Other(String),
+}
+
+impl ProcessError {
+    /// The exit status this error maps to (2 for usage and config errors).
+    pub fn exit_code(&self) -> ExitCode {
+        match self {
+            ProcessError::Usage(_) | ProcessError::Config(_) => ExitCode::from(EXIT_USAGE),
+            _ => ExitCode::from(1),
+        }
+    }
+}
+
+/// Why the cycle loop woke the handler.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// A trigger topic has new data.
+    Input,
+    /// The periodic tick (the heartbeat period) elapsed.
+    Tick,
+}
+
+/// What the handler wants next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Keep running.
+    Continue,
+    /// Leave the loop (clean exit).
+    Stop,
+}
+
+/// Command-line arguments every process understands.
+#[derive(Debug, Clone, Default)]
+pub struct ProcessArgs {
+    /// Process name (as in the config's `[processes.<name>]`).
+    pub name: Option<String>,
+    /// Instance name override.
+    pub instance: Option<String>,
+    /// Config file (when not started by the launcher).
+    pub config: Option<PathBuf>,
+    /// Remaining arguments for the process itself.
+    pub rest: Vec<String>,
+}
+
+impl ProcessArgs {
+    /// Parses `--name N`, `--instance I`, `--config F` (and `--x=v` forms);
+    /// positional arguments are kept in `rest`; any other option is a usage error.
+    pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Self, ProcessError> {
+        let mut out = ProcessArgs::default();
+        let mut it = args.into_iter();
+        while let Some(a) = it.next() {
+            let (key, inline) = match a.split_once('=') {
+                Some((k, v)) if k.starts_with("--") => (k.to_string(), Some(v.to_string())),
+                _ => (a.clone(), None),
+            };
+            let mut value = |k: &str| -> Result<String, ProcessError> {
+                inline
+                    .clone()
+                    .or_else(|| it.next())
+                    .ok_or_else(|| ProcessError::Usage(format!("option '{k}' needs a value")))
+            };
+            match key.as_str() {
+                "--name" => out.name = Some(value("--name")?),
+                "--instance" => out.instance = Some(value("--instance")?),
+                "--config" => out.config = Some(PathBuf::from(value("--config")?)),
+                "-h" | "--help" => {
+                    return Err(ProcessError::Usage(
+                        "usage: <process> [--config cell.toml] [--instance NAME] [--name NAME]\n\
+                         Normally started by `snapcell up`, which passes the config in the environment."
+                            .into(),
+                    ));
+                }
+                _ if key.starts_with('-') => {
+                    return Err(ProcessError::Usage(format!("unknown option '{key}'")));
+                }
+                _ => out.rest.push(a),
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Everything a running process needs: its identity, the cell config, its
+/// node, and its heartbeat.
+pub struct ProcessContext {
+    name: String,
+    config: CellConfig,
+    node: CellNode,
+    heartbeat: Pub<Heartbeat>,
+    state: ProcessState,
+    hb_seq: u64,
+    processed: u64,
+    faults: u64,
+    detail: FixedStr<160>,
+    grant: RealtimeGrant,
+    rest: Vec<String>,
+}
+
+impl core::fmt::Debug for ProcessContext {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "ProcessContext({})", self.name)
+    }
+}
+
+/// Initialises tracing (stderr, filter from `SNAPCELL_LOG`, default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("SNAPCELL_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+/// Runs a process: parses arguments, builds the [`ProcessContext`], calls
+/// `body`, and maps errors to exit statuses (2 for usage and config errors).
+pub fn main(
+    default_name: &str,
+    body: impl FnOnce(&mut ProcessContext) -> Result<(), ProcessError>,
+) -> ExitCode {
+    init_tracing();
+    let result = ProcessContext::from_env(default_name).and_then(|mut ctx| {
+        let r = body(&mut ctx);
+        ctx.set_state(ProcessState::Stopping);
+        ctx.send_heartbeat();
+        r
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{default_name}: {e}");
+            eprintln!("{default_name}: error: {e}");
+            e.exit_code()
+        }
+    }
+}
+
+impl ProcessContext {
+    /// Builds the context from the command line and the environment.
+    pub fn from_env(default_name: &str) -> Result<Self, ProcessError> {
+        let args = ProcessArgs::parse(std::env::args().skip(1))?;
+        let config = match (&args.config, std::env::var(CONFIG_ENV)) {
+            (Some(path), _) => CellConfig::load(path)?,
+            (None, Ok(text)) => CellConfig::parse(&text, &format!("${CONFIG_ENV}"))?,
+            (None, Err(_)) => {
+                return Err(ProcessError::Usage(format!(
+                    "no config: pass --config cell.toml (or start the cell with `snapcell up`, which sets ${CONFIG_ENV})"
+                )));
+            }
+        };
+        let name = args
+            .name
+            .clone()
+            .unwrap_or_else(|| default_name.to_string());
+        Self::new(&name, config, args.instance.as_deref(), args.rest)
+    }
+
+    /// Builds the context for `name` with an explicit config.
+    pub fn new(
+        name: &str,
+        mut config: CellConfig,
+        instance: Option<&str>,
+        rest: Vec<String>,
+    ) -> Result<Self, ProcessError> {
+        if let Some(i) = instance {
+            shared_types::services::validate_instance(i).map_err(ProcessError::Usage)?;
+            config.cell.instance = i.to_string();
+        }
+        signals::install();
+        crate::ipc::quiet_iceoryx_logs();
+        let grant = match config.processes.get(name) {
+            Some(p) => rt::apply(&p.realtime),
+            None => RealtimeGrant::default(),
+        };
+        let node = CellNode::new(&config.cell.instance, name)?;
+        let heartbeat = node.publisher(HEARTBEAT)?;
+        let mut ctx = Self {
+            name: name.into(),
+            config,
+            node,
+            heartbeat,
+            state: ProcessState::Starting,
+            hb_seq: 0,
+            processed: 0,
+            faults: 0,
+            detail: FixedStr::empty(),
+            grant,
+            rest,
+        };
+        ctx.send_heartbeat();
+        tracing::info!(
+            "{} started in instance '{}' ({})",
+            ctx.name,
+            ctx.config.cell.instance,
+            ctx.grant.summary()
+        );
+        Ok(ctx)
+    }
+
+    /// The process name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The cell config.
+    pub fn config(&self) -> &CellConfig {
+        &self.config
+    }
+
+    /// This process's entry in the config, if it has one.
+    pub fn process_config(&self) -> Option<&ProcessConfig> {
+        self.config.processes.get(&self.name)
+    }
+
+    /// The node, to create ports.
+    pub fn node(&self) -> &CellNode {
+        &self.node
+    }
+
+    /// Arguments not understood by the SDK.
+    pub fn rest_args(&self) -> &[String] {
+        &self.rest
+    }
+
+    /// What the OS granted of the real-time options.
+    pub fn realtime_grant(&self) -> &RealtimeGrant {
+        &self.grant
+    }
+
+    /// Reports readiness (ports created) to the launcher at once.
+    pub fn ready(&mut self) {
+        self.set_state(ProcessState::Ready);
+        self.send_heartbeat();
+    }
+
+    /// Sets the state reported in the next heartbeat.
+    pub fn set_state(&mut self, state: ProcessState) {
+        self.state = state;
+    }
+
+    /// The state reported in heartbeats.
+    pub fn state(&self) -> ProcessState {
+        self.state
+    }
+
+    /// Counts processed work items (and moves a ready process to running).
+    pub fn processed(&mut self, n: u64) {
+        self.processed += n;
+        if self.state == ProcessState::Ready {
+            self.state = ProcessState::Running;
+        }
+    }
+
+    /// Counts a fault.
+    pub fn fault(&mut self) {
+        self.faults += 1;
+    }
+
+    /// Faults counted so far.
+    pub fn faults(&self) -> u64 {
+        self.faults
+    }
+
+    /// Sets the one-line status of the next heartbeats.
+    pub fn set_detail(&mut self, detail: &str) {
+        self.detail.set(detail);
+    }
+
+    /// Sends a heartbeat now.
+    pub fn send_heartbeat(&mut self) {
+        self.hb_seq += 1;
+        let hb = Heartbeat {
+            process: FixedStr::new(&self.name),
+            pid: std::process::id(),
+            state: self.state.code(),
+            seq: self.hb_seq,
+            stamp_ns: monotonic_ns(),
+            processed: self.processed,
+            faults: self.faults,
+            detail: self.detail,
+        };
+        self.heartbeat.send(&hb);
+    }
+
+    /// The heartbeat period.
+    pub fn heartbeat_period(&self) -> Duration {
+        Duration::from_millis(u64::from(self.config.cell.heartbeat_ms))
+    }
+
+    /// The event-driven cycle loop. Sleeps until a trigger topic notifies or
+    /// the heartbeat period elapses (no busy spinning unless
+    /// `cell.busy_poll` asks for it), calls `handler`, sends heartbeats, and
+    /// returns on a termination signal or when `handler` returns
+    /// [`Flow::Stop`].
+    pub fn run(
+        &mut self,
+        triggers: &[&dyn Trigger],
+        mut handler: impl FnMut(&mut Self, Wake) -> Flow,
+    ) -> Result<(), ProcessError> {
+        if self.config.cell.busy_poll {
+            return self.run_busy(triggers, handler);
+        }
+        let process = self.name.clone();
+        let loop_err = move |reason: String| ProcessError::Loop {
+            process: process.clone(),
+            reason,
+        };
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| loop_err(format!("{e:?}")))?;
+        let mut guards = Vec::new();
+        for t in triggers {
+            let l = t
+                .listener()
+                .ok_or_else(|| loop_err("a trigger topic has no event".into()))?;
+            guards.push(
+                waitset
+                    .attach_notification(l)
+                    .map_err(|e| loop_err(format!("{e:?}")))?,
+            );
+        }
+        let tick = waitset
+            .attach_interval(self.heartbeat_period())
+            .map_err(|e| loop_err(format!("{e:?}")))?;
+        let mut stop = false;
+        while !stop && !signals::stop_requested() {
+            let mut woke_tick = false;
+            let mut woke_input = false;
+            let res = waitset.wait_and_process_once(|id| {
+                if id.has_event_from(&tick) {
+                    woke_tick = true;
+                } else {
+                    woke_input = true;
+                }
+                CallbackProgression::Continue
+            });
+            if let Err(e) = res {
+                return Err(loop_err(format!("{e:?}")));
+            }
+            if woke_input {
+                for t in triggers {
+                    t.clear_wakeups();
+                }
+                if handler(self, Wake::Input) == Flow::Stop {
+                    stop = true;
+                }
+            }
+            if woke_tick {
+                if handler(self, Wake::Tick) == Flow::Stop {
+                    stop = true;
+                }
+                self.send_heartbeat();
+            }
+        }
+        drop(guards);
+        Ok(())
+    }
+
+    fn run_busy(
+        &mut self,
+        triggers: &[&dyn Trigger],
+        mut handler: impl FnMut(&mut Self, Wake) -> Flow,
+    ) -> Result<(), ProcessError> {
+        let period = self.heartbeat_period().as_nanos() as u64;
+        let mut next_tick = monotonic_ns() + period;
+        while !signals::stop_requested() {
+            let mut input = false;
+            for t in triggers {
+                if t.clear_wakeups() > 0 {
+                    input = true;
+                }
+            }
+            if input && handler(self, Wake::Input) == Flow::Stop {
+                return Ok(());
+            }
+            if monotonic_ns() >= next_tick {
+                next_tick += period;
+                if handler(self, Wake::Tick) == Flow::Stop {
+                    return Ok(());
+                }
+                self.send_heartbeat();
+            }
+            core::hint::spin_loop();
+        }
+        Ok(())
+    }
+}

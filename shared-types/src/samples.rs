@@ -1,0 +1,466 @@
+//! The fixed-size samples of the cell. Enumerations travel as `u32` codes with
+//! typed accessors, so a corrupted or newer sample can never produce an
+//! invalid Rust enum.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{FixedStr, MAX_JOINTS, MAX_PROCESSES};
+
+/// Fixed-size joint vector.
+pub type Joints = [f64; MAX_JOINTS];
+
+macro_rules! code_enum {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $n:expr => $s:literal),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u32)]
+        pub enum $name { $($(#[$vm])* $v = $n),+ }
+        impl $name {
+            /// Decodes a wire code; `None` for a code this build does not know.
+            pub fn from_code(code: u32) -> Option<Self> {
+                match code { $($n => Some(Self::$v),)+ _ => None }
+            }
+            /// The wire code.
+            pub fn code(self) -> u32 { self as u32 }
+            /// A short lower-case name for reports and logs.
+            pub fn as_str(self) -> &'static str {
+                match self { $(Self::$v => $s),+ }
+            }
+        }
+        impl core::fmt::Display for $name {
+            fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result { f.write_str(self.as_str()) }
+        }
+    };
+}
+
+code_enum! {
+    /// What the arm is doing, as reported by robot-io in every [`JointState`].
+    RobotMode {
+        /// Publishing states; commands are not yet expected (cell starting).
+        Idle = 0 => "idle",
+        /// Commands arrive and are applied.
+        Running = 1 => "running",
+        /// Commands are missing; the last one is held for the configured cycles.
+        Holding = 2 => "holding",
+        /// Decelerating to rest within the acceleration limit.
+        SafeStopping = 3 => "safe-stopping",
+        /// At rest after a safe stop; waits for the cell to resume.
+        Stopped = 4 => "stopped",
+    }
+}
+
+code_enum! {
+    /// The cell-wide mode the launcher publishes in [`CellStatus`].
+    CellMode {
+        /// Processes are being started.
+        Starting = 0 => "starting",
+        /// All critical processes are ready; the arm follows commands.
+        Running = 1 => "running",
+        /// The arm is to be brought to rest and kept there.
+        SafeStop = 2 => "safe-stop",
+        /// Ordered shutdown in progress.
+        ShuttingDown = 3 => "shutting-down",
+    }
+}
+
+code_enum! {
+    /// A process's own view of itself, sent in its [`Heartbeat`].
+    ProcessState {
+        /// Creating ports.
+        Starting = 0 => "starting",
+        /// Ports created; waiting for its inputs.
+        Ready = 1 => "ready",
+        /// Inputs arrive and are processed.
+        Running = 2 => "running",
+        /// Shutting down after a termination request.
+        Stopping = 3 => "stopping",
+        /// Running, but in a named fault (see the heartbeat detail).
+        Faulted = 4 => "faulted",
+    }
+}
+
+code_enum! {
+    /// The launcher's view of a supervised process in [`ProcessStatus`].
+    SupervisedState {
+        /// Not started yet.
+        Pending = 0 => "pending",
+        /// Spawned, readiness not yet reported.
+        Starting = 1 => "starting",
+        /// Ready and sending heartbeats.
+        Running = 2 => "running",
+        /// Alive but its heartbeats stopped (stalled or stopped by a signal).
+        Unresponsive = 3 => "unresponsive",
+        /// Exited; waiting for the restart back-off.
+        Restarting = 4 => "restarting",
+        /// Exited and not restarted (policy or restart budget exhausted).
+        Failed = 5 => "failed",
+        /// Stopped on request (shutdown).
+        Stopped = 6 => "stopped",
+    }
+}
+
+code_enum! {
+    /// What the motion generator is doing, in [`MotionReference::status`].
+    MotionStatus {
+        /// Holding the position latched when the hold began.
+        Holding = 0 => "holding",
+        /// Executing a primitive.
+        Executing = 1 => "executing",
+        /// The task sequence is finished; holding its last goal.
+        Done = 2 => "done",
+        /// Input was rejected (non-finite state); holding.
+        Fault = 3 => "fault",
+    }
+}
+
+/// Monotonic stamps (CLOCK_MONOTONIC, ns) carried along the 250 Hz path, so
+/// robot-io can measure every hop of the path from the command alone.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("snapcell.PathTrace.v1")]
+pub struct PathTrace {
+    /// robot-io published the state.
+    pub state_tx_ns: u64,
+    /// dmp received the state.
+    pub dmp_rx_ns: u64,
+    /// dmp published the reference.
+    pub dmp_tx_ns: u64,
+    /// controller received the reference.
+    pub ctl_rx_ns: u64,
+    /// controller published the command.
+    pub ctl_tx_ns: u64,
+}
+
+/// The measured state of the arm, published by robot-io every cycle.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.JointState.v1")]
+pub struct JointState {
+    /// Cycle number, starting at 1 for the first published state.
+    pub seq: u64,
+    /// When the state was published (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+    /// Number of valid joints (1..=7).
+    pub n_joints: u32,
+    /// [`RobotMode`] code.
+    pub mode: u32,
+    /// Joint positions (rad or m).
+    pub q: Joints,
+    /// Joint velocities.
+    pub qd: Joints,
+    /// Joint torques (Nm).
+    pub tau: Joints,
+    /// Simulated time of this state (s): `(seq - 1) * dt`.
+    pub sim_time: f64,
+}
+
+impl JointState {
+    /// A state of `n_joints` at rest at zero.
+    pub fn zeroed(n_joints: u32) -> Self {
+        Self {
+            seq: 0,
+            stamp_ns: 0,
+            n_joints,
+            mode: RobotMode::Idle.code(),
+            q: [0.0; MAX_JOINTS],
+            qd: [0.0; MAX_JOINTS],
+            tau: [0.0; MAX_JOINTS],
+            sim_time: 0.0,
+        }
+    }
+
+    /// The decoded robot mode (`None` for an unknown code).
+    pub fn robot_mode(&self) -> Option<RobotMode> {
+        RobotMode::from_code(self.mode)
+    }
+
+    /// Whether joint count and all valid joint values are finite and in range.
+    pub fn is_valid(&self) -> bool {
+        let n = self.n_joints as usize;
+        (1..=MAX_JOINTS).contains(&n)
+            && self.q[..n].iter().all(|v| v.is_finite())
+            && self.qd[..n].iter().all(|v| v.is_finite())
+            && self.tau[..n].iter().all(|v| v.is_finite())
+    }
+}
+
+/// The motion reference for one state, published by dmp.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.MotionReference.v1")]
+pub struct MotionReference {
+    /// The `seq` of the [`JointState`] this reference answers.
+    pub state_seq: u64,
+    /// Number of valid joints.
+    pub n_joints: u32,
+    /// [`MotionStatus`] code.
+    pub status: u32,
+    /// Reference position y_c.
+    pub y: Joints,
+    /// Reference velocity ẏ_c.
+    pub yd: Joints,
+    /// Reference acceleration ÿ_c (feedforward).
+    pub ydd: Joints,
+    /// DMP phase x (1 at the start, → 0 at the end; 0 when holding).
+    pub phase: f64,
+    /// Adapted time constant τ_a (s); 0 when holding.
+    pub tau_a: f64,
+    /// Nominal time constant τ of the active primitive (s); 0 when holding.
+    pub tau: f64,
+    /// Index of the active primitive in the task sequence.
+    pub primitive: u32,
+    /// Number of faults (rejected inputs) seen by dmp so far.
+    pub faults: u32,
+    /// Stamps of the path so far.
+    pub trace: PathTrace,
+}
+
+impl MotionReference {
+    /// The decoded motion status.
+    pub fn motion_status(&self) -> Option<MotionStatus> {
+        MotionStatus::from_code(self.status)
+    }
+}
+
+/// The acceleration command for one state, published by the controller.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.JointCommand.v1")]
+pub struct JointCommand {
+    /// The `seq` of the [`JointState`] this command answers.
+    pub state_seq: u64,
+    /// Number of valid joints.
+    pub n_joints: u32,
+    /// Non-zero when the controller rejected its inputs and asks for a safe stop.
+    pub safe_stop: u32,
+    /// Commanded joint accelerations ÿ_r.
+    pub qdd: Joints,
+    /// Number of faults (rejected inputs) seen by the controller so far.
+    pub faults: u64,
+    /// Stamps of the whole path.
+    pub trace: PathTrace,
+}
+
+impl JointCommand {
+    /// Whether the joint count and every valid acceleration are finite.
+    pub fn is_valid(&self) -> bool {
+        let n = self.n_joints as usize;
+        (1..=MAX_JOINTS).contains(&n) && self.qdd[..n].iter().all(|v| v.is_finite())
+    }
+}
+
+/// A snap-fit decision, published by the classifier (off the 250 Hz path).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.SnapDetection.v1")]
+pub struct SnapDetection {
+    /// The `seq` of the newest state in the classified window.
+    pub state_seq: u64,
+    /// When the decision was published (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+    /// Probability of a snap in the window (0..1).
+    pub probability: f64,
+    /// 1 when the detector decided "snap".
+    pub decision: u32,
+    /// Generation of the model that decided (increments on every swap).
+    pub model_generation: u32,
+    /// Total number of positive decisions so far.
+    pub detections: u64,
+    /// Short name of the detector ("torque-rate", "rnn", ...).
+    pub detector: FixedStr<24>,
+}
+
+/// Percentiles of a duration distribution, in nanoseconds.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("snapcell.Percentiles.v1")]
+pub struct Percentiles {
+    /// Number of observations.
+    pub count: u64,
+    /// Median.
+    pub p50_ns: u64,
+    /// 99th percentile.
+    pub p99_ns: u64,
+    /// 99.9th percentile.
+    pub p999_ns: u64,
+    /// Largest observation.
+    pub max_ns: u64,
+}
+
+/// Cycle statistics of the 250 Hz clock, published by robot-io.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.CycleStats.v1")]
+pub struct CycleStats {
+    /// Cycles executed (states published).
+    pub cycles: u64,
+    /// Cycles in which commands were expected (cell running).
+    pub expected: u64,
+    /// Commands that did not arrive within the budget after their state.
+    pub misses: u64,
+    /// Commands that arrived but were rejected (non-finite, wrong joint count).
+    pub rejected: u64,
+    /// Wake-ups of the clock later than the overrun threshold.
+    pub overruns: u64,
+    /// Ticks skipped because the clock woke more than a period late.
+    pub skipped_ticks: u64,
+    /// Size of the largest overrun (ns late).
+    pub overrun_max_ns: u64,
+    /// Size of the most recent overrun (ns late).
+    pub overrun_last_ns: u64,
+    /// Safe stops entered so far.
+    pub safe_stops: u64,
+    /// Largest |commanded acceleration| applied to the arm, any joint.
+    pub max_applied_accel: f64,
+    /// Deviation of each period from the nominal period.
+    pub period_jitter: Percentiles,
+    /// Lateness of each wake-up against its absolute deadline.
+    pub wake_latency: Percentiles,
+    /// State published → matching command received.
+    pub state_to_command: Percentiles,
+    /// robot-io → dmp.
+    pub hop_state_dmp: Percentiles,
+    /// dmp → controller.
+    pub hop_dmp_controller: Percentiles,
+    /// controller → robot-io.
+    pub hop_controller_robot: Percentiles,
+    /// [`RobotMode`] code now.
+    pub mode: u32,
+    /// Nominal period (ns).
+    pub period_ns: u32,
+}
+
+/// A liveness and readiness report, sent by every process a few times a second.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.Heartbeat.v1")]
+pub struct Heartbeat {
+    /// The process's name in the cell config.
+    pub process: FixedStr<32>,
+    /// OS process id.
+    pub pid: u32,
+    /// [`ProcessState`] code.
+    pub state: u32,
+    /// Heartbeat counter of this process instance.
+    pub seq: u64,
+    /// When sent (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+    /// Work items processed (cycles, samples).
+    pub processed: u64,
+    /// Faults counted (rejected inputs, failed sends).
+    pub faults: u64,
+    /// One line of process-specific status.
+    pub detail: FixedStr<160>,
+}
+
+impl Heartbeat {
+    /// The decoded state.
+    pub fn process_state(&self) -> Option<ProcessState> {
+        ProcessState::from_code(self.state)
+    }
+}
+
+/// The launcher's record of one supervised process.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.ProcessStatus.v1")]
+pub struct ProcessStatus {
+    /// Name in the cell config.
+    pub name: FixedStr<32>,
+    /// OS process id (0 when not running).
+    pub pid: u32,
+    /// [`SupervisedState`] code.
+    pub state: u32,
+    /// Restarts so far.
+    pub restarts: u32,
+    /// 1 when a failure of this process puts the arm into safe stop.
+    pub critical: u32,
+    /// Milliseconds since the last heartbeat (u32::MAX: none yet).
+    pub heartbeat_age_ms: u32,
+    /// Work items the process reported.
+    pub processed: u64,
+    /// Faults the process reported.
+    pub faults: u64,
+    /// Why it last exited ("exit status 1", "killed by signal 9", ...).
+    pub last_exit: FixedStr<96>,
+    /// The process's own status line from its last heartbeat.
+    pub detail: FixedStr<160>,
+}
+
+impl ProcessStatus {
+    /// The decoded supervised state.
+    pub fn supervised_state(&self) -> Option<SupervisedState> {
+        SupervisedState::from_code(self.state)
+    }
+}
+
+/// The state of the whole cell, published by the launcher.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.CellStatus.v1")]
+pub struct CellStatus {
+    /// Publication counter.
+    pub seq: u64,
+    /// When published (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+    /// [`CellMode`] code.
+    pub mode: u32,
+    /// Valid entries in `processes`.
+    pub n_processes: u32,
+    /// Launcher pid.
+    pub launcher_pid: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// One entry per configured process, in start order.
+    pub processes: [ProcessStatus; MAX_PROCESSES],
+}
+
+impl Default for CellStatus {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            stamp_ns: 0,
+            mode: CellMode::Starting.code(),
+            n_processes: 0,
+            launcher_pid: 0,
+            reserved: 0,
+            processes: [ProcessStatus::default(); MAX_PROCESSES],
+        }
+    }
+}
+
+impl CellStatus {
+    /// The decoded cell mode.
+    pub fn cell_mode(&self) -> Option<CellMode> {
+        CellMode::from_code(self.mode)
+    }
+
+    /// The valid process entries.
+    pub fn processes(&self) -> &[ProcessStatus] {
+        &self.processes[..(self.n_processes as usize).min(MAX_PROCESSES)]
+    }
+}
+
+/// A text command to the running cell (`snapcell ctl ...`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.CommandRequest.v1")]
+pub struct CommandRequest {
+    /// The command line, e.g. `status` or `stop`.
+    pub line: FixedStr<256>,
+}
+
+/// The cell's answer to a [`CommandRequest`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.CommandResponse.v1")]
+pub struct CommandResponse {
+    /// 1 when the command was understood and carried out.
+    pub ok: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// A human-readable answer or error.
+    pub message: FixedStr<1024>,
+    /// The cell's state when answering.
+    pub cell: CellStatus,
+}

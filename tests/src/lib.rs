@@ -1,0 +1,1 @@
+//! snapcell-e2e
