@@ -266,7 +266,7 @@ impl Dmp {
                 value: dt,
             });
         }
-        if demo.len() % n_joints != 0 {
+        if !demo.len().is_multiple_of(n_joints) {
             return Err(DmpError::Length {
                 what: "demo (not a multiple of n_joints)",
                 found: demo.len(),

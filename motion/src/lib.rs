@@ -17,6 +17,10 @@
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
 
+// Numerical loops index several parallel fixed-size per-joint arrays by the
+// joint index; iterator chains would obscure the equations.
+#![allow(clippy::needless_range_loop)]
+
 pub mod control;
 pub mod coupled;
 pub mod dmp;
