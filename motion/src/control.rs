@@ -19,14 +19,18 @@ use crate::{Joints, MAX_JOINTS};
 /// Default cut-off of the velocity low-pass filter, in Hz.
 ///
 /// Why 20 Hz: the filter exists because ẏ_a is differentiated from noisy
-/// positions (1 mm white noise at 250 Hz gives ≈0.35 m/s of velocity noise).
-/// A lower cut-off removes more noise but the filter lag T = 1/(2πf) makes the
-/// 2DOF loop track with an error ≈ (k_v/k_p)·T·ÿ_c (≈ 2 cm at ÿ_c = 6.5 m/s²
-/// for 20 Hz... see the crate tests for the measured effect), which the
-/// temporal coupling (k_c = 1e4) turns into slow-down; it also eats delay
-/// margin (≈ 8 ms at the 2DOF crossover of 10.3 rad/s for 20 Hz). 20 Hz keeps
-/// the 2DOF loop stable with 100 ms of extra delay and the peak ÿ_r under
-/// realistic conditions well under 20 m/s².
+/// positions (1 mm white noise at 250 Hz gives ≈0.35 m/s of velocity noise,
+/// 3.5 m/s² of ÿ_r noise through k_v = 10 unfiltered). A lower cut-off
+/// removes more noise, but its lag (T = 1/(2πf)) makes y_a trail y_c
+/// during fast motion, which the temporal coupling (k_c = 1e4) turns into
+/// slow-down, and it eats delay margin. Measured in the Paper II scenario
+/// under realistic conditions (no perturbation): 10 Hz: ÿ_r noise σ ≈ 0.6
+/// m/s², τ_a/τ up to 2.6; 20 Hz: σ ≈ 1.0 m/s², τ_a/τ up to 1.6; 40 Hz:
+/// σ ≈ 1.5 m/s², τ_a/τ up to 1.3. At 20 Hz the 2DOF delay margin drops
+/// only from 129 ms to 120 ms ([`crate::margin::pd_double_integrator_filtered`]),
+/// so 100 ms of delay stays stable. The high-gain baseline cannot afford any
+/// such filter (45° of lag at its 125 rad/s crossover), which is why the
+/// noise-free Paper II runs use none.
 pub const DEFAULT_VELOCITY_FILTER_HZ: f64 = 20.0;
 
 /// Which control law.

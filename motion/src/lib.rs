@@ -20,6 +20,7 @@
 // Numerical loops index several parallel fixed-size per-joint arrays by the
 // joint index; iterator chains would obscure the equations.
 #![allow(clippy::needless_range_loop)]
+#![warn(missing_docs)]
 
 pub mod control;
 pub mod coupled;
