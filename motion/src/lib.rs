@@ -1,7 +1,7 @@
 //! `motion`: the pure computational core of snapcell's motion path.
 //!
 //! Everything here is deterministic and free of IPC, clocks and I/O (except
-//! the explicit DMP file [`file::load`]/[`file::save`]). The per-sample step
+//! the explicit DMP file [`file::load`]/[`file::DmpFile::save`]). The per-sample step
 //! functions ([`coupled::CoupledDmp::step`], [`control::Controller::step`],
 //! [`plant::Plant::step`]) do not allocate: they work on fixed arrays of
 //! [`MAX_JOINTS`] values with a runtime joint count `n` in `1..=MAX_JOINTS`.
@@ -13,7 +13,7 @@
 //! - [`plant`]: a simulated joint plant (double integrator) with delay, noise
 //!   and scripted human-like perturbations.
 //! - [`paper2`]: the Paper II 1-DoF simulation scenario.
-//! - [`file`]: DMP files (JSON) with validation and atomic save.
+//! - [`mod@file`]: DMP files (JSON) with validation and atomic save.
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
 

@@ -45,6 +45,13 @@ pub fn paper_dmp() -> Dmp {
         .expect("the built-in demonstration is valid")
 }
 
+/// k_t used with the baseline law. The thesis includes C_t = k_t e in its
+/// baseline simulations but gives no value; with 1000 the ideal-condition
+/// peaks are 92.3 / 229.2 m/s² against the published 94 / 231 (with k_t = 0:
+/// 98.6 / 236.9). Its effect is small either way: during the hold the
+/// temporal coupling dominates, as the thesis remarks.
+pub const BASELINE_K_T: f64 = 1000.0;
+
 /// Which perturbation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -68,7 +75,9 @@ pub struct ScenarioConfig {
     pub conditions: Conditions,
     /// Velocity low-pass cut-off, Hz (`None`: unfiltered).
     pub velocity_filter_hz: Option<f64>,
-    /// Baseline coupling gain k_t (C_t = k_t e); 0 means no C_t.
+    /// Coupling gain k_t of C_t = k_t e in the ż equation; 0 means no C_t.
+    /// [`ScenarioConfig::new`] sets [`BASELINE_K_T`] for the baseline and 0
+    /// for the 2DOF method (which omits C_t).
     pub k_t: f64,
     /// Seed of the plant's noise.
     pub seed: u64,
@@ -111,7 +120,10 @@ impl ScenarioConfig {
             perturbation,
             conditions,
             velocity_filter_hz: filter,
-            k_t: 0.0,
+            k_t: match controller {
+                Law::Baseline => BASELINE_K_T,
+                Law::TwoDof => 0.0,
+            },
             seed: 1,
             steps: 2 * DEMO_SAMPLES,
             t0: 2.0,

@@ -88,9 +88,11 @@ fn baseline_needs_prohibitive_accelerations_2dof_does_not() {
     );
     assert!(bs.peak_abs_ydd_r >= 5.0 * ts.peak_abs_ydd_r);
     assert!(bm.peak_abs_ydd_r >= 10.0 * tm.peak_abs_ydd_r);
-    // Published 94 / 231 m/s² (CSV: 93.7 / 231.0). Ours are 5% / 3% higher:
-    // the published baseline run lags y_u slightly before the hold (its y_c is
-    // slower), so it enters the hold with a smaller ẏ_c. Tolerance 10%.
+    // Published 94 / 231 m/s² (CSV: 93.7 / 231.0). Ours with k_t = 1000:
+    // 92.3 / 229.2 (k_t = 0 gives 98.6 / 236.9). Tolerance 10%, i.e. the
+    // shape of the effect, not the last digit: the published baseline run
+    // differs from ours before the hold (its y_c lags y_u by ~30 mm at
+    // 1.6 s, ours does not), so it enters the hold with another ẏ_c.
     assert!((bs.peak_abs_ydd_r - 94.0).abs() / 94.0 < 0.10);
     assert!((bm.peak_abs_ydd_r - 231.0).abs() / 231.0 < 0.10);
     assert!(!bs.diverged && !bm.diverged && !ts.diverged && !tm.diverged);
