@@ -42,7 +42,7 @@ pub struct Overruns {
     pub max_ms: f64,
     /// The most recent (ms late).
     pub last_ms: f64,
-    /// Ticks skipped because a wake-up was more than a period late.
+    /// Ticks given up because a wake-up was too late to catch up on.
     pub skipped_ticks: u64,
 }
 
@@ -108,8 +108,8 @@ pub struct RunReport {
     pub duration_s: f64,
     /// Cycles executed by robot-io.
     pub cycles: u64,
-    /// Cycles in which a command was expected.
-    pub expected: u64,
+    /// Cycles executed while the cell was running (commands expected).
+    pub running_cycles: u64,
     /// Commands that did not arrive within the budget.
     pub misses: u64,
     /// Commands rejected as invalid.
@@ -144,7 +144,7 @@ impl RunReport {
     /// Fills the cycle figures from robot-io's statistics.
     pub fn set_cycle_stats(&mut self, s: &CycleStats) {
         self.cycles = s.cycles;
-        self.expected = s.expected;
+        self.running_cycles = s.running_cycles;
         self.misses = s.misses;
         self.rejected = s.rejected;
         self.overruns = Overruns {

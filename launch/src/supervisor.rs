@@ -202,12 +202,16 @@ impl Supervisor {
         signals::install();
         let instance = cfg.cell.instance.clone();
         let found = cleanup::remove_stale(&instance);
-        if !found.alive.is_empty() {
-            let pids: Vec<String> = found
-                .alive
-                .iter()
-                .map(|(p, n)| format!("{n} pid {p}"))
-                .collect();
+        // Clients (console, recorders) may come and go; a live launcher or
+        // cell process means the instance runs.
+        let live: Vec<String> = found
+            .alive
+            .iter()
+            .filter(|(_, n)| n == "launcher" || procs.iter().any(|p| &p.name == n))
+            .map(|(p, n)| format!("{n} pid {p}"))
+            .collect();
+        if !live.is_empty() {
+            let pids = live;
             return Err(UpError::AlreadyRunning {
                 instance,
                 pids: pids.join(", "),
@@ -563,7 +567,12 @@ impl Supervisor {
     pub fn supervise(&mut self, duration: Option<Duration>) {
         let until = duration.map(|d| Instant::now() + d);
         loop {
-            self.sleep_tick();
+            // Sleep a tick, or exactly to the end of the run if that is sooner.
+            let nap = until.map_or(TICK, |u| {
+                TICK.min(u.saturating_duration_since(Instant::now()))
+            });
+            std::thread::sleep(nap);
+            self.tick();
             if signals::stop_requested() {
                 self.stop_asked.get_or_insert_with(|| "signal".into());
             }

@@ -294,15 +294,15 @@ pub struct Percentiles {
 pub struct CycleStats {
     /// Cycles executed (states published).
     pub cycles: u64,
-    /// Cycles in which commands were expected (cell running).
-    pub expected: u64,
+    /// Cycles executed while the cell was running (commands expected).
+    pub running_cycles: u64,
     /// Commands that did not arrive within the budget after their state.
     pub misses: u64,
     /// Commands that arrived but were rejected (non-finite, wrong joint count).
     pub rejected: u64,
     /// Wake-ups of the clock later than the overrun threshold.
     pub overruns: u64,
-    /// Ticks skipped because the clock woke more than a period late.
+    /// Ticks given up because the clock woke too late to catch up on them.
     pub skipped_ticks: u64,
     /// Size of the largest overrun (ns late).
     pub overrun_max_ns: u64,

@@ -1,1 +1,282 @@
-//! snapcell-e2e
+//! Helpers of the end-to-end tests: start a real cell under a unique
+//! instance name, look at it, and clean up its processes and shared memory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use launch::report::RunReport;
+use shared_types::{CellMode, CellStatus, SupervisedState};
+
+/// The default cell config, as shipped.
+pub const DEFAULT_CONFIG: &str = include_str!("../../config/cell.toml");
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+/// The folder with the workspace's binaries (`target/<profile>`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let mut dir = exe.parent().expect("test executable folder").to_path_buf();
+    if dir.ends_with("deps") {
+        dir.pop();
+    }
+    dir
+}
+
+/// The path of the workspace binary `name`, which must have been built.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.is_file(),
+        "{} is missing: run the tests with `cargo nextest run --workspace` (or `cargo build --workspace` first)",
+        p.display()
+    );
+    p
+}
+
+/// A unique instance name for a test (tests run in parallel).
+pub fn unique_instance(tag: &str) -> String {
+    let n = COUNTER.fetch_add(1, Ordering::SeqCst);
+    let tag: String = tag.chars().take(12).collect();
+    format!("t-{tag}-{}-{n}", std::process::id())
+}
+
+/// The default config with `edits` applied: each `(old, new)` replaces one
+/// exact line fragment, which must be present.
+pub fn config_with(edits: &[(&str, &str)]) -> String {
+    let mut text = DEFAULT_CONFIG.to_string();
+    for (old, new) in edits {
+        assert!(text.contains(old), "config fragment '{old}' not found");
+        text = text.replacen(old, new, 1);
+    }
+    text
+}
+
+/// A cell started by `snapcell up` in its own folder.
+pub struct Cell {
+    /// Instance name.
+    pub instance: String,
+    /// Folder of the config, report and logs.
+    pub dir: tempfile::TempDir,
+    launcher: Option<Child>,
+    exit: Option<ExitStatus>,
+}
+
+impl Cell {
+    /// Starts `snapcell up` with `config` text, the instance name and optional duration.
+    pub fn start(instance: &str, config: &str, duration: Option<&str>) -> Cell {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let cfg_path = dir.path().join("cell.toml");
+        std::fs::write(&cfg_path, config).expect("write config");
+        let mut cmd = Command::new(bin("snapcell"));
+        cmd.arg("up")
+            .arg(&cfg_path)
+            .args(["--headless", "--instance", instance, "--report"])
+            .arg(dir.path().join("report.json"))
+            .env("SNAPCELL_BIN_DIR", bin_dir())
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(dir.path().join("stdout.log")).unwrap())
+            .stderr(std::fs::File::create(dir.path().join("stderr.log")).unwrap());
+        if let Some(d) = duration {
+            cmd.args(["--duration", d]);
+        }
+        let launcher = cmd.spawn().expect("spawn snapcell up");
+        Cell {
+            instance: instance.into(),
+            dir,
+            launcher: Some(launcher),
+            exit: None,
+        }
+    }
+
+    /// The launcher's pid.
+    pub fn launcher_pid(&self) -> i32 {
+        self.launcher.as_ref().map_or(0, |c| c.id() as i32)
+    }
+
+    /// The launcher's log so far.
+    pub fn stderr(&self) -> String {
+        std::fs::read_to_string(self.dir.path().join("stderr.log")).unwrap_or_default()
+    }
+
+    /// The cell's status through its command channel.
+    pub fn status(&self) -> Option<CellStatus> {
+        let c = console::Console::connect(&self.instance).ok()?;
+        c.call("status").ok().map(|r| r.cell)
+    }
+
+    /// Waits until the cell runs with every process running.
+    pub fn wait_running(&self, timeout: Duration) -> CellStatus {
+        let t = Instant::now();
+        loop {
+            if let Some(s) = self.status()
+                && s.cell_mode() == Some(CellMode::Running)
+                && s.processes()
+                    .iter()
+                    .all(|p| p.supervised_state() == Some(SupervisedState::Running))
+            {
+                return s;
+            }
+            assert!(
+                t.elapsed() < timeout,
+                "cell '{}' not running within {timeout:?}; launcher log:\n{}",
+                self.instance,
+                self.stderr()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// The pid of process `name` now.
+    pub fn pid_of(&self, name: &str) -> i32 {
+        let s = self.status().expect("status");
+        s.processes()
+            .iter()
+            .find(|p| p.name.as_str() == name)
+            .map(|p| p.pid as i32)
+            .unwrap_or_else(|| panic!("no process '{name}'"))
+    }
+
+    /// Waits for the launcher to exit (up to `timeout`) and returns its status.
+    pub fn wait_exit(&mut self, timeout: Duration) -> ExitStatus {
+        if let Some(e) = self.exit {
+            return e;
+        }
+        let t = Instant::now();
+        let child = self.launcher.as_mut().expect("launcher");
+        loop {
+            if let Some(e) = child.try_wait().expect("try_wait") {
+                self.exit = Some(e);
+                return e;
+            }
+            if t.elapsed() > timeout {
+                let _ = child.kill();
+                panic!(
+                    "launcher of '{}' did not exit within {timeout:?}; log:\n{}",
+                    self.instance,
+                    self.stderr()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// The report written at the end of the run.
+    pub fn report(&self) -> RunReport {
+        let path = self.dir.path().join("report.json");
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+            panic!(
+                "no report at {}: {e}; launcher log:\n{}",
+                path.display(),
+                self.stderr()
+            )
+        });
+        serde_json::from_str(&text).expect("report is valid JSON of a RunReport")
+    }
+
+    /// Forgets the launcher (after the test killed it itself).
+    pub fn forget_launcher(&mut self) -> Option<Child> {
+        self.launcher.take()
+    }
+}
+
+impl Drop for Cell {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.launcher.take()
+            && self.exit.is_none()
+        {
+            // SAFETY: plain syscall.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_secs(5) {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        runtime::cleanup::remove_stale(&self.instance);
+    }
+}
+
+/// Whether a process exists and is not a zombie.
+pub fn process_alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => {
+            let state = stat
+                .rfind(')')
+                .and_then(|i| stat[i + 2..].chars().next())
+                .unwrap_or('?');
+            state != 'Z' && state != 'X'
+        }
+        Err(_) => false,
+    }
+}
+
+/// Sends `sig` to `pid`.
+pub fn signal(pid: i32, sig: i32) {
+    // SAFETY: plain syscall.
+    let r = unsafe { libc::kill(pid, sig) };
+    assert_eq!(r, 0, "kill({pid}, {sig}) failed");
+}
+
+/// Runs `snapcell` with `args` to completion; returns (status, stdout, stderr).
+pub fn snapcell(args: &[&str], cwd: Option<&Path>) -> (i32, String, String) {
+    let mut cmd = Command::new(bin("snapcell"));
+    cmd.args(args).env("SNAPCELL_BIN_DIR", bin_dir());
+    if let Some(d) = cwd {
+        cmd.current_dir(d);
+    }
+    let out = cmd.output().expect("run snapcell");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Records every sample of a topic of an instance from a thread.
+pub struct Recorder<T: Send + 'static> {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    handle: Option<std::thread::JoinHandle<Vec<T>>>,
+}
+
+impl<T: Copy + Send + core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> Recorder<T> {
+    /// Starts recording `topic` of `instance`.
+    pub fn start(instance: &str, topic: shared_types::Topic<T>) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s = stop.clone();
+        let instance = instance.to_string();
+        let (tx, rx) = std::sync::mpsc::channel();
+        let handle = std::thread::spawn(move || {
+            let node =
+                runtime::CellNode::new(&instance, &format!("recorder-{}", std::process::id()))
+                    .expect("recorder node");
+            let sub = node
+                .subscriber_with_buffer(topic, 256)
+                .expect("recorder subscriber");
+            tx.send(()).unwrap();
+            let mut out = Vec::new();
+            while !s.load(Ordering::SeqCst) {
+                sub.for_each(|x| out.push(*x));
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            sub.for_each(|x| out.push(*x));
+            out
+        });
+        rx.recv().expect("recorder ready");
+        Self {
+            stop,
+            handle: Some(handle),
+        }
+    }
+
+    /// Stops and returns every sample recorded.
+    pub fn finish(mut self) -> Vec<T> {
+        self.stop.store(true, Ordering::SeqCst);
+        self.handle.take().unwrap().join().expect("recorder thread")
+    }
+}

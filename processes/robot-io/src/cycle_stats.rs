@@ -41,7 +41,7 @@ impl CycleStatsCollector {
     }
 
     /// Records a wake-up at `wake_ns` for the tick due at `due_ns`; returns
-    /// the number of whole ticks the wake-up was late by (to be skipped).
+    /// the number of whole ticks the wake-up was late by.
     pub fn on_wake(&mut self, due_ns: u64, wake_ns: u64) -> u64 {
         self.stats.cycles += 1;
         let late = wake_ns.saturating_sub(due_ns);
@@ -56,9 +56,12 @@ impl CycleStatsCollector {
             self.stats.overrun_last_ns = late;
             self.stats.overrun_max_ns = self.stats.overrun_max_ns.max(late);
         }
-        let skipped = late / self.period_ns;
-        self.stats.skipped_ticks += skipped;
-        skipped
+        late / self.period_ns
+    }
+
+    /// Counts ticks given up after a stall too long to catch up on.
+    pub fn on_skipped(&mut self, ticks: u64) {
+        self.stats.skipped_ticks += ticks;
     }
 
     /// Records a command received at `rx_ns` answering a state published at
@@ -80,7 +83,7 @@ impl CycleStatsCollector {
 
     /// Counts a cycle in which a command was expected.
     pub fn on_expected(&mut self) {
-        self.stats.expected += 1;
+        self.stats.running_cycles += 1;
     }
 
     /// Counts a deadline miss.
@@ -130,6 +133,7 @@ mod tests {
         assert_eq!(c.on_wake(8_000_000, 8_000_010), 0);
         // the OS stalled the clock for 9 ms
         assert_eq!(c.on_wake(12_000_000, 21_000_000), 2);
+        c.on_skipped(2);
         c.on_expected();
         let s = c.snapshot(1, 0);
         assert_eq!(s.cycles, 3);

@@ -15,6 +15,11 @@ use shared_types::{CellMode, JointCommand, JointState, MAX_JOINTS, ProcessState}
 
 /// How often the cycle statistics are published (cycles).
 const STATS_EVERY: u64 = 50;
+/// After a stall of the clock, late ticks are run back to back (so the
+/// simulated time keeps up with the wall clock) up to this many; a longer
+/// stall gives up the ticks beyond it (counted as skipped), so the arm never
+/// sees a long burst of cycles.
+const MAX_CATCH_UP: u64 = 5;
 
 fn main() -> ExitCode {
     runtime::process::main("robot-io", run)
@@ -72,14 +77,17 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         if wake < due {
             continue; // interrupted by a signal: check the stop flag, sleep again
         }
-        let skipped = stats.on_wake(due, wake);
-        if skipped > 0 {
+        let behind = stats.on_wake(due, wake);
+        if behind > MAX_CATCH_UP {
+            let skipped = behind - MAX_CATCH_UP;
+            stats.on_skipped(skipped);
+            due += period * skipped;
             tracing::warn!(
-                "clock woke {:.1} ms late: {skipped} tick(s) skipped (overrun, not a miss)",
+                "clock woke {:.1} ms late: {skipped} tick(s) given up (overrun, not a miss)",
                 (wake - due) as f64 / 1e6
             );
         }
-        due += period * (1 + skipped);
+        due += period;
 
         if let Some(s) = cell_status.latest() {
             cell_mode = s.cell_mode().unwrap_or(CellMode::SafeStop);

@@ -1,0 +1,481 @@
+//! The runtime core, shown with real processes and real shared memory.
+
+use std::time::{Duration, Instant};
+
+use shared_types::services::JOINT_STATE;
+use shared_types::{JointState, RobotMode};
+use snapcell_e2e::*;
+
+const RUN: Duration = Duration::from_secs(60);
+
+#[test]
+fn headless_10s_run_is_exact_and_reports() {
+    let inst = unique_instance("headless");
+    let mut cell = Cell::start(&inst, DEFAULT_CONFIG, Some("10s"));
+    let status = cell.wait_exit(RUN);
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    let r = cell.report();
+    assert!(r.ok, "{}", r.ended_by);
+    assert_eq!(r.ended_by, "duration elapsed");
+    let cycles = r.running_cycles + r.overruns.skipped_ticks;
+    assert!(
+        (2498..=2502).contains(&cycles),
+        "{} running cycles (+{} given up) in 10 s",
+        r.running_cycles,
+        r.overruns.skipped_ticks
+    );
+    assert_eq!(r.misses, 0, "deadline misses on an idle machine");
+    assert_eq!(r.rejected, 0);
+    // Overruns are reported (with their size), whatever their number here.
+    assert!(r.overruns.max_ms >= 0.0);
+    if r.overruns.count > 0 {
+        assert!(
+            r.overruns.max_ms > 1.0,
+            "an overrun is a wake-up over the 1 ms threshold"
+        );
+    }
+    assert_eq!(r.state_to_command_us.count, r.cycles);
+    assert!(r.state_to_command_us.p50 > 0.0);
+    assert!(r.state_to_command_us.p50 <= r.state_to_command_us.p99);
+    assert!(r.state_to_command_us.p99 <= r.state_to_command_us.max);
+    assert!(r.period_jitter_us.count > 2400);
+    let names: Vec<&str> = r.processes.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(
+        names,
+        ["controller", "dmp", "robot-io", "classifier", "logger"]
+    );
+    for p in &r.processes {
+        assert_eq!(p.restarts, 0, "{}", p.name);
+        assert_eq!(p.state, "stopped", "{}", p.name);
+        assert_eq!(
+            p.last_exit, "exit status 0",
+            "{} exits cleanly on SIGTERM",
+            p.name
+        );
+        assert!(p.cpu_s > 0.0, "{} CPU time measured", p.name);
+    }
+    assert!(
+        r.processes
+            .iter()
+            .find(|p| p.name == "logger")
+            .unwrap()
+            .processed
+            >= 4 * 2500
+    );
+}
+
+fn run_with_fault(tag: &str, fault: impl FnOnce(&Cell)) -> launch::report::RunReport {
+    let inst = unique_instance(tag);
+    let mut cell = Cell::start(&inst, DEFAULT_CONFIG, Some("8s"));
+    cell.wait_running(Duration::from_secs(20));
+    std::thread::sleep(Duration::from_secs(1));
+    fault(&cell);
+    let status = cell.wait_exit(RUN);
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    cell.report()
+}
+
+#[test]
+fn kill_9_of_the_classifier_costs_the_path_nothing() {
+    let r = run_with_fault("kill-cls", |cell| {
+        let pid = cell.pid_of("classifier");
+        signal(pid, libc::SIGKILL);
+        // it comes back with a new pid
+        let t = Instant::now();
+        loop {
+            let s = cell.status().expect("status");
+            let p = s
+                .processes()
+                .iter()
+                .find(|p| p.name.as_str() == "classifier")
+                .unwrap();
+            if p.pid != 0
+                && p.pid as i32 != pid
+                && p.state == shared_types::SupervisedState::Running.code()
+            {
+                assert_eq!(p.restarts, 1);
+                assert_eq!(p.last_exit.as_str(), "killed by signal 9 (SIGKILL)");
+                break;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(5),
+                "classifier not restarted"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    });
+    assert_eq!(r.misses, 0, "the 250 Hz path lost cycles: {:?}", r.events);
+    assert_eq!(r.safe_stops, 1, "only the final shutdown stops the arm");
+    let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
+    assert_eq!(c.restarts, 1);
+    assert_eq!(c.exits[0], "killed by signal 9 (SIGKILL)");
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.process == "classifier" && e.what.starts_with("ready after"))
+    );
+}
+
+#[test]
+fn stopping_the_classifier_for_3s_costs_the_path_nothing() {
+    let r = run_with_fault("stop-cls", |cell| {
+        let pid = cell.pid_of("classifier");
+        signal(pid, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_secs(3));
+        let s = cell.status().expect("status");
+        let p = s
+            .processes()
+            .iter()
+            .find(|p| p.name.as_str() == "classifier")
+            .unwrap();
+        assert_eq!(p.state, shared_types::SupervisedState::Unresponsive.code());
+        signal(pid, libc::SIGCONT);
+    });
+    assert_eq!(r.misses, 0, "the 250 Hz path lost cycles: {:?}", r.events);
+    let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
+    assert_eq!(c.unresponsive, 1, "the stall is reported");
+    assert_eq!(c.restarts, 0, "a stopped process is not killed");
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.process == "classifier" && e.what == "responsive again")
+    );
+}
+
+#[test]
+fn kill_9_of_the_controller_safe_stops_within_the_hold_time_and_resumes() {
+    let inst = unique_instance("kill-ctl");
+    // A moving arm: the sine jog at up to 0.4·π rad/s.
+    let config = config_with(&[("mode = \"hold\"", "mode = \"sine\"")]);
+    let amax = 10.0;
+    let hold_cycles = 5;
+    let mut cell = Cell::start(&inst, &config, Some("8s"));
+    cell.wait_running(Duration::from_secs(20));
+    let rec = Recorder::<JointState>::start(&inst, JOINT_STATE);
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = cell.pid_of("controller");
+    signal(pid, libc::SIGKILL);
+    let status = cell.wait_exit(RUN);
+    let states = rec.finish();
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    let r = cell.report();
+    let ctl = r.processes.iter().find(|p| p.name == "controller").unwrap();
+    assert_eq!(ctl.restarts, 1);
+    assert_eq!(ctl.exits[0], "killed by signal 9 (SIGKILL)");
+
+    assert!(states.len() > 1000, "recorded {} states", states.len());
+    // Acceleration limit never exceeded, no jump, over the whole run.
+    let dt = 0.004;
+    for w in states.windows(2) {
+        if w[1].seq == w[0].seq + 1 {
+            for j in 0..7 {
+                let a = (w[1].qd[j] - w[0].qd[j]) / dt;
+                assert!(
+                    a.abs() <= amax * (1.0 + 1e-9),
+                    "seq {}: joint {j} accelerated at {a}",
+                    w[1].seq
+                );
+                let v = (w[1].q[j] - w[0].q[j]) / dt;
+                assert!(
+                    (v - w[1].qd[j]).abs() < 1e-9,
+                    "position jumped at seq {}",
+                    w[1].seq
+                );
+            }
+        }
+    }
+    // The arm was moving, lost its commands, held the last one for the
+    // hold time, then braked.
+    let stop = states
+        .iter()
+        .position(|s| s.robot_mode() == Some(RobotMode::SafeStopping))
+        .expect("robot-io began a safe stop");
+    let first_hold = (0..stop)
+        .rev()
+        .take_while(|&i| states[i].robot_mode() == Some(RobotMode::Holding))
+        .last()
+        .unwrap_or_else(|| {
+            panic!(
+                "no hold before the safe stop: {:?}",
+                modes(&states[stop.saturating_sub(8)..stop + 2])
+            )
+        });
+    let moving = states[first_hold].qd.iter().any(|v| v.abs() > 0.05);
+    assert!(moving, "the arm was moving when the controller died");
+    let held = stop - first_hold;
+    assert!(
+        held <= hold_cycles,
+        "held {held} cycles before the safe stop: {:?}",
+        modes(&states[first_hold.saturating_sub(3)..stop + 2])
+    );
+    let rest = states[first_hold..]
+        .iter()
+        .position(|s| s.robot_mode() == Some(RobotMode::Stopped))
+        .expect("robot-io reached rest");
+    assert!(states[first_hold + rest].qd.iter().all(|v| v.abs() < 1e-6));
+    // ... and resumed once the controller was back.
+    let resumed = states[first_hold + rest..]
+        .iter()
+        .any(|s| s.robot_mode() == Some(RobotMode::Running));
+    assert!(
+        resumed,
+        "the cell resumed after the restart: {:?}",
+        r.events
+    );
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.process == "cell" && e.what == "mode safe-stop")
+    );
+}
+
+fn modes(states: &[JointState]) -> Vec<(u64, String)> {
+    states
+        .iter()
+        .map(|s| (s.seq, s.robot_mode().map_or("?".into(), |m| m.to_string())))
+        .collect()
+}
+
+#[test]
+fn kill_9_of_the_launcher_leaves_no_orphans_and_the_next_up_is_clean() {
+    let inst = unique_instance("kill-launch");
+    let mut cell = Cell::start(&inst, DEFAULT_CONFIG, None);
+    let s = cell.wait_running(Duration::from_secs(20));
+    let pids: Vec<i32> = s.processes().iter().map(|p| p.pid as i32).collect();
+    assert_eq!(pids.len(), 5);
+    assert!(pids.iter().all(|p| process_alive(*p)));
+    let mut launcher = cell.forget_launcher().unwrap();
+    signal(launcher.id() as i32, libc::SIGKILL);
+    let _ = launcher.wait();
+    let t = Instant::now();
+    while pids.iter().any(|p| process_alive(*p)) {
+        assert!(
+            t.elapsed() < Duration::from_secs(1),
+            "children outlived the launcher by 1 s"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // The next run of the same instance cleans up and starts.
+    let mut again = Cell::start(&inst, DEFAULT_CONFIG, Some("2s"));
+    let status = again.wait_exit(RUN);
+    assert!(status.success(), "second run failed:\n{}", again.stderr());
+    let r = again.report();
+    assert!(r.ok);
+    assert_eq!(r.misses, 0);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.process == "cell" && e.what.contains("stale node")),
+        "stale resources of the killed run were removed: {:?}",
+        r.events
+    );
+}
+
+fn expect_config_error(config: Option<&str>, file_name: &str, key: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(file_name);
+    if let Some(text) = config {
+        std::fs::write(&path, text).unwrap();
+    }
+    let inst = unique_instance("badcfg");
+    let t = Instant::now();
+    let (code, _, err) = snapcell(
+        &[
+            "up",
+            path.to_str().unwrap(),
+            "--instance",
+            &inst,
+            "--duration",
+            "5s",
+        ],
+        None,
+    );
+    assert_eq!(code, 2, "exit status for a config error; stderr:\n{err}");
+    assert!(err.contains(file_name), "message names the file: {err}");
+    assert!(err.contains(key), "message names '{key}': {err}");
+    assert!(t.elapsed() < Duration::from_secs(3), "refused at once");
+    assert!(
+        runtime::cleanup::remove_stale(&inst).alive.is_empty(),
+        "nothing started"
+    );
+}
+
+#[test]
+fn bad_configs_exit_2_naming_file_and_key_and_start_nothing() {
+    expect_config_error(
+        Some("[cell\nrate_hz = 250"),
+        "malformed.toml",
+        "malformed.toml",
+    );
+    expect_config_error(
+        Some(&config_with(&[(
+            "hold_cycles = 5",
+            "hold_cycles = 5\nhold_cylces = 4",
+        )])),
+        "unknown.toml",
+        "cell.hold_cylces",
+    );
+    expect_config_error(
+        Some(&config_with(&[("rate_hz = 250", "rate_hz = 0")])),
+        "range.toml",
+        "cell.rate_hz",
+    );
+    expect_config_error(
+        Some(&config_with(&[(
+            "command_budget_us = 2000",
+            "command_budget_us = 5000",
+        )])),
+        "budget.toml",
+        "cell.command_budget_us",
+    );
+    expect_config_error(
+        Some(&config_with(&[("joints = 7", "joints = 9")])),
+        "joints.toml",
+        "robot.joints",
+    );
+    expect_config_error(
+        Some(&config_with(&[(
+            "restart = \"on-failure\"",
+            "restart = \"sometimes\"",
+        )])),
+        "policy.toml",
+        "processes.classifier.restart",
+    );
+    expect_config_error(
+        Some(&config_with(&[(
+            "binary = \"snapcell-logger\"",
+            "binary = \"no-such-binary\"",
+        )])),
+        "binary.toml",
+        "processes.logger.binary",
+    );
+    expect_config_error(
+        Some(&config_with(&[(
+            "depends_on = [\"controller\", \"dmp\"]",
+            "depends_on = [\"controller\", \"dmp\", \"logger\"]",
+        )])),
+        "cycle.toml",
+        "dependency cycle",
+    );
+    expect_config_error(None, "missing.toml", "cannot read");
+    let (code, _, err) = snapcell(&["up", "--instance", "Bad Name", "x.toml"], None);
+    assert_eq!(code, 2, "{err}");
+}
+
+#[test]
+fn two_instances_run_side_by_side_without_seeing_each_other() {
+    let a = unique_instance("pair-a");
+    let b = unique_instance("pair-b");
+    let cfg_a = config_with(&[(
+        "initial_position = [0.0, -0.5",
+        "initial_position = [0.25, -0.5",
+    )]);
+    let cfg_b = config_with(&[(
+        "initial_position = [0.0, -0.5",
+        "initial_position = [-0.75, -0.5",
+    )]);
+    let mut ca = Cell::start(&a, &cfg_a, Some("5s"));
+    let mut cb = Cell::start(&b, &cfg_b, Some("5s"));
+    ca.wait_running(Duration::from_secs(30));
+    cb.wait_running(Duration::from_secs(30));
+    let ra = Recorder::<JointState>::start(&a, JOINT_STATE);
+    let rb = Recorder::<JointState>::start(&b, JOINT_STATE);
+    std::thread::sleep(Duration::from_secs(1));
+    let pids_a: Vec<u32> = ca
+        .status()
+        .unwrap()
+        .processes()
+        .iter()
+        .map(|p| p.pid)
+        .collect();
+    let pids_b: Vec<u32> = cb
+        .status()
+        .unwrap()
+        .processes()
+        .iter()
+        .map(|p| p.pid)
+        .collect();
+    assert!(pids_a.iter().all(|p| !pids_b.contains(p)));
+    let (sa, sb) = (ra.finish(), rb.finish());
+    assert!(sa.len() > 100 && sb.len() > 100);
+    assert!(
+        sa.iter().all(|s| (s.q[0] - 0.25).abs() < 1e-3),
+        "A saw only A's arm"
+    );
+    assert!(
+        sb.iter().all(|s| (s.q[0] + 0.75).abs() < 1e-3),
+        "B saw only B's arm"
+    );
+    // sequence numbers strictly increase: one publisher per instance
+    assert!(sa.windows(2).all(|w| w[1].seq > w[0].seq));
+    assert!(ca.wait_exit(RUN).success() && cb.wait_exit(RUN).success());
+    let (rpa, rpb) = (ca.report(), cb.report());
+    assert_eq!(rpa.instance, a);
+    assert_eq!(rpb.instance, b);
+    assert!(rpa.ok && rpb.ok);
+}
+
+#[test]
+fn status_and_ctl_talk_to_a_running_cell() {
+    let inst = unique_instance("ctl");
+    let mut cell = Cell::start(&inst, DEFAULT_CONFIG, None);
+    cell.wait_running(Duration::from_secs(20));
+    let (code, out, err) = snapcell(&["status", "--instance", &inst, "--json"], None);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("status --json is JSON");
+    assert_eq!(v["mode"], "running");
+    assert_eq!(v["processes"].as_array().unwrap().len(), 5);
+    assert!(
+        v["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|p| p["pid"].as_u64().unwrap() > 0 && p["state"] == "running")
+    );
+    let (code, out, _) = snapcell(&["status", "--instance", &inst], None);
+    assert_eq!(code, 0);
+    assert!(out.contains("robot-io*") && out.contains("PID"));
+    let (code, _, err) = snapcell(&["ctl", "--instance", &inst, "fly", "away"], None);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("unknown command 'fly'") && err.contains("known: status, stop"),
+        "{err}"
+    );
+    let (code, _, err) = snapcell(&["ctl", "--instance", &inst, "stop", "now"], None);
+    assert_eq!(code, 2);
+    assert!(err.contains("takes no arguments"), "{err}");
+    let (code, _, err) = snapcell(&["ctl", "--instance", "t-nobody-here", "status"], None);
+    assert_eq!(code, 1);
+    assert!(
+        err.contains("no cell with instance name 't-nobody-here'"),
+        "{err}"
+    );
+    let (code, out, _) = snapcell(&["ctl", "--instance", &inst, "stop"], None);
+    assert_eq!(code, 0);
+    assert!(out.contains("stopping"));
+    assert!(cell.wait_exit(RUN).success());
+    let r = cell.report();
+    assert_eq!(r.ended_by, "ctl stop");
+    assert!(r.ok);
+}
+
+#[test]
+fn a_process_written_with_the_sdk_joins_the_cell() {
+    let example = bin_dir().join("examples").join("torque_monitor");
+    assert!(example.is_file(), "{} not built", example.display());
+    let inst = unique_instance("example");
+    let config = format!(
+        "{DEFAULT_CONFIG}\n[processes.torque-monitor]\nbinary = \"{}\"\ndepends_on = [\"robot-io\"]\n",
+        example.display()
+    );
+    let mut cell = Cell::start(&inst, &config, Some("3s"));
+    assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
+    let r = cell.report();
+    let p = r
+        .processes
+        .iter()
+        .find(|p| p.name == "torque-monitor")
+        .expect("listed");
+    assert!(p.processed > 500, "it processed {} states", p.processed);
+    assert_eq!(p.last_exit, "exit status 0");
+}
