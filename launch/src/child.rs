@@ -64,8 +64,14 @@ pub fn locate(binary: &str, config_dir: &Path) -> Result<PathBuf, String> {
 }
 
 /// Spawns `path` as its own process group, with SIGKILL as its
-/// parent-death signal, so it dies with the launcher even after `kill -9`.
-pub fn spawn(path: &Path, args: &[String], envs: &[(&str, &str)]) -> std::io::Result<Child> {
+/// parent-death signal, so it dies with the launcher even after `kill -9`,
+/// and at `nice` (if given) from its first instruction on.
+pub fn spawn(
+    path: &Path,
+    args: &[String],
+    envs: &[(&str, &str)],
+    nice: Option<i32>,
+) -> std::io::Result<Child> {
     let parent = std::process::id() as i32;
     let mut cmd = Command::new(path);
     cmd.args(args).stdin(Stdio::null());
@@ -80,6 +86,11 @@ pub fn spawn(path: &Path, args: &[String], envs: &[(&str, &str)]) -> std::io::Re
             }
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL, 0, 0, 0) != 0 {
                 return Err(std::io::Error::last_os_error());
+            }
+            if let Some(n) = nice {
+                // A refusal (lowering without privilege) is reported by the
+                // child itself, which tries again.
+                libc::setpriority(libc::PRIO_PROCESS, 0, n);
             }
             // The launcher may have died before prctl took effect.
             if libc::getppid() != parent {

@@ -132,6 +132,10 @@ pub struct RunReport {
     pub processes: Vec<ProcessReport>,
     /// Total CPU of the cell's processes, share of one core (%).
     pub cpu_percent_total: f64,
+    /// CPU time the hypervisor stole from this machine during the run, summed
+    /// over CPUs (ms; from /proc/stat). Non-zero on a shared virtual machine:
+    /// a steal of a few ms that hits the path is a miss nobody in the cell caused.
+    pub steal_ms: f64,
     /// Supervisor events.
     pub events: Vec<Event>,
     /// True when the cell ran and shut down as asked.
@@ -198,4 +202,22 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Total steal time of the machine so far (ms), from the `cpu` line of /proc/stat.
+pub fn steal_ms_now() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/stat") else {
+        return 0.0;
+    };
+    let Some(line) = stat.lines().find(|l| l.starts_with("cpu ")) else {
+        return 0.0;
+    };
+    let steal: f64 = line
+        .split_whitespace()
+        .nth(8)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    // SAFETY: plain sysconf query.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    steal * 1000.0 / hz
 }

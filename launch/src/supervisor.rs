@@ -24,7 +24,9 @@ use crate::policy::{Decision, RestartTracker};
 use crate::report::{Event, ProcessReport, RunReport};
 
 /// The supervisor's tick.
-const TICK: Duration = Duration::from_millis(5);
+const TICK: Duration = Duration::from_millis(10);
+/// How often the CPU time of the children is sampled.
+const CPU_SAMPLE: Duration = Duration::from_secs(1);
 /// How long the ordered shutdown waits for the arm to come to rest.
 const REST_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -144,6 +146,9 @@ pub struct Supervisor {
     robot_mode: Option<RobotMode>,
     stop_asked: Option<String>,
     fatal: Option<String>,
+    cpu_sampled: Instant,
+    steal_start_ms: f64,
+    steal_end_ms: Option<f64>,
 }
 
 impl Supervisor {
@@ -250,6 +255,9 @@ impl Supervisor {
             robot_mode: None,
             stop_asked: None,
             fatal: None,
+            cpu_sampled: Instant::now(),
+            steal_start_ms: 0.0,
+            steal_end_ms: None,
         };
         if found.removed > 0 {
             sup.event(
@@ -304,7 +312,8 @@ impl Supervisor {
         let envs = [(CONFIG_ENV, self.config_text.as_str())];
         let mut args = vec!["--name".to_string(), self.procs[i].name.clone()];
         args.extend(self.procs[i].cfg.args.iter().cloned());
-        let child = child::spawn(&self.procs[i].path, &args, &envs)
+        let nice = self.procs[i].cfg.realtime.nice;
+        let child = child::spawn(&self.procs[i].path, &args, &envs, nice)
             .map_err(|e| format!("{}: {e}", self.procs[i].path.display()))?;
         let p = &mut self.procs[i];
         let pid = child.pid;
@@ -372,19 +381,28 @@ impl Supervisor {
         for (n, w) in ready_events {
             self.event(&n, w);
         }
+        if now.duration_since(self.cpu_sampled) >= CPU_SAMPLE {
+            self.sample_cpu();
+        }
         self.reap_and_restart(now);
         self.check_stalls(now);
         self.update_mode();
         self.publish_status();
     }
 
+    fn sample_cpu(&mut self) {
+        self.cpu_sampled = Instant::now();
+        for p in &mut self.procs {
+            if let Some(cpu) = p.child.as_ref().and_then(Child::cpu_s) {
+                p.cpu_live_s = cpu;
+            }
+        }
+    }
+
     fn reap_and_restart(&mut self, now: Instant) {
         let mut exited = Vec::new();
         for (i, p) in self.procs.iter_mut().enumerate() {
             if let Some(c) = &p.child {
-                if let Some(cpu) = c.cpu_s() {
-                    p.cpu_live_s = cpu;
-                }
                 if let Some(r) = c.try_reap() {
                     p.cpu_done_s += r.cpu_s;
                     p.cpu_live_s = 0.0;
@@ -558,6 +576,7 @@ impl Supervisor {
             }
         }
         self.running_since = Some(Instant::now());
+        self.steal_start_ms = crate::report::steal_ms_now();
         self.set_mode(CellMode::Running);
         Ok(())
     }
@@ -589,6 +608,8 @@ impl Supervisor {
     /// Safe stop, then every process stopped in reverse start order
     /// (SIGTERM, SIGKILL after the shutdown timeout), then cleanup.
     pub fn shutdown(&mut self) {
+        self.sample_cpu();
+        self.steal_end_ms = Some(crate::report::steal_ms_now());
         self.set_mode(CellMode::ShuttingDown);
         let t = Instant::now();
         while t.elapsed() < REST_TIMEOUT
@@ -660,6 +681,12 @@ impl Supervisor {
         };
         if let Some(s) = &self.last_stats {
             r.set_cycle_stats(s);
+        }
+        if self.running_since.is_some() {
+            let end = self
+                .steal_end_ms
+                .unwrap_or_else(crate::report::steal_ms_now);
+            r.steal_ms = (end - self.steal_start_ms).max(0.0);
         }
         for p in &self.procs {
             let cpu = p.cpu_done_s + p.cpu_live_s;

@@ -321,6 +321,11 @@ pub struct RealtimeConfig {
     /// CPUs to pin to; empty: no pinning.
     #[serde(default)]
     pub cpu_affinity: Vec<usize>,
+    /// Nice value (-20..=19) the process starts with: best-effort processes
+    /// (classifier, logger) run above 0 so that even their start-up after a
+    /// restart cannot delay the 250 Hz path; below 0 needs privileges.
+    #[serde(default)]
+    pub nice: Option<i32>,
 }
 
 fn default_instance() -> String {
@@ -715,6 +720,14 @@ impl CellConfig {
                 return Err(bad(
                     &key("realtime.fifo_priority"),
                     format!("{prio} is out of range 1..=99"),
+                ));
+            }
+            if let Some(nice) = p.realtime.nice
+                && !(-20..=19).contains(&nice)
+            {
+                return Err(bad(
+                    &key("realtime.nice"),
+                    format!("{nice} is out of range -20..=19"),
                 ));
             }
             if let Some(cpu) = p.realtime.cpu_affinity.iter().find(|&&c| c >= 1024) {

@@ -13,6 +13,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::request_response::RequestResponseOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
@@ -349,6 +350,17 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
             self.failed.set(self.failed.get() + 1);
         }
         ok
+    }
+
+    /// Connects to subscribers and listeners that appeared (and drops the
+    /// ones that left) since the last call or send. A send does this itself,
+    /// but setting up a connection costs hundreds of microseconds; a cycle
+    /// calls this where it has slack, so its sends stay fast.
+    pub fn update_connections(&self) {
+        let _ = self.publisher.update_connections();
+        if let Some(n) = &self.notifier {
+            let _ = n.update_connections();
+        }
     }
 
     /// Samples sent.

@@ -14,6 +14,8 @@ pub struct RealtimeGrant {
     pub fifo_priority: Option<u32>,
     /// CPUs pinned to.
     pub cpus: Vec<usize>,
+    /// Nice value in force.
+    pub nice: Option<i32>,
     /// One line per refused option.
     pub refused: Vec<String>,
 }
@@ -30,6 +32,9 @@ impl RealtimeGrant {
         }
         if !self.cpus.is_empty() {
             parts.push(format!("CPUs {:?}", self.cpus));
+        }
+        if let Some(n) = self.nice {
+            parts.push(format!("nice {n}"));
         }
         for r in &self.refused {
             parts.push(format!("refused: {r}"));
@@ -49,6 +54,19 @@ fn os_error() -> String {
 /// Applies `cfg` to the calling process and reports what was granted.
 pub fn apply(cfg: &RealtimeConfig) -> RealtimeGrant {
     let mut grant = RealtimeGrant::default();
+    if let Some(nice) = cfg.nice {
+        // The launcher already set it before exec; a standalone start sets it here.
+        // SAFETY: plain syscalls on the calling process.
+        let now = unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+        if now == nice || unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } == 0 {
+            grant.nice = Some(nice);
+        } else {
+            grant.refused.push(format!(
+                "nice {nice}: {} (running at nice {now})",
+                os_error()
+            ));
+        }
+    }
     if cfg.lock_memory {
         // SAFETY: plain syscall with constant flags.
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {

@@ -64,6 +64,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
     let mut cell_mode = CellMode::Starting;
     let mut seq: u64 = 0;
+    let mut late = LateLog::default();
 
     ctx.ready();
     let mut due = monotonic_ns() + period;
@@ -93,6 +94,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             cell_mode = s.cell_mode().unwrap_or(CellMode::SafeStop);
         }
 
+        // New or departed subscribers (a restarted classifier, say) are
+        // connected here, before the state's stamp, not inside its send.
+        states.update_connections();
         seq += 1;
         let state = JointState {
             seq,
@@ -111,10 +115,21 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         let deadline = state.stamp_ns + budget;
         let mut outcome = Outcome::Missing;
         loop {
-            if let Some(cmd) = newest_answer(&commands, seq) {
+            if let Some(cmd) = newest_answer(&commands, seq, &mut late) {
                 let rx = monotonic_ns();
                 stats.on_command(&cmd.trace, rx);
-                outcome = classify(&cmd, n);
+                // Judged by when the controller sent it: robot-io reading it
+                // late (its own stall) is an overrun, not the path's miss.
+                let sent = if cmd.trace.ctl_tx_ns != 0 {
+                    cmd.trace.ctl_tx_ns
+                } else {
+                    rx
+                };
+                if sent <= deadline {
+                    outcome = classify(&cmd, n);
+                } else {
+                    late.report(&cmd);
+                }
                 break;
             }
             let now = monotonic_ns();
@@ -177,15 +192,48 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     Ok(())
 }
 
-/// The newest command answering state `seq`, if it has arrived.
-fn newest_answer(commands: &runtime::Sub<JointCommand>, seq: u64) -> Option<JointCommand> {
+/// The newest command answering state `seq`, if it has arrived. A command
+/// for an earlier state arrived after its deadline: it is dropped, and its
+/// stamps say which hop was late.
+fn newest_answer(
+    commands: &runtime::Sub<JointCommand>,
+    seq: u64,
+    late: &mut LateLog,
+) -> Option<JointCommand> {
     let mut found = None;
     commands.for_each(|c| {
         if c.state_seq == seq {
             found = Some(*c);
+        } else if c.state_seq < seq {
+            late.report(c);
         }
     });
     found
+}
+
+/// Rate-limited reports of late commands.
+#[derive(Default)]
+struct LateLog {
+    count: u64,
+}
+
+impl LateLog {
+    fn report(&mut self, c: &JointCommand) {
+        self.count += 1;
+        if self.count <= 10 || self.count % 100 == 0 {
+            let t = &c.trace;
+            let us = |a: u64, b: u64| a.saturating_sub(b) as f64 / 1e3;
+            tracing::warn!(
+                "late command #{} for state {}: robot-io->dmp {:.0} us, dmp {:.0} us, dmp->controller {:.0} us, controller {:.0} us",
+                self.count,
+                c.state_seq,
+                us(t.dmp_rx_ns, t.state_tx_ns),
+                us(t.dmp_tx_ns, t.dmp_rx_ns),
+                us(t.ctl_rx_ns, t.dmp_tx_ns),
+                us(t.ctl_tx_ns, t.ctl_rx_ns),
+            );
+        }
+    }
 }
 
 fn classify(cmd: &JointCommand, n: u32) -> Outcome {
