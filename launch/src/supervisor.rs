@@ -402,13 +402,11 @@ impl Supervisor {
     fn reap_and_restart(&mut self, now: Instant) {
         let mut exited = Vec::new();
         for (i, p) in self.procs.iter_mut().enumerate() {
-            if let Some(c) = &p.child {
-                if let Some(r) = c.try_reap() {
-                    p.cpu_done_s += r.cpu_s;
-                    p.cpu_live_s = 0.0;
-                    p.child = None;
-                    exited.push((i, r.exit));
-                }
+            if let Some(r) = p.child.as_ref().and_then(Child::try_reap) {
+                p.cpu_done_s += r.cpu_s;
+                p.cpu_live_s = 0.0;
+                p.child = None;
+                exited.push((i, r.exit));
             }
         }
         for (i, exit) in exited {

@@ -150,8 +150,10 @@ mod tests {
 
     #[test]
     fn renders_every_process() {
-        let mut s = CellStatus::default();
-        s.n_processes = 1;
+        let mut s = CellStatus {
+            n_processes: 1,
+            ..CellStatus::default()
+        };
         s.processes[0] = ProcessStatus {
             name: FixedStr::new("classifier"),
             pid: 42,

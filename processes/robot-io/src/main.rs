@@ -162,10 +162,10 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         arm.step(&accel, dt);
         ctx.processed(1);
 
-        if seq % STATS_EVERY == 0 {
+        if seq.is_multiple_of(STATS_EVERY) {
             stats_pub.send(&stats.snapshot(gate.mode().code(), gate.safe_stops()));
         }
-        if seq % heartbeat_every == 0 {
+        if seq.is_multiple_of(heartbeat_every) {
             let s = stats.snapshot(gate.mode().code(), gate.safe_stops());
             ctx.set_detail(&format!(
                 "mode={} cycles={} misses={} overruns={} safe_stops={}",
@@ -220,7 +220,7 @@ struct LateLog {
 impl LateLog {
     fn report(&mut self, c: &JointCommand) {
         self.count += 1;
-        if self.count <= 10 || self.count % 100 == 0 {
+        if self.count <= 10 || self.count.is_multiple_of(100) {
             let t = &c.trace;
             let us = |a: u64, b: u64| a.saturating_sub(b) as f64 / 1e3;
             tracing::warn!(
