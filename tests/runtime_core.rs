@@ -479,3 +479,71 @@ fn a_process_written_with_the_sdk_joins_the_cell() {
     assert!(p.processed > 500, "it processed {} states", p.processed);
     assert_eq!(p.last_exit, "exit status 0");
 }
+
+#[test]
+fn sigterm_to_the_launcher_is_a_safe_stop_then_an_ordered_shutdown() {
+    let inst = unique_instance("sigterm");
+    let config = config_with(&[("mode = \"hold\"", "mode = \"sine\"")]);
+    let mut cell = Cell::start(&inst, &config, None);
+    cell.wait_running(Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(700));
+    signal(cell.launcher_pid(), libc::SIGTERM);
+    let status = cell.wait_exit(RUN);
+    assert_eq!(status.code(), Some(0), "{}", cell.stderr());
+    let r = cell.report();
+    assert!(r.ok);
+    assert_eq!(r.ended_by, "signal");
+    assert_eq!(r.misses, 0);
+    // the moving arm was brought to rest before the processes were stopped
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.process == "robot-io" && e.what == "arm stopped before shutdown"),
+        "{:?}",
+        r.events
+    );
+    // stopped in reverse start order, each cleanly
+    let stops: Vec<&str> = r
+        .events
+        .iter()
+        .filter(|e| e.what.starts_with("stopped:"))
+        .map(|e| e.process.as_str())
+        .collect();
+    assert_eq!(
+        stops,
+        ["logger", "classifier", "robot-io", "dmp", "controller"]
+    );
+    assert!(r.processes.iter().all(|p| p.last_exit == "exit status 0"));
+    assert!(runtime::cleanup::remove_stale(&inst).alive.is_empty());
+}
+
+#[test]
+fn a_six_joint_cell_runs() {
+    let inst = unique_instance("six");
+    let config = config_with(&[
+        ("joints = 7", "joints = 6"),
+        (
+            "initial_position = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3, 0.7]",
+            "initial_position = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3]",
+        ),
+        ("mode = \"hold\"", "mode = \"sine\""),
+    ]);
+    let mut cell = Cell::start(&inst, &config, Some("3s"));
+    cell.wait_running(Duration::from_secs(20));
+    let rec = Recorder::<JointState>::start(&inst, JOINT_STATE);
+    assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
+    let states = rec.finish();
+    let r = cell.report();
+    assert!(r.ok);
+    assert_eq!(r.misses, 0);
+    assert!(states.iter().all(|s| s.n_joints == 6 && s.q[6] == 0.0));
+    // the jog moved all six joints
+    let moved = |j: usize| {
+        states
+            .iter()
+            .map(|s| s.q[j])
+            .fold(f64::NEG_INFINITY, f64::max)
+            - states.iter().map(|s| s.q[j]).fold(f64::INFINITY, f64::min)
+    };
+    assert!((0..6).all(|j| moved(j) > 0.1), "every joint moved");
+}
