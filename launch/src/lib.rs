@@ -2,6 +2,8 @@
 
 pub mod child;
 pub mod commands;
+pub mod plot;
 pub mod policy;
 pub mod report;
+pub mod sim;
 pub mod supervisor;

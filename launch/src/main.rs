@@ -5,7 +5,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
+use launch::sim;
 use launch::supervisor::{self, UpError, UpOptions};
+use motion::paper2::PerturbationKind;
 use runtime::config::CellConfig;
 use runtime::ipc::IpcError;
 
@@ -41,6 +43,47 @@ enum Cmd {
         /// Write a JSON report of the run here.
         #[arg(long)]
         report: Option<PathBuf>,
+    },
+    /// Run the cell's cores in one process, faster than real time, deterministic for a seed.
+    ///
+    /// `snapcell sim paper2 ...` runs Paper II's scenario; `snapcell sim --config cell.toml`
+    /// runs any cell config (its dmp tasks, conditions and perturbations).
+    Sim {
+        /// Built-in scenario: `paper2`.
+        scenario: Option<String>,
+        /// A cell config to simulate instead of a built-in scenario.
+        #[arg(long, conflicts_with = "scenario")]
+        config: Option<PathBuf>,
+        /// paper2: control law, `twodof` or `baseline`.
+        #[arg(long, default_value = "twodof")]
+        controller: String,
+        /// paper2: `none`, `stop` (the arm is held 2–3 s) or `move` (pushed at 0.15 m/s).
+        #[arg(long, default_value = "none")]
+        perturbation: String,
+        /// paper2: realistic conditions (1 mm noise, 1 mm slow error, 1 mm/s velocity noise, 12 ms delay).
+        #[arg(long)]
+        noise: bool,
+        /// paper2: measurement delay in samples of 4 ms (overrides the default of the conditions).
+        #[arg(long)]
+        delay_samples: Option<u32>,
+        /// paper2: seed of the arm's noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Cycles to simulate (paper2: 2N = 2100).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Joint to record.
+        #[arg(long, default_value_t = 0)]
+        joint: usize,
+        /// CSV of every cycle: t, y_a, y_c, y_u, ydd_r, ydd_c, ydd_u, e, tau_a, y_m.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// JSON summary: peak |ydd_r|, final |y_a - g|, diverged, max tau_a/tau.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// SVG of the paper's two-panel figure (positions; accelerations).
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
     /// Validate a config file and print the start order.
     Check {
@@ -136,6 +179,130 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Cmd::Sim {
+            scenario,
+            config,
+            controller,
+            perturbation,
+            noise,
+            delay_samples,
+            seed,
+            steps,
+            joint,
+            out,
+            json,
+            plot,
+        } => {
+            let setup =
+                match (scenario.as_deref(), &config) {
+                    (Some("paper2"), None) => {
+                        let p = match perturbation.as_str() {
+                            "none" => PerturbationKind::None,
+                            "stop" => PerturbationKind::Stop,
+                            "move" => PerturbationKind::Move,
+                            other => {
+                                return usage(&format!(
+                                    "--perturbation '{other}': use none, stop or move"
+                                ));
+                            }
+                        };
+                        if !matches!(controller.as_str(), "twodof" | "baseline") {
+                            return usage(&format!(
+                                "--controller '{controller}': use twodof or baseline"
+                            ));
+                        }
+                        Ok((
+                            sim::paper2_config(&controller, p, noise, delay_samples, seed),
+                            sim::paper2_primitives(),
+                            steps.unwrap_or(2100),
+                            format!(
+                                "paper2: {controller}, {perturbation}{}",
+                                if noise { ", noise + delay" } else { "" }
+                            ),
+                        ))
+                    }
+                    (None, Some(path)) => CellConfig::load(path)
+                        .map_err(|e| e.to_string())
+                        .and_then(|cfg| {
+                            let prims = dmp_process::load_primitives(&cfg)?;
+                            Ok((
+                                cfg,
+                                prims,
+                                steps.unwrap_or(2500),
+                                path.display().to_string(),
+                            ))
+                        }),
+                    (Some(other), None) => {
+                        return usage(&format!(
+                            "unknown scenario '{other}'; known: paper2 (or --config FILE)"
+                        ));
+                    }
+                    _ => return usage("name a scenario (paper2) or --config FILE"),
+                };
+            let (cfg, prims, steps, title) = match setup {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("snapcell: error: {e}");
+                    return ExitCode::from(EXIT_USAGE);
+                }
+            };
+            let run = match sim::run(&cfg, prims, steps, joint) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("snapcell: error: {e}");
+                    return ExitCode::from(EXIT_USAGE);
+                }
+            };
+            let s = &run.summary;
+            println!(
+                "{title}: {} steps, peak |ydd_r| {:.2}, final |y_a - g| {:.2e}, max tau_a/tau {:.1}, {}",
+                s.steps,
+                s.peak_abs_ydd_r,
+                s.final_abs_error,
+                s.max_tau_ratio,
+                if s.diverged { "DIVERGED" } else { "stable" }
+            );
+            let written = out
+                .as_ref()
+                .map(|p| sim::write_csv(&run.rows, p).map_err(|e| format!("{}: {e}", p.display())))
+                .transpose()
+                .and_then(|_| {
+                    json.as_ref()
+                        .map(|p| {
+                            let text = serde_json::to_string_pretty(s).expect("summary serialises");
+                            launch::report::write_atomic(p, text.as_bytes())
+                                .map_err(|e| format!("{}: {e}", p.display()))
+                        })
+                        .transpose()
+                })
+                .and_then(|_| {
+                    plot.as_ref()
+                        .map(|p| {
+                            let rows: Vec<launch::plot::PlotRow> = run
+                                .rows
+                                .iter()
+                                .map(|r| launch::plot::PlotRow {
+                                    t: r.t,
+                                    y_a: r.y_a,
+                                    y_c: r.y_c,
+                                    y_u: r.y_u,
+                                    ydd_r: r.ydd_r,
+                                    ydd_c: r.ydd_c,
+                                    ydd_u: r.ydd_u,
+                                })
+                                .collect();
+                            launch::plot::plot_run(&rows, &title, p).map_err(|e| e.to_string())
+                        })
+                        .transpose()
+                });
+            match written {
+                Ok(_) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("snapcell: error: cannot write {e}");
+                    ExitCode::from(1)
+                }
+            }
+        }
         Cmd::Check { config } => match CellConfig::load(&config) {
             Ok(c) => {
                 println!(
@@ -164,6 +331,11 @@ fn main() -> ExitCode {
             println!("{}", resp.message);
         }),
     }
+}
+
+fn usage(message: &str) -> ExitCode {
+    eprintln!("snapcell: error: {message}");
+    ExitCode::from(EXIT_USAGE)
 }
 
 fn ctl(instance: &str, line: &str, show: impl FnOnce(&shared_types::CommandResponse)) -> ExitCode {

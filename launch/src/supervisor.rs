@@ -161,6 +161,16 @@ impl Supervisor {
                 .map_err(|m| UpError::Usage(format!("--instance: {m}")))?;
             cfg.cell.instance = i.clone();
         }
+        if cfg.dmp.mode == "tasks" {
+            // A bad DMP file is refused before anything starts.
+            dmp_process::load_primitives(&cfg).map_err(|message| {
+                UpError::Config(ConfigError::Invalid {
+                    file: opts.config.display().to_string(),
+                    key: "dmp.tasks".into(),
+                    message,
+                })
+            })?;
+        }
         let config_dir = opts
             .config
             .parent()

@@ -147,6 +147,70 @@ pub struct RobotSection {
     /// Seed of every random number of the simulated arm.
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// Measurement conditions of the simulated arm (Paper II's realistic mode).
+    #[serde(default)]
+    pub conditions: ConditionsConfig,
+    /// Scripted perturbations, like a human co-worker holding or pushing the
+    /// arm; times are seconds since the cell started running.
+    #[serde(default)]
+    pub perturbations: Vec<PerturbationConfig>,
+}
+
+/// Noise and delay of the simulated arm's measurements.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConditionsConfig {
+    /// Samples between the arm and what the controller sees (3 = 12 ms).
+    #[serde(default)]
+    pub delay_samples: u32,
+    /// σ of white position measurement noise (m or rad).
+    #[serde(default)]
+    pub position_noise: f64,
+    /// σ of a slowly varying position error (kinematics error).
+    #[serde(default)]
+    pub slow_error: f64,
+    /// Correlation time of the slowly varying error (s).
+    #[serde(default = "default_slow_tau")]
+    pub slow_error_tau_s: f64,
+    /// σ of white velocity process noise per sample.
+    #[serde(default)]
+    pub velocity_noise: f64,
+}
+
+impl Default for ConditionsConfig {
+    fn default() -> Self {
+        Self {
+            delay_samples: 0,
+            position_noise: 0.0,
+            slow_error: 0.0,
+            slow_error_tau_s: default_slow_tau(),
+            velocity_noise: 0.0,
+        }
+    }
+}
+
+/// One scripted perturbation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbationConfig {
+    /// `stop` (the arm is held), `move` (pushed at `velocity`),
+    /// `velocity-profile` or `accel-profile` (piecewise linear `knots`).
+    pub kind: String,
+    /// Start (s) of `stop` and `move`.
+    #[serde(default)]
+    pub t0: f64,
+    /// End (s) of `stop` and `move`.
+    #[serde(default)]
+    pub t1: f64,
+    /// Imposed velocity of `move`, per joint (one value applies to all).
+    #[serde(default)]
+    pub velocity: Vec<f64>,
+    /// Joints affected (empty: all).
+    #[serde(default)]
+    pub joints: Vec<u32>,
+    /// Knots `[t, v_0, v_1, ...]` of the profiles.
+    #[serde(default)]
+    pub knots: Vec<Vec<f64>>,
 }
 
 impl RobotSection {
@@ -179,6 +243,31 @@ pub struct DmpSection {
     /// Period of the `sine` jog (s).
     #[serde(default = "default_sine_period")]
     pub sine_period_s: f64,
+    /// The task sequence of mode `tasks`: primitives run one after another.
+    #[serde(default)]
+    pub tasks: Vec<TaskConfig>,
+    /// Filter constant α_e of the coupling error.
+    #[serde(default = "default_alpha_e")]
+    pub alpha_e: f64,
+    /// Temporal coupling gain k_c.
+    #[serde(default = "default_k_c")]
+    pub k_c: f64,
+    /// Spatial coupling gain k_t of the baseline (0: none).
+    #[serde(default)]
+    pub k_t: f64,
+}
+
+/// One primitive of the task sequence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Name, for status and logs.
+    pub name: String,
+    /// DMP file (JSON), relative to the config file.
+    pub file: PathBuf,
+    /// Goal override per joint.
+    #[serde(default)]
+    pub goal: Option<Vec<f64>>,
 }
 
 impl Default for DmpSection {
@@ -187,6 +276,10 @@ impl Default for DmpSection {
             mode: default_dmp_mode(),
             sine_amplitude: default_sine_amplitude(),
             sine_period_s: default_sine_period(),
+            tasks: Vec::new(),
+            alpha_e: default_alpha_e(),
+            k_c: default_k_c(),
+            k_t: 0.0,
         }
     }
 }
@@ -370,6 +463,9 @@ fn default_friction() -> Vec<f64> {
 fn default_seed() -> u64 {
     1
 }
+fn default_slow_tau() -> f64 {
+    1.0
+}
 fn default_dmp_mode() -> String {
     "hold".into()
 }
@@ -378,6 +474,12 @@ fn default_sine_amplitude() -> Vec<f64> {
 }
 fn default_sine_period() -> f64 {
     2.0
+}
+fn default_alpha_e() -> f64 {
+    5.0
+}
+fn default_k_c() -> f64 {
+    1e4
 }
 fn default_law() -> String {
     "twodof".into()
@@ -421,7 +523,29 @@ impl CellConfig {
             file: file.clone(),
             source,
         })?;
-        Self::parse(&text, &file)
+        let mut config = Self::parse(&text, &file)?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        config.resolve_paths(dir);
+        Ok(config)
+    }
+
+    /// Makes the relative paths in the config (DMP files, log folder)
+    /// relative to `dir`, so that the config can be handed on as text.
+    pub fn resolve_paths(&mut self, dir: &Path) {
+        let abs = |p: &Path| {
+            if p.is_relative() {
+                let joined = dir.join(p);
+                std::path::absolute(&joined).unwrap_or(joined)
+            } else {
+                p.to_path_buf()
+            }
+        };
+        for t in &mut self.dmp.tasks {
+            t.file = abs(&t.file);
+        }
+        if let Some(d) = &self.logger.directory {
+            self.logger.directory = Some(abs(d));
+        }
     }
 
     /// Parses and validates config text; `file` names it in errors.
@@ -614,11 +738,122 @@ impl CellConfig {
             ));
         }
 
-        if !matches!(self.dmp.mode.as_str(), "hold" | "sine") {
+        if !matches!(self.dmp.mode.as_str(), "hold" | "sine" | "tasks") {
             return Err(bad(
                 "dmp.mode",
-                format!("unknown mode '{}'; known: hold, sine", self.dmp.mode),
+                format!("unknown mode '{}'; known: hold, sine, tasks", self.dmp.mode),
             ));
+        }
+        if self.dmp.mode == "tasks" && self.dmp.tasks.is_empty() {
+            return Err(bad(
+                "dmp.tasks",
+                "mode 'tasks' needs at least one task".into(),
+            ));
+        }
+        for (i, t) in self.dmp.tasks.iter().enumerate() {
+            if let Some(g) = &t.goal {
+                if g.len() != n {
+                    return Err(bad(
+                        &format!("dmp.tasks[{i}].goal"),
+                        format!("has {} values for {n} joints", g.len()),
+                    ));
+                }
+                check_finite(g, &format!("dmp.tasks[{i}].goal"), &bad, None)?;
+            }
+        }
+        for (key, v) in [
+            ("dmp.alpha_e", self.dmp.alpha_e),
+            ("dmp.k_c", self.dmp.k_c),
+            ("dmp.k_t", self.dmp.k_t),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(key, format!("{v} must be a finite value >= 0")));
+            }
+        }
+        let cond = &r.conditions;
+        if cond.delay_samples > 250 {
+            return Err(bad(
+                "robot.conditions.delay_samples",
+                format!("{} is out of range 0..=250", cond.delay_samples),
+            ));
+        }
+        for (key, v) in [
+            ("robot.conditions.position_noise", cond.position_noise),
+            ("robot.conditions.slow_error", cond.slow_error),
+            ("robot.conditions.velocity_noise", cond.velocity_noise),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(key, format!("{v} must be a finite value >= 0")));
+            }
+        }
+        if !(cond.slow_error_tau_s.is_finite() && cond.slow_error_tau_s > 0.0) {
+            return Err(bad(
+                "robot.conditions.slow_error_tau_s",
+                format!("{} must be a finite value > 0", cond.slow_error_tau_s),
+            ));
+        }
+        for (i, p) in r.perturbations.iter().enumerate() {
+            let key = |k: &str| format!("robot.perturbations[{i}].{k}");
+            match p.kind.as_str() {
+                "stop" | "move" => {
+                    if !(p.t0.is_finite() && p.t1.is_finite() && p.t0 >= 0.0 && p.t1 > p.t0) {
+                        return Err(bad(
+                            &key("t1"),
+                            format!("window [{}, {}) must have 0 <= t0 < t1", p.t0, p.t1),
+                        ));
+                    }
+                    if p.kind == "move" {
+                        if p.velocity.len() != 1 && p.velocity.len() != n {
+                            return Err(bad(
+                                &key("velocity"),
+                                format!("needs 1 value or {n}, has {}", p.velocity.len()),
+                            ));
+                        }
+                        check_finite(&p.velocity, &key("velocity"), &bad, None)?;
+                    }
+                }
+                "velocity-profile" | "accel-profile" => {
+                    if p.knots.len() < 2 {
+                        return Err(bad(&key("knots"), "needs at least 2 knots".into()));
+                    }
+                    let mut last = f64::NEG_INFINITY;
+                    for (k, knot) in p.knots.iter().enumerate() {
+                        if knot.len() != n + 1 {
+                            return Err(bad(
+                                &format!("robot.perturbations[{i}].knots[{k}]"),
+                                format!("needs [t, then {n} values], has {} values", knot.len()),
+                            ));
+                        }
+                        check_finite(
+                            knot,
+                            &format!("robot.perturbations[{i}].knots[{k}]"),
+                            &bad,
+                            None,
+                        )?;
+                        if knot[0] <= last {
+                            return Err(bad(
+                                &format!("robot.perturbations[{i}].knots[{k}]"),
+                                "knot times must increase".into(),
+                            ));
+                        }
+                        last = knot[0];
+                    }
+                }
+                other => {
+                    return Err(bad(
+                        &key("kind"),
+                        format!(
+                            "unknown kind '{other}'; known: stop, move, velocity-profile, accel-profile"
+                        ),
+                    ));
+                }
+            }
+            if let Some(j) = p.joints.iter().find(|&&j| j >= r.joints) {
+                return Err(bad(
+                    &key("joints"),
+                    format!("joint {j} does not exist ({n} joints)"),
+                ));
+            }
         }
         if self.dmp.sine_amplitude.len() != 1 && self.dmp.sine_amplitude.len() != n {
             return Err(bad(

@@ -55,6 +55,9 @@ pub enum ProcessError {
     /// Bad config.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// A bad input file named by the config (a DMP or model file).
+    #[error("{0}")]
+    BadInput(String),
     /// Transport failure.
     #[error(transparent)]
     Ipc(#[from] IpcError),
@@ -75,7 +78,9 @@ impl ProcessError {
     /// The exit status this error maps to (2 for usage and config errors).
     pub fn exit_code(&self) -> ExitCode {
         match self {
-            ProcessError::Usage(_) | ProcessError::Config(_) => ExitCode::from(EXIT_USAGE),
+            ProcessError::Usage(_) | ProcessError::Config(_) | ProcessError::BadInput(_) => {
+                ExitCode::from(EXIT_USAGE)
+            }
             _ => ExitCode::from(1),
         }
     }

@@ -5,8 +5,10 @@ use shared_types::{
     JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus, PathTrace, RobotMode,
 };
 
+use crate::sequencer::Sequencer;
+
 /// What the generator produces.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub enum Mode {
     /// Hold the position latched when the arm began to follow.
     Hold,
@@ -17,6 +19,8 @@ pub enum Mode {
         /// Period (s).
         period: f64,
     },
+    /// Run the task sequence, starting when the arm first follows.
+    Tasks(Box<Sequencer>),
 }
 
 /// The generator state.
@@ -37,6 +41,19 @@ impl Generator {
             start_time: 0.0,
             faults: 0,
         }
+    }
+
+    /// The coupling error of the active primitive (zeros when none runs).
+    pub fn coupling_error(&self) -> Joints {
+        match &self.mode {
+            Mode::Tasks(s) => s.coupling_error(),
+            _ => [0.0; MAX_JOINTS],
+        }
+    }
+
+    /// Whether a task sequence ran to its end.
+    pub fn is_done(&self) -> bool {
+        matches!(&self.mode, Mode::Tasks(s) if s.is_done())
     }
 
     /// Faults (rejected states) so far.
@@ -76,6 +93,16 @@ impl Generator {
             state.robot_mode(),
             Some(RobotMode::Running | RobotMode::Holding)
         );
+        if let Mode::Tasks(seq) = &mut self.mode {
+            // Once started, the sequence keeps stepping whatever the arm
+            // does: a held or stopped arm slows the primitive down through
+            // the temporal coupling, and it continues when the arm follows.
+            if following || seq.active().is_some() {
+                seq.step(state, &mut r);
+                self.latched = Some(r.y);
+                return r;
+            }
+        }
         if !following || self.latched.is_none() {
             self.latched = Some(state.q);
             self.start_time = state.sim_time;

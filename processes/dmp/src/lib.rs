@@ -7,3 +7,29 @@
 //! [`MotionReference`]: shared_types::MotionReference
 
 pub mod generator;
+pub mod sequencer;
+
+use sequencer::Primitive;
+
+/// Loads the DMP files of the task sequence (validated: a bad file stops
+/// the process with a message naming the file and the field).
+pub fn load_primitives(cfg: &runtime::CellConfig) -> Result<Vec<Primitive>, String> {
+    let n = cfg.robot.joints as usize;
+    cfg.dmp
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let mut dmp = motion::file::load_expecting(&t.file, n)
+                .map_err(|e| format!("dmp.tasks[{i}] ('{}'): {e}", t.name))?;
+            if let Some(g) = &t.goal {
+                dmp.set_goal(g)
+                    .map_err(|e| format!("dmp.tasks[{i}].goal: {e}"))?;
+            }
+            Ok(Primitive {
+                name: t.name.clone(),
+                dmp,
+            })
+        })
+        .collect()
+}

@@ -3,6 +3,8 @@
 use std::process::ExitCode;
 
 use dmp_process::generator::{Generator, Mode};
+use dmp_process::sequencer::Sequencer;
+use motion::coupled::CouplingParams;
 use runtime::clock::monotonic_ns;
 use runtime::config::RobotSection;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
@@ -12,6 +14,16 @@ fn main() -> ExitCode {
     runtime::process::main("dmp", run)
 }
 
+fn sequencer(cfg: &runtime::CellConfig) -> Result<Sequencer, ProcessError> {
+    let primitives = dmp_process::load_primitives(cfg).map_err(ProcessError::BadInput)?;
+    let coupling = CouplingParams {
+        alpha_e: cfg.dmp.alpha_e,
+        k_c: cfg.dmp.k_c,
+        k_t: cfg.dmp.k_t,
+    };
+    Ok(Sequencer::new(primitives, coupling, cfg.dt()))
+}
+
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let cfg = ctx.config().dmp.clone();
     let mode = match cfg.mode.as_str() {
@@ -19,6 +31,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             amplitude: RobotSection::per_joint(&cfg.sine_amplitude, ctx.config().robot.joints),
             period: cfg.sine_period_s,
         },
+        "tasks" => Mode::Tasks(Box::new(sequencer(ctx.config())?)),
         _ => Mode::Hold,
     };
     let mut generator = Generator::new(mode);

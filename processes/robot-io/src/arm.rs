@@ -1,7 +1,13 @@
-//! The built-in simulated arm: a double integrator per joint following the
-//! commanded acceleration within velocity and acceleration limits, with a
-//! simple joint-torque model.
+//! The built-in simulated arm: per joint a double integrator following the
+//! commanded acceleration ([`motion::plant::Plant`], with Paper II's
+//! measurement delay and noise and human-like perturbations as options),
+//! within velocity and acceleration limits, with a simple joint-torque model.
+//!
+//! What the cell sees ([`SimArm::q`], [`SimArm::qd`]) is the plant's
+//! measurement; limits and the safe-stop brake act on the true state, as a
+//! robot's own joint controllers do.
 
+use motion::plant::{Conditions, Perturbation, Plant, PlantError};
 use motion::rng::Rng;
 use shared_types::{Joints, MAX_JOINTS};
 
@@ -20,31 +26,40 @@ pub struct ArmParams {
     pub viscous_friction: Joints,
     /// Torque sensor noise (σ, Nm).
     pub torque_noise: f64,
-    /// Seed of the torque noise.
+    /// Seed of every random number of the arm.
     pub seed: u64,
+    /// Measurement conditions.
+    pub conditions: Conditions,
 }
 
 /// The simulated arm's state.
 #[derive(Debug, Clone)]
 pub struct SimArm {
     params: ArmParams,
-    q: Joints,
-    qd: Joints,
+    plant: Plant,
     tau: Joints,
     rng: Rng,
 }
 
 impl SimArm {
     /// An arm at rest at `q0`.
-    pub fn new(params: ArmParams, q0: Joints) -> Self {
-        let rng = Rng::new(params.seed);
-        Self {
+    pub fn new(params: ArmParams, q0: Joints) -> Result<Self, PlantError> {
+        let mut plant = Plant::new(params.n, params.conditions, params.seed)?;
+        plant.reset(&q0);
+        // The torque noise has its own stream, so that it never shifts the
+        // plant's noise (the numbers the paper's scenario depends on).
+        let rng = Rng::new(params.seed ^ 0x746f_7271_7565);
+        Ok(Self {
             params,
-            q: q0,
-            qd: [0.0; MAX_JOINTS],
+            plant,
             tau: [0.0; MAX_JOINTS],
             rng,
-        }
+        })
+    }
+
+    /// Adds a perturbation (times in seconds of arm time, see [`SimArm::time`]).
+    pub fn add_perturbation(&mut self, p: Perturbation) {
+        self.plant.add_perturbation(p);
     }
 
     /// The parameters.
@@ -52,14 +67,29 @@ impl SimArm {
         &self.params
     }
 
-    /// Joint positions.
-    pub fn q(&self) -> &Joints {
-        &self.q
+    /// Measured joint positions (delayed and noisy per the conditions).
+    pub fn q(&self) -> Joints {
+        self.plant.measured().y
     }
 
-    /// Joint velocities.
-    pub fn qd(&self) -> &Joints {
-        &self.qd
+    /// Measured joint velocities.
+    pub fn qd(&self) -> Joints {
+        self.plant.measured().yd
+    }
+
+    /// True joint positions.
+    pub fn true_q(&self) -> &Joints {
+        &self.plant.true_state().y
+    }
+
+    /// True joint velocities.
+    pub fn true_qd(&self) -> &Joints {
+        &self.plant.true_state().yd
+    }
+
+    /// Arm time: seconds of steps taken.
+    pub fn time(&self) -> f64 {
+        self.plant.true_state().t
     }
 
     /// Joint torques of the last step.
@@ -67,24 +97,27 @@ impl SimArm {
         &self.tau
     }
 
-    /// Whether every joint is at rest (|q̇| below `eps`).
+    /// Whether every joint is at rest (true |q̇| below `eps`).
     pub fn at_rest(&self, eps: f64) -> bool {
-        self.qd[..self.params.n].iter().all(|v| v.abs() < eps)
+        self.true_qd()[..self.params.n]
+            .iter()
+            .all(|v| v.abs() < eps)
     }
 
     /// Clamps `accel` to the acceleration limit and to what keeps the
     /// velocity within its limit after a step of `dt`.
     pub fn limit(&self, accel: &Joints, dt: f64) -> Joints {
+        let qd = self.true_qd();
         let mut a = [0.0; MAX_JOINTS];
         for j in 0..self.params.n {
             let amax = self.params.max_acceleration[j];
             let vmax = self.params.max_velocity[j];
             let mut aj = accel[j].clamp(-amax, amax);
-            let v_next = self.qd[j] + aj * dt;
+            let v_next = qd[j] + aj * dt;
             if v_next > vmax {
-                aj = ((vmax - self.qd[j]) / dt).clamp(-amax, amax);
+                aj = ((vmax - qd[j]) / dt).clamp(-amax, amax);
             } else if v_next < -vmax {
-                aj = ((-vmax - self.qd[j]) / dt).clamp(-amax, amax);
+                aj = ((-vmax - qd[j]) / dt).clamp(-amax, amax);
             }
             a[j] = aj;
         }
@@ -94,27 +127,28 @@ impl SimArm {
     /// The acceleration that brings the arm to rest fastest within the
     /// acceleration limit (zero at rest): the safe-stop brake.
     pub fn brake(&self, dt: f64) -> Joints {
+        let qd = self.true_qd();
         let mut a = [0.0; MAX_JOINTS];
         for j in 0..self.params.n {
             let amax = self.params.max_acceleration[j];
-            a[j] = (-self.qd[j] / dt).clamp(-amax, amax);
+            a[j] = (-qd[j] / dt).clamp(-amax, amax);
         }
         a
     }
 
     /// Advances one step of `dt` with the (already limited) acceleration
-    /// `accel` by semi-implicit Euler, and updates the torques.
+    /// `accel`, and updates the torques.
     pub fn step(&mut self, accel: &Joints, dt: f64) {
+        self.plant.step(accel, dt);
         let p = &self.params;
+        let qd = self.plant.true_state().yd;
         for j in 0..p.n {
-            self.qd[j] += accel[j] * dt;
-            self.q[j] += self.qd[j] * dt;
             let noise = if p.torque_noise > 0.0 {
                 p.torque_noise * self.rng.normal()
             } else {
                 0.0
             };
-            self.tau[j] = p.inertia[j] * accel[j] + p.viscous_friction[j] * self.qd[j] + noise;
+            self.tau[j] = p.inertia[j] * accel[j] + p.viscous_friction[j] * qd[j] + noise;
         }
     }
 }
@@ -123,7 +157,7 @@ impl SimArm {
 mod tests {
     use super::*;
 
-    fn params() -> ArmParams {
+    pub(crate) fn params() -> ArmParams {
         ArmParams {
             n: 2,
             max_velocity: [1.0; MAX_JOINTS],
@@ -132,12 +166,13 @@ mod tests {
             viscous_friction: [0.0; MAX_JOINTS],
             torque_noise: 0.0,
             seed: 1,
+            conditions: Conditions::ideal(),
         }
     }
 
     #[test]
     fn follows_acceleration_within_limits() {
-        let mut arm = SimArm::new(params(), [0.0; MAX_JOINTS]);
+        let mut arm = SimArm::new(params(), [0.0; MAX_JOINTS]).unwrap();
         let dt = 0.004;
         let mut cmd = [0.0; MAX_JOINTS];
         cmd[0] = 100.0; // above the limit
@@ -146,19 +181,20 @@ mod tests {
             let a = arm.limit(&cmd, dt);
             assert!(a[0] <= 10.0 && a[1] >= -10.0);
             arm.step(&a, dt);
-            assert!(arm.qd()[0] <= 1.0 + 1e-12);
+            assert!(arm.qd()[0] <= 1.0 + 1e-9);
         }
         assert!(
-            (arm.qd()[0] - 1.0).abs() < 1e-12,
+            (arm.qd()[0] - 1.0).abs() < 1e-9,
             "saturates at the velocity limit"
         );
-        assert!((arm.qd()[1] + 1.0).abs() < 1e-12);
+        assert!((arm.qd()[1] + 1.0).abs() < 1e-9);
         assert_eq!(arm.tau()[0], 0.0, "no acceleration at the velocity limit");
+        assert!((arm.time() - 2.0).abs() < 1e-9);
     }
 
     #[test]
     fn brake_stops_within_the_acceleration_limit() {
-        let mut arm = SimArm::new(params(), [0.0; MAX_JOINTS]);
+        let mut arm = SimArm::new(params(), [0.0; MAX_JOINTS]).unwrap();
         let dt = 0.004;
         let mut up = [0.0; MAX_JOINTS];
         up[0] = 10.0;
@@ -166,8 +202,7 @@ mod tests {
             let a = arm.limit(&up, dt);
             arm.step(&a, dt);
         }
-        let v0 = arm.qd()[0];
-        assert!((v0 - 1.0).abs() < 1e-9);
+        assert!((arm.true_qd()[0] - 1.0).abs() < 1e-9);
         let mut cycles = 0;
         while !arm.at_rest(1e-9) {
             let b = arm.brake(dt);
@@ -178,5 +213,29 @@ mod tests {
         }
         // v0 / amax = 0.1 s = 25 cycles
         assert_eq!(cycles, 25);
+    }
+
+    #[test]
+    fn a_held_arm_stops_and_measurements_are_delayed() {
+        let mut p = params();
+        p.conditions.delay_samples = 3;
+        let mut arm = SimArm::new(p, [0.0; MAX_JOINTS]).unwrap();
+        arm.add_perturbation(Perturbation::Stop {
+            t0: 0.0,
+            t1: 1.0,
+            joints: 0b01,
+        });
+        let mut cmd = [0.0; MAX_JOINTS];
+        cmd[0] = 1.0;
+        cmd[1] = 1.0;
+        for _ in 0..10 {
+            arm.step(&cmd, 0.004);
+        }
+        assert_eq!(arm.true_qd()[0], 0.0, "joint 0 is held");
+        assert!((arm.true_qd()[1] - 0.04).abs() < 1e-12);
+        assert!(
+            (arm.qd()[1] - 0.028).abs() < 1e-9,
+            "the measurement is 3 samples old"
+        );
     }
 }

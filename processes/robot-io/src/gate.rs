@@ -65,6 +65,17 @@ impl Gate {
         self.missed_in_row
     }
 
+    /// Called at the start of a cycle, before the state is published: an
+    /// idle arm starts following once the cell runs, so the first state of
+    /// the run already says `running` (the same in the live cell and in the
+    /// simulator).
+    pub fn begin_cycle(&mut self, cell: CellMode) -> RobotMode {
+        if cell == CellMode::Running && self.mode == RobotMode::Idle {
+            self.mode = RobotMode::Running;
+        }
+        self.mode
+    }
+
     fn begin_safe_stop(&mut self) {
         if !matches!(self.mode, RobotMode::SafeStopping | RobotMode::Stopped) {
             self.safe_stops += 1;
@@ -121,7 +132,7 @@ impl Gate {
 
 fn brake_reaches_rest(arm: &SimArm, brake: &Joints, dt: f64) -> bool {
     let n = arm.params().n;
-    (0..n).all(|j| (arm.qd()[j] + brake[j] * dt).abs() < REST_EPS)
+    (0..n).all(|j| (arm.true_qd()[j] + brake[j] * dt).abs() < REST_EPS)
 }
 
 #[cfg(test)]
@@ -140,12 +151,15 @@ mod tests {
                 viscous_friction: [0.0; MAX_JOINTS],
                 torque_noise: 0.0,
                 seed: 0,
+                conditions: motion::plant::Conditions::ideal(),
             },
             [0.0; MAX_JOINTS],
         )
+        .unwrap()
     }
 
     fn run(gate: &mut Gate, arm: &mut SimArm, o: Outcome, cell: CellMode) -> Joints {
+        gate.begin_cycle(cell);
         let a = gate.decide(o, cell, arm, 0.004);
         arm.step(&a, 0.004);
         a
@@ -161,7 +175,7 @@ mod tests {
             run(&mut g, &mut a, Outcome::Command(cmd), CellMode::Running);
         }
         assert_eq!(g.mode(), RobotMode::Running);
-        let v = a.qd()[0];
+        let v = a.true_qd()[0];
         assert!((v - 1.2).abs() < 1e-9);
         for i in 1..=5 {
             let acc = run(&mut g, &mut a, Outcome::Missing, CellMode::Running);
@@ -220,9 +234,9 @@ mod tests {
         let acc = run(&mut g, &mut a, Outcome::Command(cmd), CellMode::Starting);
         assert_eq!(acc[0], 0.0);
         assert_eq!(g.mode(), RobotMode::Idle);
-        // running but no command yet: stays idle, no safe stop counted
-        run(&mut g, &mut a, Outcome::Missing, CellMode::Running);
-        assert_eq!(g.mode(), RobotMode::Idle);
+        // the cell runs: the arm follows from the first cycle on
+        run(&mut g, &mut a, Outcome::Command(cmd), CellMode::Running);
+        assert_eq!(g.mode(), RobotMode::Running);
         assert_eq!(g.safe_stops(), 0);
     }
 }

@@ -6,5 +6,6 @@
 //! them to the 4 ms clock and the shared-memory ports.
 
 pub mod arm;
+pub mod core;
 pub mod cycle_stats;
 pub mod gate;

@@ -4,14 +4,13 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use robot_io::arm::{ArmParams, SimArm};
+use robot_io::core::{RobotCore, classify};
 use robot_io::cycle_stats::CycleStatsCollector;
-use robot_io::gate::{Gate, Outcome};
+use robot_io::gate::Outcome;
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
-use runtime::config::RobotSection;
 use runtime::{ProcessContext, ProcessError, signals};
 use shared_types::services::{CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE};
-use shared_types::{CellMode, JointCommand, JointState, MAX_JOINTS, ProcessState};
+use shared_types::{CellMode, JointCommand, ProcessState};
 
 /// How often the cycle statistics are published (cycles).
 const STATS_EVERY: u64 = 50;
@@ -25,30 +24,10 @@ fn main() -> ExitCode {
     runtime::process::main("robot-io", run)
 }
 
-fn arm_from_config(ctx: &ProcessContext) -> SimArm {
-    let r = &ctx.config().robot;
-    let n = r.joints;
-    let params = ArmParams {
-        n: n as usize,
-        max_velocity: RobotSection::per_joint(&r.max_velocity, n),
-        max_acceleration: RobotSection::per_joint(&r.max_acceleration, n),
-        inertia: RobotSection::per_joint(&r.inertia, n),
-        viscous_friction: RobotSection::per_joint(&r.viscous_friction, n),
-        torque_noise: r.torque_noise,
-        seed: r.seed,
-    };
-    let mut q0 = [0.0; MAX_JOINTS];
-    for (q, v) in q0.iter_mut().zip(&r.initial_position) {
-        *q = *v;
-    }
-    SimArm::new(params, q0)
-}
-
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let cfg = ctx.config().clone();
     let n = cfg.robot.joints;
     let period = cfg.period_ns();
-    let dt = cfg.dt();
     let budget = u64::from(cfg.cell.command_budget_us) * 1_000;
     let busy = cfg.cell.busy_poll;
     let heartbeat_every = (u64::from(cfg.cell.heartbeat_ms) * 1_000_000 / period).max(1);
@@ -58,12 +37,10 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
     let cell_status = ctx.node().subscriber(CELL_STATUS)?;
 
-    let mut arm = arm_from_config(ctx);
-    let mut gate = Gate::new(cfg.cell.hold_cycles);
+    let mut robot = RobotCore::from_config(&cfg).map_err(ProcessError::Other)?;
     let mut stats =
         CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
     let mut cell_mode = CellMode::Starting;
-    let mut seq: u64 = 0;
     let mut late = LateLog::default();
 
     ctx.ready();
@@ -97,17 +74,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         // New or departed subscribers (a restarted classifier, say) are
         // connected here, before the state's stamp, not inside its send.
         states.update_connections();
-        seq += 1;
-        let state = JointState {
-            seq,
-            stamp_ns: monotonic_ns(),
-            n_joints: n,
-            mode: gate.mode().code(),
-            q: *arm.q(),
-            qd: *arm.qd(),
-            tau: *arm.tau(),
-            sim_time: (seq - 1) as f64 * dt,
-        };
+        let mut state = robot.begin_cycle(cell_mode);
+        let seq = state.seq;
+        state.stamp_ns = monotonic_ns();
         states.send(&state);
 
         // Wait for the command answering this state, within the budget.
@@ -154,22 +123,21 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             }
         }
 
-        let accel = gate.decide(outcome, cell_mode, &arm, dt);
+        let accel = robot.end_cycle(outcome, cell_mode);
         let max_abs = accel[..n as usize]
             .iter()
             .fold(0.0f64, |m, a| m.max(a.abs()));
         stats.on_applied(max_abs);
-        arm.step(&accel, dt);
         ctx.processed(1);
 
         if seq.is_multiple_of(STATS_EVERY) {
-            stats_pub.send(&stats.snapshot(gate.mode().code(), gate.safe_stops()));
+            stats_pub.send(&stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops()));
         }
         if seq.is_multiple_of(heartbeat_every) {
-            let s = stats.snapshot(gate.mode().code(), gate.safe_stops());
+            let s = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
             ctx.set_detail(&format!(
                 "mode={} cycles={} misses={} overruns={} safe_stops={}",
-                gate.mode(),
+                robot.gate().mode(),
                 s.cycles,
                 s.misses,
                 s.overruns,
@@ -179,7 +147,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         }
     }
     ctx.set_state(ProcessState::Stopping);
-    let last = stats.snapshot(gate.mode().code(), gate.safe_stops());
+    let last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
     stats_pub.send(&last);
     tracing::info!(
         "robot-io stopping after {} cycles: {} misses, {} overruns (max {:.2} ms), state->command p99 {:.0} us",
@@ -233,15 +201,5 @@ impl LateLog {
                 us(t.ctl_tx_ns, t.ctl_rx_ns),
             );
         }
-    }
-}
-
-fn classify(cmd: &JointCommand, n: u32) -> Outcome {
-    if cmd.n_joints != n || !cmd.is_valid() {
-        Outcome::Rejected
-    } else if cmd.safe_stop != 0 {
-        Outcome::SafeStopRequested
-    } else {
-        Outcome::Command(cmd.qdd)
     }
 }
