@@ -2,6 +2,7 @@
 
 pub mod child;
 pub mod commands;
+pub mod fixtures;
 pub mod plot;
 pub mod policy;
 pub mod report;

@@ -35,6 +35,13 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// A file of the repository (config, scenario, DMP).
+pub fn repo_file(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(rel)
+}
+
 /// A unique instance name for a test (tests run in parallel).
 pub fn unique_instance(tag: &str) -> String {
     let n = COUNTER.fetch_add(1, Ordering::SeqCst);
@@ -69,9 +76,25 @@ impl Cell {
         let dir = tempfile::tempdir().expect("temp dir");
         let cfg_path = dir.path().join("cell.toml");
         std::fs::write(&cfg_path, config).expect("write config");
+        Self::launch(instance, dir, &cfg_path, duration)
+    }
+
+    /// Starts `snapcell up` with the config file at `path` (its relative
+    /// paths resolve beside it).
+    pub fn start_file(instance: &str, path: &Path, duration: Option<&str>) -> Cell {
+        let dir = tempfile::tempdir().expect("temp dir");
+        Self::launch(instance, dir, path, duration)
+    }
+
+    fn launch(
+        instance: &str,
+        dir: tempfile::TempDir,
+        cfg_path: &Path,
+        duration: Option<&str>,
+    ) -> Cell {
         let mut cmd = Command::new(bin("snapcell"));
         cmd.arg("up")
-            .arg(&cfg_path)
+            .arg(cfg_path)
             .args(["--headless", "--instance", instance, "--report"])
             .arg(dir.path().join("report.json"))
             .env("SNAPCELL_BIN_DIR", bin_dir())
