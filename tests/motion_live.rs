@@ -27,12 +27,13 @@ fn sim_rows(csv: &str) -> Vec<(f64, f64)> {
 fn live_cell_and_simulator_give_identical_sequences() {
     let scenario = repo_file("config/scenarios/paper2.toml");
     let inst = unique_instance("live-sim");
+    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
+    let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
+    let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
     let mut cell = Cell::start_file(&inst, &scenario, Some("9s"));
     cell.wait_running(Duration::from_secs(20));
     // The recorders join within the first cycles of the run; the comparison
     // starts at the first running state they saw, which both runs share.
-    let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
-    let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (states, refs) = (states.finish(), refs.finish());
     let report = cell.report();
@@ -96,10 +97,11 @@ fn a_seven_joint_primitive_runs_live_to_its_goal() {
     let scenario = repo_file("config/scenarios/reach7.toml");
     let goal: [f64; 7] = [0.4, -0.2, -0.3, -1.4, 0.25, 1.0, 0.9];
     let inst = unique_instance("reach7");
-    let mut cell = Cell::start_file(&inst, &scenario, Some("7s"));
-    cell.wait_running(Duration::from_secs(20));
+    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
     let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
     let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
+    let mut cell = Cell::start_file(&inst, &scenario, Some("7s"));
+    cell.wait_running(Duration::from_secs(20));
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (states, refs) = (states.finish(), refs.finish());
     let report = cell.report();
@@ -200,4 +202,169 @@ fn bad_dmp_files_are_refused_naming_file_and_field() {
     let dmp = dir.path().join("truncated.json");
     std::fs::write(&dmp, &text[..text.len() / 2]).unwrap();
     expect_refused(&dmp, dir.path(), "truncated.json");
+}
+
+#[test]
+fn a_coworker_holds_and_pushes_the_arm_from_the_console_and_it_recovers() {
+    let scenario = repo_file("config/scenarios/reach7.toml");
+    let inst = unique_instance("perturb");
+    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
+    let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
+    let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
+    let mut cell = Cell::start_file(&inst, &scenario, Some("9s"));
+    cell.wait_running(Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(800));
+    let (code, out, err) = snapcell(
+        &["ctl", "--instance", &inst, "perturb", "stop", "1.0"],
+        None,
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("holding the arm for 1 s"), "{out}");
+    std::thread::sleep(Duration::from_millis(1500));
+    let (code, _, err) = snapcell(
+        &[
+            "ctl",
+            "--instance",
+            &inst,
+            "perturb",
+            "move",
+            "0.1",
+            "0.5",
+            "0",
+        ],
+        None,
+    );
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = snapcell(
+        &["ctl", "--instance", &inst, "perturb", "stop", "1", "9"],
+        None,
+    );
+    assert_eq!(code, 2);
+    assert!(err.contains("joint 9 does not exist"), "{err}");
+    assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
+    let (states, refs) = (states.finish(), refs.finish());
+    assert_eq!(cell.report().misses, 0);
+    // held: every joint still for about a second while the arm was running
+    let held = states
+        .iter()
+        .filter(|s| {
+            s.robot_mode() == Some(RobotMode::Running) && s.qd[..7].iter().all(|v| *v == 0.0)
+        })
+        .count();
+    assert!((240..=260).contains(&held), "{held} cycles held");
+    // pushed: joint 0 at exactly 0.1 rad/s for 0.5 s
+    let pushed = states
+        .iter()
+        .filter(|s| (s.qd[0] - 0.1).abs() < 1e-12)
+        .count();
+    assert!((120..=130).contains(&pushed), "{pushed} cycles pushed");
+    // the primitive slowed down while held (temporal coupling): tau_a/tau
+    // grows with the distance the arm falls behind, ~40 for this reach ...
+    let ratio = refs
+        .iter()
+        .filter(|r| r.tau > 0.0)
+        .map(|r| r.tau_a / r.tau)
+        .fold(0.0, f64::max);
+    assert!(ratio > 20.0, "tau_a/tau peaked at {ratio}");
+    // ... and still ended at its goal
+    let last = states
+        .iter()
+        .rev()
+        .find(|s| s.robot_mode() == Some(RobotMode::Running))
+        .unwrap();
+    let goal: [f64; 7] = [0.4, -0.2, -0.3, -1.4, 0.25, 1.0, 0.9];
+    for j in 0..7 {
+        assert!(
+            (last.q[j] - goal[j]).abs() < 1e-3,
+            "joint {j} ended at {}",
+            last.q[j]
+        );
+    }
+}
+
+#[test]
+fn a_running_cell_refuses_a_bad_dmp_file_and_keeps_its_primitive() {
+    let scenario = repo_file("config/scenarios/reach7.toml");
+    let dir = tempfile::tempdir().unwrap();
+    // the way back: the reach with start and goal swapped
+    let mut doc: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo_file("config/dmp/reach7.json")).unwrap(),
+    )
+    .unwrap();
+    let (start, goal) = (doc["start"].clone(), doc["goal"].clone());
+    doc["start"] = goal;
+    doc["goal"] = start;
+    doc["name"] = "back".into();
+    let back = dir.path().join("back.json");
+    std::fs::write(&back, serde_json::to_string(&doc).unwrap()).unwrap();
+    doc["weights"][3][0] = serde_json::Value::Null;
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, serde_json::to_string(&doc).unwrap()).unwrap();
+
+    let inst = unique_instance("dmprun");
+    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
+    let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
+    let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
+    let mut cell = Cell::start_file(&inst, &scenario, Some("13s"));
+    cell.wait_running(Duration::from_secs(20));
+    std::thread::sleep(Duration::from_secs(2));
+    let (code, _, err) = snapcell(
+        &[
+            "ctl",
+            "--instance",
+            &inst,
+            "dmp",
+            "run",
+            bad.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(bad.to_str().unwrap()) && err.contains("weights[3][0]"),
+        "{err}"
+    );
+    std::thread::sleep(Duration::from_secs(4));
+    let (code, out, err) = snapcell(
+        &[
+            "ctl",
+            "--instance",
+            &inst,
+            "dmp",
+            "run",
+            back.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("queued"), "{out}");
+    assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
+    let (refs, states) = (refs.finish(), states.finish());
+    assert_eq!(cell.report().misses, 0);
+    // the bad file changed nothing: primitive 0 ran to its end, then the way back
+    let first_back = refs
+        .iter()
+        .position(|r| r.primitive == 1)
+        .expect("the way back ran");
+    assert!(refs[..first_back].iter().all(|r| r.primitive == 0));
+    assert!(refs[first_back - 1].motion_status() == Some(MotionStatus::Done));
+    let last = states
+        .iter()
+        .rev()
+        .find(|s| s.robot_mode() == Some(RobotMode::Running))
+        .unwrap();
+    let start: [f64; 7] = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3, 0.7];
+    for j in 0..7 {
+        assert!(
+            (last.q[j] - start[j]).abs() < 1e-3,
+            "joint {j} ended at {}",
+            last.q[j]
+        );
+    }
+    assert!(
+        cell.report()
+            .events
+            .iter()
+            .any(|e| e.what.contains("refused") && e.what.contains("weights[3][0]"))
+    );
 }

@@ -149,9 +149,10 @@ fn kill_9_of_the_controller_safe_stops_within_the_hold_time_and_resumes() {
     let config = config_with(&[("mode = \"hold\"", "mode = \"sine\"")]);
     let amax = 10.0;
     let hold_cycles = 5;
+    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
+    let rec = Recorder::<JointState>::start(&inst, JOINT_STATE);
     let mut cell = Cell::start(&inst, &config, Some("8s"));
     cell.wait_running(Duration::from_secs(20));
-    let rec = Recorder::<JointState>::start(&inst, JOINT_STATE);
     std::thread::sleep(Duration::from_millis(1500));
     let pid = cell.pid_of("controller");
     signal(pid, libc::SIGKILL);
@@ -374,12 +375,13 @@ fn two_instances_run_side_by_side_without_seeing_each_other() {
         "initial_position = [0.0, -0.5",
         "initial_position = [-0.75, -0.5",
     )]);
+    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
+    let ra = Recorder::<JointState>::start(&a, JOINT_STATE);
+    let rb = Recorder::<JointState>::start(&b, JOINT_STATE);
     let mut ca = Cell::start(&a, &cfg_a, Some("5s"));
     let mut cb = Cell::start(&b, &cfg_b, Some("5s"));
     ca.wait_running(Duration::from_secs(30));
     cb.wait_running(Duration::from_secs(30));
-    let ra = Recorder::<JointState>::start(&a, JOINT_STATE);
-    let rb = Recorder::<JointState>::start(&b, JOINT_STATE);
     std::thread::sleep(Duration::from_secs(1));
     let pids_a: Vec<u32> = ca
         .status()
@@ -528,9 +530,10 @@ fn a_six_joint_cell_runs() {
         ),
         ("mode = \"hold\"", "mode = \"sine\""),
     ]);
+    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
+    let rec = Recorder::<JointState>::start(&inst, JOINT_STATE);
     let mut cell = Cell::start(&inst, &config, Some("3s"));
     cell.wait_running(Duration::from_secs(20));
-    let rec = Recorder::<JointState>::start(&inst, JOINT_STATE);
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let states = rec.finish();
     let r = cell.report();

@@ -12,10 +12,10 @@ use runtime::config::{CellConfig, ConfigError, ProcessConfig};
 use runtime::ipc::{CellNode, CommandServer, IpcError, Pub, Sub};
 use runtime::process::CONFIG_ENV;
 use runtime::signals;
-use shared_types::services::{CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE};
+use shared_types::services::{CELL_COMMAND, CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE};
 use shared_types::{
-    CellMode, CellStatus, CommandResponse, CycleStats, FixedStr, Heartbeat, JointState,
-    MAX_PROCESSES, ProcessState, ProcessStatus, RobotMode, SupervisedState,
+    CellMode, CellStatus, CommandKind, CommandResponse, CycleStats, FixedStr, Heartbeat,
+    JointState, MAX_PROCESSES, ProcessState, ProcessStatus, RobotMode, SupervisedState,
 };
 
 use crate::child::{self, Child};
@@ -136,6 +136,8 @@ pub struct Supervisor {
     states: Sub<JointState>,
     stats: Sub<CycleStats>,
     status: Pub<CellStatus>,
+    commands: Pub<shared_types::CellCommand>,
+    command_seq: u64,
     server: CommandServer,
     mode: CellMode,
     status_seq: u64,
@@ -243,6 +245,7 @@ impl Supervisor {
         let states = node.subscriber(JOINT_STATE)?;
         let stats = node.subscriber(CYCLE_STATS)?;
         let status = node.publisher(CELL_STATUS)?;
+        let commands = node.publisher(CELL_COMMAND)?;
         let server = node.command_server()?;
         let config_text = cfg.to_toml();
         let mut sup = Self {
@@ -255,6 +258,8 @@ impl Supervisor {
             states,
             stats,
             status,
+            commands,
+            command_seq: 0,
             server,
             mode: CellMode::Starting,
             status_seq: 0,
@@ -342,7 +347,21 @@ impl Supervisor {
     fn tick(&mut self) {
         let status = self.cell_status();
         let mut stop = None;
-        self.server.serve(|line| answer(line, &status, &mut stop));
+        let mut log = Vec::new();
+        let mut answer = Answer {
+            cfg: &self.cfg,
+            status: &status,
+            commands: &self.commands,
+            seq: &mut self.command_seq,
+            stop: &mut stop,
+            log: &mut log,
+        };
+        self.server.serve(|line| answer.answer(line));
+        for l in log {
+            if !l.starts_with("command 'status'") {
+                self.event("cell", l);
+            }
+        }
         if let Some(why) = stop
             && self.stop_asked.is_none()
         {
@@ -744,23 +763,107 @@ impl Drop for Supervisor {
     }
 }
 
-fn answer(line: &str, status: &CellStatus, stop: &mut Option<String>) -> CommandResponse {
-    let (ok, message) = match commands::parse(line) {
-        Ok(CellCommand::Status) => (true, "ok".to_string()),
-        Ok(CellCommand::Stop) => {
-            *stop = Some("ctl stop".into());
-            (
-                true,
-                "stopping: safe stop, then ordered shutdown".to_string(),
-            )
+/// What answering a command line may change.
+struct Answer<'a> {
+    cfg: &'a CellConfig,
+    status: &'a CellStatus,
+    commands: &'a Pub<shared_types::CellCommand>,
+    seq: &'a mut u64,
+    stop: &'a mut Option<String>,
+    log: &'a mut Vec<String>,
+}
+
+impl Answer<'_> {
+    fn send(&mut self, kind: CommandKind, joints: &[u32], args: [f64; 4], text: &str) -> bool {
+        *self.seq += 1;
+        let mask = joints.iter().fold(0u32, |m, j| m | (1 << j));
+        self.commands.send(&shared_types::CellCommand {
+            seq: *self.seq,
+            kind: kind.code(),
+            joints: mask,
+            args,
+            text: FixedStr::new(text),
+        })
+    }
+
+    fn check_joints(&self, joints: &[u32]) -> Result<(), String> {
+        match joints.iter().find(|&&j| j >= self.cfg.robot.joints) {
+            Some(j) => Err(format!(
+                "joint {j} does not exist (the arm has {} joints)",
+                self.cfg.robot.joints
+            )),
+            None => Ok(()),
         }
-        Err(e) => (false, e),
-    };
-    CommandResponse {
-        ok: u32::from(ok),
-        reserved: 0,
-        message: FixedStr::new(&message),
-        cell: *status,
+    }
+
+    fn answer(&mut self, line: &str) -> CommandResponse {
+        let result: Result<String, String> = match commands::parse(line) {
+            Ok(CellCommand::Status) => Ok("ok".into()),
+            Ok(CellCommand::Stop) => {
+                *self.stop = Some("ctl stop".into());
+                Ok("stopping: safe stop, then ordered shutdown".into())
+            }
+            Ok(CellCommand::PerturbStop { seconds, joints }) => {
+                self.check_joints(&joints).and_then(|()| {
+                    self.send(
+                        CommandKind::PerturbStop,
+                        &joints,
+                        [seconds, 0.0, 0.0, 0.0],
+                        "",
+                    )
+                    .then(|| format!("holding the arm for {seconds} s"))
+                    .ok_or_else(|| "robot-io did not take the command".to_string())
+                })
+            }
+            Ok(CellCommand::PerturbMove {
+                velocity,
+                seconds,
+                joints,
+            }) => self.check_joints(&joints).and_then(|()| {
+                self.send(
+                    CommandKind::PerturbMove,
+                    &joints,
+                    [seconds, velocity, 0.0, 0.0],
+                    "",
+                )
+                .then(|| format!("pushing the arm at {velocity} for {seconds} s"))
+                .ok_or_else(|| "robot-io did not take the command".to_string())
+            }),
+            Ok(CellCommand::DmpRun { file }) => {
+                let n = self.cfg.robot.joints as usize;
+                // Checked here, so a bad file is refused with its field named
+                // and the running primitive is never touched.
+                match motion::file::load_expecting(&file, n) {
+                    Err(e) => Err(e.to_string()),
+                    Ok(_) if file.len() > 256 => {
+                        Err(format!("path '{file}' is longer than 256 bytes"))
+                    }
+                    Ok(_) => {
+                        let abs = std::path::absolute(&file)
+                            .map(|p| p.display().to_string())
+                            .unwrap_or(file.clone());
+                        self.send(CommandKind::DmpRun, &[], [0.0; 4], &abs)
+                            .then(|| format!("queued the primitive of '{abs}'"))
+                            .ok_or_else(|| "dmp did not take the command".to_string())
+                    }
+                }
+            }
+            Err(e) => Err(e),
+        };
+        let (ok, message) = match result {
+            Ok(m) => (true, m),
+            Err(m) => (false, m),
+        };
+        self.log.push(format!(
+            "command '{line}': {}{message}",
+            if ok { "" } else { "refused: " }
+        ));
+        CommandResponse {
+            ok: u32::from(ok),
+            reserved: 0,
+            message: FixedStr::new(&message),
+            cell: *self.status,
+        }
     }
 }
 

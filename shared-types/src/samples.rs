@@ -464,3 +464,40 @@ pub struct CommandResponse {
     /// The cell's state when answering.
     pub cell: CellStatus,
 }
+
+code_enum! {
+    /// What a [`CellCommand`] asks for.
+    CommandKind {
+        /// Perturb the simulated arm: hold it for `args[0]` seconds.
+        PerturbStop = 1 => "perturb-stop",
+        /// Perturb the simulated arm: push it at `args[1]` for `args[0]` seconds.
+        PerturbMove = 2 => "perturb-move",
+        /// Queue the primitive in the DMP file `text`.
+        DmpRun = 3 => "dmp-run",
+    }
+}
+
+/// A run-time command from the launcher to a process (robot-io, dmp),
+/// already checked by the launcher.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.CellCommand.v1")]
+pub struct CellCommand {
+    /// Command counter of the launcher.
+    pub seq: u64,
+    /// [`CommandKind`] code.
+    pub kind: u32,
+    /// Joint mask (bit j = joint j; 0: all joints).
+    pub joints: u32,
+    /// Numeric arguments.
+    pub args: [f64; 4],
+    /// Text argument (a file path).
+    pub text: FixedStr<256>,
+}
+
+impl CellCommand {
+    /// The decoded kind.
+    pub fn command_kind(&self) -> Option<CommandKind> {
+        CommandKind::from_code(self.kind)
+    }
+}

@@ -156,6 +156,9 @@ pub const HEARTBEAT: Topic<Heartbeat> = Topic::new(
 pub const CELL_STATUS: Topic<CellStatus> =
     Topic::new("cell_status", Qos::latest().with_notify(false));
 
+/// Run-time commands from the launcher to the processes (every one matters).
+pub const CELL_COMMAND: Topic<CellCommand> = Topic::new("cell_command", Qos::stream(16));
+
 /// The request-response service of `snapcell ctl`.
 pub const COMMAND_SERVICE: &str = "command";
 /// Clients of the command service at once.

@@ -51,6 +51,28 @@ impl Generator {
         }
     }
 
+    /// Queues `primitive`: after the running sequence, or as a new sequence
+    /// (with `coupling`) when the generator was holding or jogging.
+    pub fn run_primitive(
+        &mut self,
+        primitive: crate::sequencer::Primitive,
+        coupling: motion::coupled::CouplingParams,
+        dt: f64,
+    ) {
+        match &mut self.mode {
+            Mode::Tasks(s) => s.enqueue(primitive),
+            _ => self.mode = Mode::Tasks(Box::new(Sequencer::new(vec![primitive], coupling, dt))),
+        }
+    }
+
+    /// The active primitive (index, name) and how many there are.
+    pub fn progress(&self) -> Option<(usize, String, usize)> {
+        match &self.mode {
+            Mode::Tasks(s) => s.active().map(|(i, n)| (i, n.to_string(), s.len())),
+            _ => None,
+        }
+    }
+
     /// Whether a task sequence ran to its end.
     pub fn is_done(&self) -> bool {
         matches!(&self.mode, Mode::Tasks(s) if s.is_done())

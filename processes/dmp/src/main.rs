@@ -3,12 +3,13 @@
 use std::process::ExitCode;
 
 use dmp_process::generator::{Generator, Mode};
-use dmp_process::sequencer::Sequencer;
+use dmp_process::sequencer::{Primitive, Sequencer};
 use motion::coupled::CouplingParams;
 use runtime::clock::monotonic_ns;
 use runtime::config::RobotSection;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
-use shared_types::services::{JOINT_STATE, MOTION_REFERENCE};
+use shared_types::CommandKind;
+use shared_types::services::{CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE};
 
 fn main() -> ExitCode {
     runtime::process::main("dmp", run)
@@ -37,6 +38,13 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let mut generator = Generator::new(mode);
     let states = ctx.node().subscriber(JOINT_STATE)?;
     let references = ctx.node().publisher(MOTION_REFERENCE)?;
+    let commands = ctx.node().subscriber(CELL_COMMAND)?;
+    let cell = ctx.config().clone();
+    let coupling = CouplingParams {
+        alpha_e: cell.dmp.alpha_e,
+        k_c: cell.dmp.k_c,
+        k_t: cell.dmp.k_t,
+    };
     ctx.ready();
     ctx.run(&[&states], |ctx, wake| {
         if wake == Wake::Input
@@ -58,6 +66,39 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             references.send(&reference);
             ctx.processed(1);
         }
+        if wake == Wake::Tick {
+            commands.for_each(|c| {
+                if c.command_kind() != Some(CommandKind::DmpRun) {
+                    return;
+                }
+                let path = c.text.as_str();
+                match motion::file::load_expecting(path, cell.robot.joints as usize) {
+                    Ok(dmp) => {
+                        tracing::info!("queued the primitive of '{path}'");
+                        let name = dmp_name(path);
+                        generator.run_primitive(Primitive { name, dmp }, coupling, cell.dt());
+                    }
+                    // The launcher checked the file; it changed since. The
+                    // running primitive goes on.
+                    Err(e) => tracing::error!("{e}; the current primitive goes on"),
+                }
+            });
+            let detail = match generator.progress() {
+                Some((i, name, n)) => format!(
+                    "primitive {}/{n} '{name}'{}",
+                    i + 1,
+                    if generator.is_done() { " done" } else { "" }
+                ),
+                None => format!("mode {}", cell.dmp.mode),
+            };
+            ctx.set_detail(&detail);
+        }
         Flow::Continue
     })
+}
+
+fn dmp_name(path: &str) -> String {
+    std::path::Path::new(path)
+        .file_stem()
+        .map_or_else(|| path.to_string(), |s| s.to_string_lossy().into_owned())
 }

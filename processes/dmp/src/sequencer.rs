@@ -31,6 +31,7 @@ pub struct Sequencer {
     dt: f64,
     active: Option<(usize, CoupledDmp)>,
     done: bool,
+    resume: bool,
 }
 
 impl Sequencer {
@@ -43,6 +44,7 @@ impl Sequencer {
             dt,
             active: None,
             done: false,
+            resume: false,
         }
     }
 
@@ -76,11 +78,38 @@ impl Sequencer {
         self.active = Some((i, CoupledDmp::new(dmp, self.coupling)));
     }
 
+    /// Queues a primitive after the last; a finished sequence continues
+    /// with it at the next step, from where its reference stands.
+    pub fn enqueue(&mut self, p: Primitive) {
+        self.primitives.push(p);
+        if self.done {
+            self.done = false;
+            self.resume = true;
+        }
+    }
+
+    /// Number of primitives (run and queued).
+    pub fn len(&self) -> usize {
+        self.primitives.len()
+    }
+
+    /// Never true: a sequence has at least one primitive.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
     /// Steps the sequence with a (valid) state whose arm follows commands;
     /// writes the reference into `r`.
     pub fn step(&mut self, state: &JointState, r: &mut MotionReference) {
         if self.active.is_none() {
             self.start(0, &state.q);
+        }
+        if self.resume {
+            self.resume = false;
+            if let Some((i, c)) = &self.active {
+                let (next, from) = (*i + 1, c.state().y);
+                self.start(next, &from);
+            }
         }
         let (i, cdmp) = self.active.as_mut().expect("started above");
         let reference = cdmp.step(&state.q, self.dt);

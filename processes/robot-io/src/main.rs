@@ -9,8 +9,8 @@ use robot_io::cycle_stats::CycleStatsCollector;
 use robot_io::gate::Outcome;
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
 use runtime::{ProcessContext, ProcessError, signals};
-use shared_types::services::{CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE};
-use shared_types::{CellMode, JointCommand, ProcessState};
+use shared_types::services::{CELL_COMMAND, CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE};
+use shared_types::{CellMode, CommandKind, JointCommand, ProcessState};
 
 /// How often the cycle statistics are published (cycles).
 const STATS_EVERY: u64 = 50;
@@ -36,6 +36,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let commands = ctx.node().subscriber(JOINT_COMMAND)?;
     let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
     let cell_status = ctx.node().subscriber(CELL_STATUS)?;
+    let cell_commands = ctx.node().subscriber(CELL_COMMAND)?;
 
     let mut robot = RobotCore::from_config(&cfg).map_err(ProcessError::Other)?;
     let mut stats =
@@ -130,6 +131,14 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         stats.on_applied(max_abs);
         ctx.processed(1);
 
+        // Run-time perturbations, taken after this cycle's command.
+        cell_commands.for_each(|c| {
+            if let Some(p) = perturbation_command(c, n) {
+                tracing::info!("perturbation from the console: {} for {} s", p.kind, p.t1);
+                robot.perturb_from_now(&p);
+            }
+        });
+
         if seq.is_multiple_of(STATS_EVERY) {
             stats_pub.send(&stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops()));
         }
@@ -202,4 +211,25 @@ impl LateLog {
             );
         }
     }
+}
+
+/// A console perturbation as a perturbation starting now.
+fn perturbation_command(
+    c: &shared_types::CellCommand,
+    n: u32,
+) -> Option<runtime::config::PerturbationConfig> {
+    let kind = match c.command_kind()? {
+        CommandKind::PerturbStop => "stop",
+        CommandKind::PerturbMove => "move",
+        _ => return None,
+    };
+    let joints = (0..n).filter(|j| c.joints & (1 << j) != 0).collect();
+    Some(runtime::config::PerturbationConfig {
+        kind: kind.into(),
+        t0: 0.0,
+        t1: c.args[0],
+        velocity: vec![c.args[1]],
+        joints,
+        knots: vec![],
+    })
 }
