@@ -150,8 +150,7 @@ fn bad_dmp_is_refused(mutate: impl Fn(&mut serde_json::Value), field: &str) {
 fn expect_refused(dmp: &std::path::Path, dir: &std::path::Path, field: &str) {
     let scenario = std::fs::read_to_string(repo_file("config/scenarios/reach7.toml"))
         .unwrap()
-        .replace("../dmp/reach7.json", dmp.to_str().unwrap())
-        .replace("binary = \"snapcell-", "binary = \"snapcell-");
+        .replace("../dmp/reach7.json", dmp.to_str().unwrap());
     let cfg = dir.join("cell.toml");
     std::fs::write(&cfg, scenario).unwrap();
     let inst = unique_instance("baddmp");
