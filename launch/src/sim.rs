@@ -349,6 +349,37 @@ mod tests {
     }
 
     #[test]
+    fn a_task_sequence_with_a_goal_override_runs_primitive_after_primitive() {
+        let text = include_str!("../../config/scenarios/reach7.toml");
+        let mut cfg = CellConfig::parse(text, "reach7.toml").unwrap();
+        let reach = crate::fixtures::reach7().to_dmp().unwrap();
+        let mut other_goal = *reach.goal();
+        other_goal[0] = -0.3;
+        let mut moved = reach.clone();
+        moved.set_goal(&other_goal[..7]).unwrap();
+        cfg.robot.torque_noise = 0.0;
+        let prims = vec![
+            Primitive {
+                name: "reach".into(),
+                dmp: reach,
+            },
+            Primitive {
+                name: "elsewhere".into(),
+                dmp: moved,
+            },
+        ];
+        let run = run(&cfg, prims, 3000, 0).unwrap();
+        assert!(run.summary.done, "both primitives finished");
+        assert!(
+            run.summary.final_abs_error < 1e-3,
+            "ends at the overridden goal"
+        );
+        // the first primitive reached its goal before the second began
+        assert!(run.rows.iter().any(|r| (r.y_a - 0.4).abs() < 1e-3));
+        assert!(!run.summary.diverged);
+    }
+
+    #[test]
     fn same_seed_same_numbers_other_seed_other_numbers() {
         let a = run(
             &paper2_config("twodof", PerturbationKind::Stop, true, None, 7),
