@@ -352,22 +352,13 @@ mod tests {
     fn a_task_sequence_with_a_goal_override_runs_primitive_after_primitive() {
         let text = include_str!("../../config/scenarios/reach7.toml");
         let mut cfg = CellConfig::parse(text, "reach7.toml").unwrap();
-        let reach = crate::fixtures::reach7().to_dmp().unwrap();
-        let mut other_goal = *reach.goal();
-        other_goal[0] = -0.3;
-        let mut moved = reach.clone();
-        moved.set_goal(&other_goal[..7]).unwrap();
+        let mut elsewhere = cfg.dmp.tasks[0].clone();
+        elsewhere.name = "elsewhere".into();
+        elsewhere.goal = Some(vec![-0.3, -0.2, -0.3, -1.4, 0.25, 1.0, 0.9]);
+        cfg.dmp.tasks.push(elsewhere);
+        cfg.resolve_paths(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios"));
         cfg.robot.torque_noise = 0.0;
-        let prims = vec![
-            Primitive {
-                name: "reach".into(),
-                dmp: reach,
-            },
-            Primitive {
-                name: "elsewhere".into(),
-                dmp: moved,
-            },
-        ];
+        let prims = dmp_process::load_primitives(&cfg).unwrap();
         let run = run(&cfg, prims, 3000, 0).unwrap();
         assert!(run.summary.done, "both primitives finished");
         assert!(
