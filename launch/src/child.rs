@@ -130,6 +130,41 @@ impl Child {
         }
     }
 
+    /// The scheduling the OS gives the child: policy and priority or nice
+    /// value, and the CPUs it may run on.
+    pub fn scheduling(&self) -> String {
+        // SAFETY: plain queries of another process's scheduling.
+        unsafe {
+            let policy = libc::sched_getscheduler(self.pid);
+            let mut param = libc::sched_param { sched_priority: 0 };
+            libc::sched_getparam(self.pid, &mut param);
+            let nice = libc::getpriority(libc::PRIO_PROCESS, self.pid as libc::id_t);
+            let mut set: libc::cpu_set_t = core::mem::zeroed();
+            let cpus: Vec<String> = if libc::sched_getaffinity(
+                self.pid,
+                core::mem::size_of::<libc::cpu_set_t>(),
+                &mut set,
+            ) == 0
+            {
+                (0..libc::CPU_SETSIZE as usize)
+                    .filter(|&c| libc::CPU_ISSET(c, &set))
+                    .map(|c| c.to_string())
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            let sched = match policy {
+                libc::SCHED_FIFO => format!("SCHED_FIFO {}", param.sched_priority),
+                libc::SCHED_RR => format!("SCHED_RR {}", param.sched_priority),
+                libc::SCHED_OTHER => format!("SCHED_OTHER nice {nice}"),
+                libc::SCHED_BATCH => format!("SCHED_BATCH nice {nice}"),
+                libc::SCHED_IDLE => "SCHED_IDLE".to_string(),
+                p => format!("policy {p}"),
+            };
+            format!("{sched}, CPUs {}", cpus.join(","))
+        }
+    }
+
     /// CPU time used so far (s), from `/proc/<pid>/stat`.
     pub fn cpu_s(&self) -> Option<f64> {
         let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid)).ok()?;

@@ -5,8 +5,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use launch::sim;
 use launch::supervisor::{self, UpError, UpOptions};
+use launch::{bench, sim};
 use motion::paper2::PerturbationKind;
 use runtime::config::CellConfig;
 use runtime::ipc::IpcError;
@@ -84,6 +84,41 @@ enum Cmd {
         /// SVG of the paper's two-panel figure (positions; accelerations).
         #[arg(long)]
         plot: Option<PathBuf>,
+    },
+    /// Measure the 250 Hz path on this machine against the raw iceoryx2 hop
+    /// and the same cores in one process; report JSON and a latency plot.
+    Bench {
+        /// The cell config to measure.
+        #[arg(long, default_value = "config/cell.toml")]
+        config: PathBuf,
+        /// Duration of each load's run, e.g. 30s.
+        #[arg(long, default_value = "30s", value_parser = parse_duration)]
+        duration: Duration,
+        /// Load(s), comma-separated: none, cpu, classifier-stall, logger-heavy, or all.
+        #[arg(long, default_value = "none")]
+        load: String,
+        /// Busy-poll instead of sleeping on events (a whole core per process).
+        #[arg(long)]
+        busy_poll: bool,
+        /// Pin the path processes to the last CPU, the others to the rest.
+        #[arg(long)]
+        pin: bool,
+        /// Write the report here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Write the latency histogram (SVG) here.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// (internal) The echo side of the raw-hop baseline.
+    #[command(hide = true)]
+    BenchPong {
+        /// Service name prefix.
+        #[arg(long)]
+        service: String,
+        /// Busy-poll instead of waiting on events.
+        #[arg(long)]
+        busy: bool,
     },
     /// Validate a config file and print the start order.
     Check {
@@ -303,6 +338,56 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Cmd::Bench {
+            config,
+            duration,
+            load,
+            busy_poll,
+            pin,
+            json,
+            plot,
+        } => {
+            let loads = match bench::Load::parse(&load) {
+                Ok(l) => l,
+                Err(e) => return usage(&e),
+            };
+            let opts = bench::BenchOptions {
+                config,
+                duration,
+                loads,
+                busy_poll,
+                pin,
+            };
+            let report = match bench::run(&opts) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("snapcell: error: {e}");
+                    return ExitCode::from(1);
+                }
+            };
+            print!("{}", bench::summary(&report));
+            if let Some(p) = &json {
+                let text = serde_json::to_string_pretty(&report).expect("report serialises");
+                if let Err(e) = launch::report::write_atomic(p, text.as_bytes()) {
+                    eprintln!("snapcell: error: cannot write {}: {e}", p.display());
+                    return ExitCode::from(1);
+                }
+            }
+            if let Some(p) = &plot
+                && let Err(e) = bench::plot(&report, p)
+            {
+                eprintln!("snapcell: error: cannot draw {}: {e}", p.display());
+                return ExitCode::from(1);
+            }
+            ExitCode::SUCCESS
+        }
+        Cmd::BenchPong { service, busy } => match launch::raw_hop::pong_main(&service, busy) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("snapcell bench-pong: {e}");
+                ExitCode::from(1)
+            }
+        },
         Cmd::Check { config } => match CellConfig::load(&config) {
             Ok(c) => {
                 println!(

@@ -82,6 +82,9 @@ pub struct ProcessReport {
     pub faults: u64,
     /// Times it was reported unresponsive.
     pub unresponsive: u32,
+    /// Scheduling the OS granted it ("SCHED_FIFO 60, CPUs 0-1", ...).
+    #[serde(default)]
+    pub scheduling: String,
 }
 
 /// One supervisor event.

@@ -12,7 +12,9 @@ use runtime::config::{CellConfig, ConfigError, ProcessConfig};
 use runtime::ipc::{CellNode, CommandServer, IpcError, Pub, Sub};
 use runtime::process::CONFIG_ENV;
 use runtime::signals;
-use shared_types::services::{CELL_COMMAND, CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE};
+use shared_types::services::{
+    CELL_COMMAND, CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE, LATENCY_HISTOGRAM,
+};
 use shared_types::{
     CellMode, CellStatus, CommandKind, CommandResponse, CycleStats, FixedStr, Heartbeat,
     JointState, MAX_PROCESSES, ProcessState, ProcessStatus, RobotMode, SupervisedState,
@@ -145,6 +147,9 @@ pub struct Supervisor {
     running_since: Option<Instant>,
     events: Vec<Event>,
     last_stats: Option<CycleStats>,
+    histograms: Sub<shared_types::LatencyHistogram>,
+    last_histogram: Option<shared_types::LatencyHistogram>,
+    scheduling: Vec<String>,
     robot_mode: Option<RobotMode>,
     stop_asked: Option<String>,
     fatal: Option<String>,
@@ -157,7 +162,14 @@ impl Supervisor {
     /// Validates the config, removes what crashed runs left, and opens the
     /// launcher's ports. Nothing is started yet.
     pub fn prepare(opts: &UpOptions) -> Result<Self, UpError> {
-        let mut cfg = CellConfig::load(&opts.config)?;
+        let cfg = CellConfig::load(&opts.config)?;
+        Self::prepare_config(cfg, opts)
+    }
+
+    /// As [`Supervisor::prepare`], with a config already loaded (and
+    /// perhaps changed by the caller, as the benchmark does);
+    /// `opts.config` names it in messages and locates relative binaries.
+    pub fn prepare_config(mut cfg: CellConfig, opts: &UpOptions) -> Result<Self, UpError> {
         if let Some(i) = &opts.instance {
             shared_types::services::validate_instance(i)
                 .map_err(|m| UpError::Usage(format!("--instance: {m}")))?;
@@ -244,6 +256,7 @@ impl Supervisor {
         let heartbeats = node.subscriber(HEARTBEAT)?;
         let states = node.subscriber(JOINT_STATE)?;
         let stats = node.subscriber(CYCLE_STATS)?;
+        let histograms = node.subscriber(LATENCY_HISTOGRAM)?;
         let status = node.publisher(CELL_STATUS)?;
         let commands = node.publisher(CELL_COMMAND)?;
         let server = node.command_server()?;
@@ -267,6 +280,9 @@ impl Supervisor {
             running_since: None,
             events: Vec::new(),
             last_stats: None,
+            histograms,
+            last_histogram: None,
+            scheduling: Vec::new(),
             robot_mode: None,
             stop_asked: None,
             fatal: None,
@@ -373,6 +389,9 @@ impl Supervisor {
         }
         if let Some(s) = self.stats.latest() {
             self.last_stats = Some(s);
+        }
+        if let Some(h) = self.histograms.latest() {
+            self.last_histogram = Some(h);
         }
         let now = Instant::now();
         let mut ready_events = Vec::new();
@@ -604,6 +623,12 @@ impl Supervisor {
         }
         self.running_since = Some(Instant::now());
         self.steal_start_ms = crate::report::steal_ms_now();
+        // What the OS granted each process, seen from outside.
+        self.scheduling = self
+            .procs
+            .iter()
+            .map(|p| p.child.as_ref().map_or_else(String::new, Child::scheduling))
+            .collect();
         self.set_mode(CellMode::Running);
         Ok(())
     }
@@ -611,6 +636,12 @@ impl Supervisor {
     /// Supervises until a stop is asked (signal, `ctl stop`, duration) or a
     /// critical process fails for good.
     pub fn supervise(&mut self, duration: Option<Duration>) {
+        self.supervise_with(duration, |_| {});
+    }
+
+    /// As [`Supervisor::supervise`], calling `hook` after every tick (the
+    /// benchmark's load generators use it).
+    pub fn supervise_with(&mut self, duration: Option<Duration>, mut hook: impl FnMut(&Self)) {
         let until = duration.map(|d| Instant::now() + d);
         loop {
             // Sleep a tick, or exactly to the end of the run if that is sooner.
@@ -619,6 +650,7 @@ impl Supervisor {
             });
             std::thread::sleep(nap);
             self.tick();
+            hook(self);
             if signals::stop_requested() {
                 self.stop_asked.get_or_insert_with(|| "signal".into());
             }
@@ -680,10 +712,32 @@ impl Supervisor {
         if let Some(s) = self.stats.latest() {
             self.last_stats = Some(s);
         }
+        if let Some(h) = self.histograms.latest() {
+            self.last_histogram = Some(h);
+        }
         let removed = cleanup::remove_stale(&self.cfg.cell.instance).removed;
         if removed > 0 {
             self.event("cell", format!("removed {removed} stale node(s)"));
         }
+    }
+
+    /// The pid of process `name` now, if it runs.
+    pub fn pid_of(&self, name: &str) -> Option<i32> {
+        self.procs
+            .iter()
+            .find(|p| p.name == name)
+            .and_then(|p| p.child.as_ref().map(|c| c.pid))
+    }
+
+    /// The cell config in force.
+    pub fn config(&self) -> &CellConfig {
+        &self.cfg
+    }
+
+    /// The state→command latency histogram robot-io published last:
+    /// (bucket width µs, counts, overflow).
+    pub fn latency_histogram(&self) -> Option<&shared_types::LatencyHistogram> {
+        self.last_histogram.as_ref()
     }
 
     /// The report of the run so far.
@@ -715,7 +769,7 @@ impl Supervisor {
                 .unwrap_or_else(crate::report::steal_ms_now);
             r.steal_ms = (end - self.steal_start_ms).max(0.0);
         }
-        for p in &self.procs {
+        for (i, p) in self.procs.iter().enumerate() {
             let cpu = p.cpu_done_s + p.cpu_live_s;
             r.processes.push(ProcessReport {
                 name: p.name.clone(),
@@ -729,6 +783,7 @@ impl Supervisor {
                 processed: p.processed,
                 faults: p.faults,
                 unresponsive: p.unresponsive,
+                scheduling: self.scheduling.get(i).cloned().unwrap_or_default(),
             });
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();

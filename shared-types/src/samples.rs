@@ -501,3 +501,41 @@ impl CellCommand {
         CommandKind::from_code(self.kind)
     }
 }
+
+/// Buckets of a [`LatencyHistogram`].
+pub const LATENCY_BUCKETS: usize = 400;
+
+/// The state→command latency distribution of robot-io, for plots:
+/// `counts[i]` observations in `[i·bucket_ns, (i+1)·bucket_ns)`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.LatencyHistogram.v1")]
+pub struct LatencyHistogram {
+    /// Width of a bucket (ns).
+    pub bucket_ns: u64,
+    /// Observations above the last bucket.
+    pub overflow: u64,
+    /// Counts per bucket.
+    pub counts: [u32; LATENCY_BUCKETS],
+}
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self {
+            bucket_ns: 10_000,
+            overflow: 0,
+            counts: [0; LATENCY_BUCKETS],
+        }
+    }
+}
+
+impl LatencyHistogram {
+    /// Records one duration.
+    pub fn record(&mut self, ns: u64) {
+        let i = (ns / self.bucket_ns.max(1)) as usize;
+        match self.counts.get_mut(i) {
+            Some(c) => *c = c.saturating_add(1),
+            None => self.overflow += 1,
+        }
+    }
+}

@@ -147,6 +147,9 @@ pub const SNAP_DETECTION: Topic<SnapDetection> =
 /// robot-io's cycle statistics, a few times a second (history 1 for late joiners).
 pub const CYCLE_STATS: Topic<CycleStats> =
     Topic::new("cycle_stats", Qos::latest().with_notify(false));
+/// robot-io's state→command latency histogram (with the statistics).
+pub const LATENCY_HISTOGRAM: Topic<LatencyHistogram> =
+    Topic::new("latency_histogram", Qos::latest().with_notify(false));
 /// Heartbeats of every process to the launcher.
 pub const HEARTBEAT: Topic<Heartbeat> = Topic::new(
     "heartbeat",

@@ -16,6 +16,7 @@ pub struct CycleStatsCollector {
     hop_dmp: Histogram,
     hop_ctl: Histogram,
     hop_robot: Histogram,
+    plot: shared_types::LatencyHistogram,
     stats: CycleStats,
 }
 
@@ -33,6 +34,7 @@ impl CycleStatsCollector {
             hop_dmp: Histogram::new(),
             hop_ctl: Histogram::new(),
             hop_robot: Histogram::new(),
+            plot: shared_types::LatencyHistogram::default(),
             stats: CycleStats {
                 period_ns: period_ns as u32,
                 ..CycleStats::default()
@@ -68,6 +70,7 @@ impl CycleStatsCollector {
     /// `trace.state_tx_ns`.
     pub fn on_command(&mut self, trace: &PathTrace, rx_ns: u64) {
         self.latency.record(rx_ns.saturating_sub(trace.state_tx_ns));
+        self.plot.record(rx_ns.saturating_sub(trace.state_tx_ns));
         if trace.dmp_rx_ns != 0 {
             self.hop_dmp
                 .record(trace.dmp_rx_ns.saturating_sub(trace.state_tx_ns));
@@ -117,8 +120,8 @@ impl CycleStatsCollector {
     }
 
     /// The state→command latency histogram (for plots).
-    pub fn latency_histogram(&self) -> &Histogram {
-        &self.latency
+    pub fn latency_histogram(&self) -> &shared_types::LatencyHistogram {
+        &self.plot
     }
 }
 

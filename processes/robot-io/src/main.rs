@@ -9,7 +9,9 @@ use robot_io::cycle_stats::CycleStatsCollector;
 use robot_io::gate::Outcome;
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
 use runtime::{ProcessContext, ProcessError, signals};
-use shared_types::services::{CELL_COMMAND, CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE};
+use shared_types::services::{
+    CELL_COMMAND, CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM,
+};
 use shared_types::{CellMode, CommandKind, JointCommand, ProcessState};
 
 /// How often the cycle statistics are published (cycles).
@@ -35,6 +37,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let states = ctx.node().publisher(JOINT_STATE)?;
     let commands = ctx.node().subscriber(JOINT_COMMAND)?;
     let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
+    let hist_pub = ctx.node().publisher(LATENCY_HISTOGRAM)?;
     let cell_status = ctx.node().subscriber(CELL_STATUS)?;
     let cell_commands = ctx.node().subscriber(CELL_COMMAND)?;
 
@@ -141,6 +144,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
 
         if seq.is_multiple_of(STATS_EVERY) {
             stats_pub.send(&stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops()));
+            hist_pub.send(stats.latency_histogram());
         }
         if seq.is_multiple_of(heartbeat_every) {
             let s = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
@@ -158,6 +162,10 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     ctx.set_state(ProcessState::Stopping);
     let last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
     stats_pub.send(&last);
+    hist_pub.send(stats.latency_histogram());
+    // Samples live in the publisher's memory: give the launcher (which reads
+    // every 10 ms) the time to take the final ones before the ports close.
+    std::thread::sleep(Duration::from_millis(40));
     tracing::info!(
         "robot-io stopping after {} cycles: {} misses, {} overruns (max {:.2} ms), state->command p99 {:.0} us",
         last.cycles,

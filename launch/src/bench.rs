@@ -1,0 +1,586 @@
+//! `snapcell bench`: the latency of the 250 Hz path on this machine,
+//! honestly measured, against two baselines measured in the same run: the
+//! raw iceoryx2 hop with the same wake-up, and the same three cores called
+//! in one process.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use controller::Tracker;
+use robot_io::core::{RobotCore, classify};
+use runtime::clock::{monotonic_ns, sleep_until_ns};
+use runtime::config::CellConfig;
+use runtime::stats::Histogram;
+use serde::{Deserialize, Serialize};
+use shared_types::CellMode;
+
+use crate::raw_hop;
+use crate::report::{PercentilesUs, RunReport};
+use crate::supervisor::{Supervisor, UpOptions};
+
+/// A load put on the machine while the path is measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Load {
+    /// Nothing else.
+    None,
+    /// Two busy threads at normal priority: every core saturated.
+    Cpu,
+    /// The classifier stopped (SIGSTOP) for 2 s of every 3 s.
+    ClassifierStall,
+    /// The logger records every topic to CSV files, synced to disk 10 times a second.
+    LoggerHeavy,
+}
+
+impl Load {
+    /// Parses a load name.
+    pub fn parse(s: &str) -> Result<Vec<Load>, String> {
+        if s == "all" {
+            return Ok(vec![
+                Load::None,
+                Load::Cpu,
+                Load::ClassifierStall,
+                Load::LoggerHeavy,
+            ]);
+        }
+        s.split(',')
+            .map(|w| match w.trim() {
+                "none" => Ok(Load::None),
+                "cpu" => Ok(Load::Cpu),
+                "classifier-stall" => Ok(Load::ClassifierStall),
+                "logger-heavy" => Ok(Load::LoggerHeavy),
+                other => Err(format!(
+                    "unknown load '{other}'; known: none, cpu, classifier-stall, logger-heavy, all"
+                )),
+            })
+            .collect()
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Load::None => "none",
+            Load::Cpu => "cpu",
+            Load::ClassifierStall => "classifier-stall",
+            Load::LoggerHeavy => "logger-heavy",
+        }
+    }
+}
+
+/// Options of a benchmark.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// The cell config to measure.
+    pub config: PathBuf,
+    /// Duration of each load's run.
+    pub duration: Duration,
+    /// Loads, one run each, in order.
+    pub loads: Vec<Load>,
+    /// Busy-poll instead of sleeping on events.
+    pub busy_poll: bool,
+    /// Pin the path processes to the last CPU and the rest to the others.
+    pub pin: bool,
+}
+
+/// One load's run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LoadRun {
+    /// The load.
+    pub load: Load,
+    /// The cell's report of the run (cycles, misses, jitter, hops, CPU, scheduling).
+    pub report: RunReport,
+    /// Change of the end-to-end p99 against the `none` run of the same bench (%).
+    pub p99_change_percent: Option<f64>,
+    /// End-to-end latency histogram: (bucket start µs, count).
+    pub histogram_us: Vec<(f64, u64)>,
+}
+
+/// The cost the runtime adds, as ratios.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Ratios {
+    /// Each hop's p50 over the raw hop's one-way p50 (robot-io→dmp, dmp→controller, controller→robot-io).
+    pub hop_p50_over_raw: [f64; 3],
+    /// The largest of them.
+    pub max_hop_p50_over_raw: f64,
+    /// End-to-end p99 as a share of the cycle (%), the first run.
+    pub e2e_p99_share_of_cycle_percent: f64,
+    /// End-to-end p50 over the in-process p50 of the same cores.
+    pub e2e_p50_over_in_process: f64,
+}
+
+/// Whether the targets are met.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Targets {
+    /// Added cost per hop under 1.5× the raw hop.
+    pub hop_under_1_5x_raw: bool,
+    /// End-to-end p99 under 5 % of the cycle.
+    pub e2e_p99_under_5_percent: bool,
+    /// Under every load the p99 changed by less than 20 % (when `none` ran).
+    pub loads_p99_change_under_20_percent: Option<bool>,
+    /// No run missed a deadline.
+    pub zero_misses: bool,
+}
+
+/// The machine the numbers come from.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Machine {
+    /// CPUs online.
+    pub cpus: usize,
+    /// CPU model.
+    pub cpu_model: String,
+    /// Kernel release.
+    pub kernel: String,
+}
+
+/// The benchmark report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// Unix time of the start.
+    pub started_unix_s: u64,
+    /// The machine.
+    pub machine: Machine,
+    /// Duration of each run (s).
+    pub duration_s: f64,
+    /// Busy-polling mode.
+    pub busy_poll: bool,
+    /// CPU pinning asked for.
+    pub pinned: bool,
+    /// Nominal cycle (µs).
+    pub cycle_us: f64,
+    /// One run per load.
+    pub runs: Vec<LoadRun>,
+    /// Scheduling of the raw-hop baseline (robot-io's, as granted).
+    pub baseline_scheduling: String,
+    /// The raw iceoryx2 hop (same sample, same wake-up), one way.
+    pub raw_hop_us: PercentilesUs,
+    /// The raw hop's round trip.
+    pub raw_round_trip_us: PercentilesUs,
+    /// The raw hop's one-way histogram: (bucket start µs, count).
+    pub raw_histogram_us: Vec<(f64, u64)>,
+    /// The three cores in one process: state → command.
+    pub in_process_us: PercentilesUs,
+    /// Ratios.
+    pub ratios: Ratios,
+    /// Targets.
+    pub targets: Targets,
+}
+
+fn machine() -> Machine {
+    let cpu_model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_default();
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default();
+    Machine {
+        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        cpu_model,
+        kernel,
+    }
+}
+
+/// The three cores called in one process, paced like the cell: the time
+/// from a state to its command (robot-io core → dmp core → controller core).
+pub fn in_process(cfg: &CellConfig, cycles: usize) -> Result<Histogram, String> {
+    let prims = if cfg.dmp.mode == "tasks" {
+        dmp_process::load_primitives(cfg)?
+    } else {
+        Vec::new()
+    };
+    let mut robot = RobotCore::from_config(cfg)?;
+    let mut generator = crate::sim::generator(cfg, prims);
+    let mut tracker = Tracker::new(cfg)?;
+    let n = cfg.robot.joints;
+    let mut h = Histogram::new();
+    let period = cfg.period_ns();
+    let mut due = monotonic_ns() + period;
+    for _ in 0..cycles {
+        sleep_until_ns(due);
+        due += period;
+        let t0 = monotonic_ns();
+        let state = robot.begin_cycle(CellMode::Running);
+        let reference = generator.step(&state);
+        let command = tracker.step(&reference, &state);
+        let t1 = monotonic_ns();
+        robot.end_cycle(classify(&command, n), CellMode::Running);
+        h.record(t1 - t0);
+    }
+    Ok(h)
+}
+
+fn configure(cfg: &mut CellConfig, opts: &BenchOptions, load: Load, dir: &Path) {
+    cfg.cell.busy_poll = opts.busy_poll;
+    if opts.pin {
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let last = cpus.saturating_sub(1);
+        for (name, p) in cfg.processes.iter_mut() {
+            p.realtime.cpu_affinity = if matches!(name.as_str(), "robot-io" | "dmp" | "controller")
+            {
+                vec![last]
+            } else {
+                (0..last.max(1)).collect()
+            };
+        }
+    }
+    cfg.logger.directory = (load == Load::LoggerHeavy).then(|| dir.join("log"));
+}
+
+fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, String> {
+    let mut cfg = CellConfig::load(&opts.config).map_err(|e| e.to_string())?;
+    let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
+    configure(&mut cfg, opts, load, dir.path());
+    let up = UpOptions {
+        config: opts.config.clone(),
+        instance: Some(format!("bench-{}-{index}", std::process::id())),
+        duration: Some(opts.duration),
+        report: None,
+    };
+    let mut sup = Supervisor::prepare_config(cfg, &up).map_err(|e| e.to_string())?;
+    if let Err(e) = sup.start() {
+        sup.abort();
+        return Err(e.to_string());
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let spinners: Vec<_> = if load == Load::Cpu {
+        (0..machine().cpus)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = 0u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+                        core::hint::black_box(x);
+                    }
+                })
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let t0 = Instant::now();
+    let mut stopped: Option<i32> = None;
+    sup.supervise_with(Some(opts.duration), |sup| {
+        if load != Load::ClassifierStall {
+            return;
+        }
+        // 2 s of every 3 s stopped, starting 0.5 s into the run.
+        let phase = t0.elapsed().as_secs_f64() % 3.0;
+        let want_stopped = (0.5..2.5).contains(&phase);
+        match (want_stopped, stopped, sup.pid_of("classifier")) {
+            (true, None, Some(pid)) => {
+                // SAFETY: plain syscall on a child of this process.
+                unsafe { libc::kill(pid, libc::SIGSTOP) };
+                stopped = Some(pid);
+            }
+            (false, Some(pid), _) => {
+                // SAFETY: as above.
+                unsafe { libc::kill(pid, libc::SIGCONT) };
+                stopped = None;
+            }
+            _ => {}
+        }
+    });
+    if let Some(pid) = stopped {
+        // SAFETY: as above.
+        unsafe { libc::kill(pid, libc::SIGCONT) };
+    }
+    stop.store(true, Ordering::Relaxed);
+    for s in spinners {
+        let _ = s.join();
+    }
+    sup.shutdown();
+    let report = sup.report();
+    let histogram_us = sup
+        .latency_histogram()
+        .map(|h| {
+            h.counts
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| **c > 0)
+                .map(|(i, c)| ((i as u64 * h.bucket_ns) as f64 / 1e3, u64::from(*c)))
+                .chain((h.overflow > 0).then_some((
+                    (h.counts.len() as u64 * h.bucket_ns) as f64 / 1e3,
+                    h.overflow,
+                )))
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok(LoadRun {
+        load,
+        report,
+        p99_change_percent: None,
+        histogram_us,
+    })
+}
+
+/// Runs the benchmark.
+pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
+    let started_unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let cfg = CellConfig::load(&opts.config).map_err(|e| e.to_string())?;
+    let cycle_us = cfg.period_ns() as f64 / 1e3;
+    // Baselines first, on a quiet machine, with the scheduling the path
+    // processes ask for (robot-io's), which the pong process inherits.
+    let samples = ((opts.duration.as_secs_f64() * 250.0) as usize).clamp(200, 2500);
+    let rt = cfg
+        .processes
+        .get("robot-io")
+        .map(|p| p.realtime.clone())
+        .unwrap_or_default();
+    let grant = runtime::rt::apply(&runtime::config::RealtimeConfig {
+        lock_memory: false,
+        ..rt
+    });
+    let raw = raw_hop::measure(&raw_hop::RawHopOptions {
+        samples,
+        busy: opts.busy_poll,
+        ..raw_hop::RawHopOptions::default()
+    });
+    restore_normal_scheduling();
+    let raw = raw?;
+    let inproc: PercentilesUs = in_process(&cfg, samples.min(1000))?.percentiles().into();
+    let mut runs = Vec::new();
+    for (i, load) in opts.loads.iter().enumerate() {
+        tracing::info!("bench: load '{}' for {:?}", load.name(), opts.duration);
+        runs.push(run_load(opts, *load, i)?);
+    }
+    let none_p99 = runs
+        .iter()
+        .find(|r| r.load == Load::None)
+        .map(|r| r.report.state_to_command_us.p99);
+    for r in &mut runs {
+        if let Some(base) = none_p99
+            && base > 0.0
+        {
+            r.p99_change_percent = Some(100.0 * (r.report.state_to_command_us.p99 - base) / base);
+        }
+    }
+    let first = &runs.first().ok_or("no load to run")?.report;
+    let raw_p50 = raw.one_way.p50.max(1e-3);
+    let hops = [
+        first.hops_us.robot_io_to_dmp.p50 / raw_p50,
+        first.hops_us.dmp_to_controller.p50 / raw_p50,
+        first.hops_us.controller_to_robot_io.p50 / raw_p50,
+    ];
+    let ratios = Ratios {
+        hop_p50_over_raw: hops,
+        max_hop_p50_over_raw: hops.iter().copied().fold(0.0, f64::max),
+        e2e_p99_share_of_cycle_percent: 100.0 * first.state_to_command_us.p99 / cycle_us,
+        e2e_p50_over_in_process: first.state_to_command_us.p50 / inproc.p50.max(1e-3),
+    };
+    let stressed: Vec<&LoadRun> = runs
+        .iter()
+        .filter(|r| matches!(r.load, Load::ClassifierStall | Load::LoggerHeavy))
+        .collect();
+    let targets = Targets {
+        hop_under_1_5x_raw: ratios.max_hop_p50_over_raw < 1.5,
+        e2e_p99_under_5_percent: ratios.e2e_p99_share_of_cycle_percent < 5.0,
+        loads_p99_change_under_20_percent: (none_p99.is_some() && !stressed.is_empty()).then(
+            || {
+                stressed
+                    .iter()
+                    .all(|r| r.p99_change_percent.is_some_and(|c| c < 20.0))
+            },
+        ),
+        zero_misses: runs.iter().all(|r| r.report.misses == 0),
+    };
+    Ok(BenchReport {
+        baseline_scheduling: grant.summary(),
+        started_unix_s,
+        machine: machine(),
+        duration_s: opts.duration.as_secs_f64(),
+        busy_poll: opts.busy_poll,
+        pinned: opts.pin,
+        cycle_us,
+        runs,
+        raw_hop_us: raw.one_way,
+        raw_round_trip_us: raw.round_trip,
+        raw_histogram_us: rebin_10us(&raw.one_way_hist),
+        in_process_us: inproc,
+        ratios,
+        targets,
+    })
+}
+
+fn restore_normal_scheduling() {
+    let param = libc::sched_param { sched_priority: 0 };
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // SAFETY: valid parameters for the calling thread; a zeroed cpu_set_t is empty.
+    unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        for c in 0..cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// Re-bins (lower ns, upper ns, count) buckets into 10 µs buckets, as the
+/// end-to-end histogram has: (bucket start µs, count).
+fn rebin_10us(buckets: &[(u64, u64, u64)]) -> Vec<(f64, u64)> {
+    let mut out: Vec<(f64, u64)> = Vec::new();
+    for &(lo, _, c) in buckets {
+        let start = (lo / 10_000 * 10) as f64;
+        match out.last_mut() {
+            Some((s, n)) if *s == start => *n += c,
+            _ => out.push((start, c)),
+        }
+    }
+    out
+}
+
+/// Draws the latency histograms (end to end per load, and the raw hop) as SVG.
+pub fn plot(report: &BenchReport, path: &Path) -> Result<(), String> {
+    use plotters::prelude::*;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+        let norm = |h: &[(f64, u64)]| -> Vec<(f64, f64)> {
+            let total: u64 = h.iter().map(|(_, c)| c).sum();
+            h.iter()
+                .map(|(x, c)| (*x, 100.0 * *c as f64 / total.max(1) as f64))
+                .collect()
+        };
+        for r in &report.runs {
+            series.push((
+                format!("end to end, load {}", r.load.name()),
+                norm(&r.histogram_us),
+            ));
+        }
+        series.push((
+            "raw iceoryx2 hop (one way)".into(),
+            norm(&report.raw_histogram_us),
+        ));
+        let x_max = series
+            .iter()
+            .flat_map(|(_, s)| s.iter().map(|(x, _)| *x))
+            .fold(100.0, f64::max)
+            .min(4000.0)
+            * 1.05;
+        let y_max = series
+            .iter()
+            .flat_map(|(_, s)| s.iter().map(|(_, y)| *y))
+            .fold(1.0, f64::max)
+            * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "snapcell bench: latency of the 250 Hz path ({} CPUs, {})",
+                    report.machine.cpus, report.machine.kernel
+                ),
+                ("sans-serif", 20),
+            )
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("latency [µs]")
+            .y_desc("share of samples [%] per 10 µs")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let colours = [BLUE, RED, GREEN, MAGENTA, BLACK, CYAN];
+        for (i, (name, s)) in series.iter().enumerate() {
+            let c = colours[i % colours.len()];
+            chart
+                .draw_series(LineSeries::new(s.iter().copied(), c.stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label(name.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    crate::report::write_atomic(path, svg.as_bytes())
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// A human-readable summary of the report.
+pub fn summary(r: &BenchReport) -> String {
+    let mut out = format!(
+        "machine: {} CPUs, {}, Linux {}; {} per load{}{}\n",
+        r.machine.cpus,
+        r.machine.cpu_model,
+        r.machine.kernel,
+        humantime(r.duration_s),
+        if r.busy_poll { ", busy-polling" } else { "" },
+        if r.pinned { ", pinned" } else { "" }
+    );
+    out.push_str(&format!(
+        "raw iceoryx2 hop, one way ({}): p50 {:.0} µs p99 {:.0} µs; three cores in one process: p50 {:.1} µs p99 {:.1} µs\n",
+        r.baseline_scheduling, r.raw_hop_us.p50, r.raw_hop_us.p99, r.in_process_us.p50, r.in_process_us.p99
+    ));
+    out.push_str("load              cycles  misses overruns  e2e p50   p99  p99.9    max   hops p50 (µs)     p99 Δ\n");
+    for run in &r.runs {
+        let p = &run.report;
+        out.push_str(&format!(
+            "{:<16} {:>7} {:>7} {:>8} {:>8.0} {:>5.0} {:>6.0} {:>6.0}   {:>4.0} {:>4.0} {:>4.0}  {}\n",
+            run.load.name(),
+            p.running_cycles,
+            p.misses,
+            p.overruns.count,
+            p.state_to_command_us.p50,
+            p.state_to_command_us.p99,
+            p.state_to_command_us.p999,
+            p.state_to_command_us.max,
+            p.hops_us.robot_io_to_dmp.p50,
+            p.hops_us.dmp_to_controller.p50,
+            p.hops_us.controller_to_robot_io.p50,
+            run.p99_change_percent
+                .map_or_else(|| "-".to_string(), |c| format!("{c:+.0} %"))
+        ));
+    }
+    let t = &r.targets;
+    let mark = |ok: bool| if ok { "met" } else { "NOT met" };
+    out.push_str(&format!(
+        "per hop over the raw hop: {:.2}x / {:.2}x / {:.2}x (target < 1.5x: {})\n",
+        r.ratios.hop_p50_over_raw[0],
+        r.ratios.hop_p50_over_raw[1],
+        r.ratios.hop_p50_over_raw[2],
+        mark(t.hop_under_1_5x_raw)
+    ));
+    out.push_str(&format!(
+        "end-to-end p99 = {:.1} % of the {:.0} µs cycle (target < 5 %: {}); end-to-end p50 = {:.0}x the in-process cores\n",
+        r.ratios.e2e_p99_share_of_cycle_percent,
+        r.cycle_us,
+        mark(t.e2e_p99_under_5_percent),
+        r.ratios.e2e_p50_over_in_process
+    ));
+    if let Some(ok) = t.loads_p99_change_under_20_percent {
+        out.push_str(&format!(
+            "p99 under classifier-stall / logger-heavy within 20 %: {}\n",
+            mark(ok)
+        ));
+    }
+    out.push_str(&format!(
+        "deadline misses: {}\n",
+        if t.zero_misses { "none" } else { "SOME" }
+    ));
+    out
+}
+
+fn humantime(s: f64) -> String {
+    format!("{s:.0} s")
+}
