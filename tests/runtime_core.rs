@@ -358,6 +358,11 @@ fn bad_configs_exit_2_naming_file_and_key_and_start_nothing() {
         "cycle.toml",
         "dependency cycle",
     );
+    expect_config_error(
+        Some(&config_with(&[("busy_poll = false", "busy_poll = true")])),
+        "busypoll.toml",
+        "cell.busy_poll",
+    );
     expect_config_error(None, "missing.toml", "cannot read");
     let (code, _, err) = snapcell(&["up", "--instance", "Bad Name", "x.toml"], None);
     assert_eq!(code, 2, "{err}");

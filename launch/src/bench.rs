@@ -218,6 +218,12 @@ pub fn in_process(cfg: &CellConfig, cycles: usize) -> Result<Histogram, String> 
 
 fn configure(cfg: &mut CellConfig, opts: &BenchOptions, load: Load, dir: &Path) {
     cfg.cell.busy_poll = opts.busy_poll;
+    if opts.busy_poll {
+        // Spinners under SCHED_FIFO would starve each other (the config refuses it).
+        for p in cfg.processes.values_mut() {
+            p.realtime.fifo_priority = None;
+        }
+    }
     if opts.pin {
         let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
         let last = cpus.saturating_sub(1);
@@ -338,6 +344,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         .unwrap_or_default();
     let grant = runtime::rt::apply(&runtime::config::RealtimeConfig {
         lock_memory: false,
+        fifo_priority: rt.fifo_priority.filter(|_| !opts.busy_poll),
         ..rt
     });
     let raw = raw_hop::measure(&raw_hop::RawHopOptions {

@@ -31,11 +31,11 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     };
 }
 
-/// Spins (yielding nothing) until `deadline_ns`: only for the opt-in
-/// busy-polling mode.
+/// Spins until `deadline_ns`, yielding the CPU to any other runnable task
+/// on each turn: only for the opt-in busy-polling mode.
 pub fn spin_until_ns(deadline_ns: u64) {
     while monotonic_ns() < deadline_ns {
-        core::hint::spin_loop();
+        std::thread::yield_now();
     }
 }
 

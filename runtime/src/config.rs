@@ -972,6 +972,19 @@ impl CellConfig {
                 ));
             }
         }
+        if c.busy_poll
+            && let Some((name, _)) = self
+                .processes
+                .iter()
+                .find(|(_, p)| p.realtime.fifo_priority.is_some())
+        {
+            return Err(bad(
+                "cell.busy_poll",
+                format!(
+                    "busy-polling processes under SCHED_FIFO starve each other (processes.{name}.realtime.fifo_priority is set); remove the FIFO priorities to busy-poll"
+                ),
+            ));
+        }
         if let Some(cycle) = self.find_cycle() {
             return Err(bad(
                 &format!("processes.{}.depends_on", cycle[0]),

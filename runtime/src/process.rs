@@ -457,7 +457,7 @@ impl ProcessContext {
                 }
                 self.send_heartbeat();
             }
-            core::hint::spin_loop();
+            std::thread::yield_now();
         }
         Ok(())
     }

@@ -40,6 +40,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let references = ctx.node().publisher(MOTION_REFERENCE)?;
     let commands = ctx.node().subscriber(CELL_COMMAND)?;
     let cell = ctx.config().clone();
+    let (to_loader, from_loader) = spawn_loader(cell.robot.joints as usize);
     let coupling = CouplingParams {
         alpha_e: cell.dmp.alpha_e,
         k_c: cell.dmp.k_c,
@@ -68,21 +69,21 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         }
         if wake == Wake::Tick {
             commands.for_each(|c| {
-                if c.command_kind() != Some(CommandKind::DmpRun) {
-                    return;
+                if c.command_kind() == Some(CommandKind::DmpRun) {
+                    let _ = to_loader.send(c.text.as_str().to_string());
                 }
-                let path = c.text.as_str();
-                match motion::file::load_expecting(path, cell.robot.joints as usize) {
-                    Ok(dmp) => {
-                        tracing::info!("queued the primitive of '{path}'");
-                        let name = dmp_name(path);
-                        generator.run_primitive(Primitive { name, dmp }, coupling, cell.dt());
+            });
+            while let Ok(loaded) = from_loader.try_recv() {
+                match loaded {
+                    Ok(p) => {
+                        tracing::info!("queued the primitive '{}'", p.name);
+                        generator.run_primitive(p, coupling, cell.dt());
                     }
                     // The launcher checked the file; it changed since. The
                     // running primitive goes on.
                     Err(e) => tracing::error!("{e}; the current primitive goes on"),
                 }
-            });
+            }
             let detail = match generator.progress() {
                 Some((i, name, n)) => format!(
                     "primitive {}/{n} '{name}'{}",
@@ -101,4 +102,36 @@ fn dmp_name(path: &str) -> String {
     std::path::Path::new(path)
         .file_stem()
         .map_or_else(|| path.to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+/// Reading and checking a DMP file takes milliseconds: a thread of its own,
+/// at normal priority, does it, so the 250 Hz thread only picks up the result.
+fn spawn_loader(
+    joints: usize,
+) -> (
+    crossbeam_channel::Sender<String>,
+    crossbeam_channel::Receiver<Result<Primitive, String>>,
+) {
+    let (to_loader, requests) = crossbeam_channel::unbounded::<String>();
+    let (results, from_loader) = crossbeam_channel::unbounded();
+    std::thread::Builder::new()
+        .name("dmp-loader".into())
+        .spawn(move || {
+            let param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: valid parameters for the calling thread.
+            unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+            for path in requests {
+                let r = motion::file::load_expecting(&path, joints)
+                    .map(|dmp| Primitive {
+                        name: dmp_name(&path),
+                        dmp,
+                    })
+                    .map_err(|e| e.to_string());
+                if results.send(r).is_err() {
+                    break;
+                }
+            }
+        })
+        .expect("spawn the DMP loader thread");
+    (to_loader, from_loader)
 }

@@ -111,6 +111,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             }
             if busy {
                 commands.clear_wakeups();
+                std::thread::yield_now();
             } else {
                 commands.wait_wakeup(Duration::from_nanos(deadline - now));
             }
