@@ -167,6 +167,13 @@ pub struct BenchReport {
     pub targets: Targets,
 }
 
+/// CPUs online (not limited by this thread's affinity, which the baseline changes).
+fn cpus_online() -> usize {
+    // SAFETY: plain sysconf query.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    usize::try_from(n).unwrap_or(1).max(1)
+}
+
 fn machine() -> Machine {
     let cpu_model = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -181,7 +188,7 @@ fn machine() -> Machine {
         .map(|s| s.trim().to_string())
         .unwrap_or_default();
     Machine {
-        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        cpus: cpus_online(),
         cpu_model,
         kernel,
     }
@@ -225,8 +232,7 @@ fn configure(cfg: &mut CellConfig, opts: &BenchOptions, load: Load, dir: &Path) 
         }
     }
     if opts.pin {
-        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let last = cpus.saturating_sub(1);
+        let last = cpus_online().saturating_sub(1);
         for (name, p) in cfg.processes.iter_mut() {
             p.realtime.cpu_affinity = if matches!(name.as_str(), "robot-io" | "dmp" | "controller")
             {
@@ -420,7 +426,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
 
 fn restore_normal_scheduling() {
     let param = libc::sched_param { sched_priority: 0 };
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpus = cpus_online();
     // SAFETY: valid parameters for the calling thread; a zeroed cpu_set_t is empty.
     unsafe {
         libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
