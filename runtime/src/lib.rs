@@ -14,6 +14,7 @@ pub mod process;
 pub mod rt;
 pub mod signals;
 pub mod stats;
+pub mod testing;
 
 pub use config::CellConfig;
 pub use ipc::{CellNode, IpcError, Pub, Sub};

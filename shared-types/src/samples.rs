@@ -216,6 +216,24 @@ pub struct MotionReference {
 }
 
 impl MotionReference {
+    /// A holding reference of `n_joints` at zero answering `state_seq`.
+    pub fn new(state_seq: u64, n_joints: u32) -> Self {
+        Self {
+            state_seq,
+            n_joints,
+            status: MotionStatus::Holding.code(),
+            y: [0.0; MAX_JOINTS],
+            yd: [0.0; MAX_JOINTS],
+            ydd: [0.0; MAX_JOINTS],
+            phase: 0.0,
+            tau_a: 0.0,
+            tau: 0.0,
+            primitive: 0,
+            faults: 0,
+            trace: PathTrace::default(),
+        }
+    }
+
     /// The decoded motion status.
     pub fn motion_status(&self) -> Option<MotionStatus> {
         MotionStatus::from_code(self.status)

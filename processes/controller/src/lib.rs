@@ -126,20 +126,7 @@ mod tests {
         let mut t = Tracker::new(&cfg).unwrap();
         let mut s = JointState::zeroed(cfg.robot.joints);
         s.seq = 7;
-        let mut r = MotionReference {
-            state_seq: 7,
-            n_joints: cfg.robot.joints,
-            status: 0,
-            y: [0.0; MAX_JOINTS],
-            yd: [0.0; MAX_JOINTS],
-            ydd: [0.0; MAX_JOINTS],
-            phase: 0.0,
-            tau_a: 0.0,
-            tau: 0.0,
-            primitive: 0,
-            faults: 0,
-            trace: Default::default(),
-        };
+        let mut r = MotionReference::new(7, cfg.robot.joints);
         r.y[0] = 0.01;
         let c = t.step(&r, &s);
         assert_eq!(c.state_seq, 7);

@@ -1,9 +1,7 @@
 //! The reference generator: hold a latched position, or a sinusoidal jog
 //! about it.
 
-use shared_types::{
-    JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus, PathTrace, RobotMode,
-};
+use shared_types::{JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus, RobotMode};
 
 use crate::sequencer::Sequencer;
 
@@ -88,20 +86,8 @@ impl Generator {
     /// the arm is: a resume after a safe stop never jumps.
     pub fn step(&mut self, state: &JointState) -> MotionReference {
         let n = state.n_joints as usize;
-        let mut r = MotionReference {
-            state_seq: state.seq,
-            n_joints: state.n_joints,
-            status: MotionStatus::Holding.code(),
-            y: [0.0; MAX_JOINTS],
-            yd: [0.0; MAX_JOINTS],
-            ydd: [0.0; MAX_JOINTS],
-            phase: 0.0,
-            tau_a: 0.0,
-            tau: 0.0,
-            primitive: 0,
-            faults: self.faults,
-            trace: PathTrace::default(),
-        };
+        let mut r = MotionReference::new(state.seq, state.n_joints);
+        r.faults = self.faults;
         if !state.is_valid() {
             self.faults += 1;
             r.faults = self.faults;
