@@ -337,6 +337,12 @@ impl ProcessContext {
         self.faults
     }
 
+    /// The one-line status of the next heartbeats, to format into without
+    /// allocating (`detail_mut().clear(); write!(ctx.detail_mut(), ...)`).
+    pub fn detail_mut(&mut self) -> &mut FixedStr<160> {
+        &mut self.detail
+    }
+
     /// Sets the one-line status of the next heartbeats.
     pub fn set_detail(&mut self, detail: &str) {
         self.detail.set(detail);

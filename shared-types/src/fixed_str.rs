@@ -58,6 +58,27 @@ impl<const N: usize> FixedStr<N> {
         }
     }
 
+    /// Empties the string.
+    pub fn clear(&mut self) {
+        self.bytes.fill(0);
+        self.len = 0;
+        self.truncated = 0;
+    }
+
+    /// Appends `s`, cut at the last character boundary that fits.
+    pub fn push_str(&mut self, s: &str) {
+        let start = (self.len as usize).min(N);
+        let mut take = s.len().min(N - start);
+        while !s.is_char_boundary(take) {
+            take -= 1;
+        }
+        self.bytes[start..start + take].copy_from_slice(&s.as_bytes()[..take]);
+        self.len = (start + take) as u32;
+        if take < s.len() {
+            self.truncated = 1;
+        }
+    }
+
     /// Whether the last [`FixedStr::set`] had to cut its input.
     pub fn was_truncated(&self) -> bool {
         self.truncated != 0
@@ -92,6 +113,14 @@ impl<const N: usize> fmt::Display for FixedStr<N> {
     }
 }
 
+/// Formatting into a `FixedStr` never allocates; what does not fit is cut.
+impl<const N: usize> fmt::Write for FixedStr<N> {
+    fn write_str(&mut self, s: &str) -> fmt::Result {
+        self.push_str(s);
+        Ok(())
+    }
+}
+
 impl<const N: usize> From<&str> for FixedStr<N> {
     fn from(s: &str) -> Self {
         Self::new(s)
@@ -110,6 +139,17 @@ mod tests {
         let t: FixedStr<4> = FixedStr::new("aéé"); // 1 + 2 + 2 bytes
         assert_eq!(t.as_str(), "aé");
         assert!(t.was_truncated());
+    }
+
+    #[test]
+    fn formatting_appends_and_cuts() {
+        use core::fmt::Write;
+        let mut s: FixedStr<8> = FixedStr::new("ab");
+        write!(s, "{}-{}", 12, "xyzw").unwrap();
+        assert_eq!(s.as_str(), "ab12-xyz");
+        assert!(s.was_truncated());
+        s.clear();
+        assert!(s.is_empty() && !s.was_truncated());
     }
 
     #[test]

@@ -106,6 +106,11 @@ impl CycleStatsCollector {
         }
     }
 
+    /// The counters so far, without computing percentiles (cheap).
+    pub fn counters(&self) -> &CycleStats {
+        &self.stats
+    }
+
     /// The statistics so far (percentiles computed now).
     pub fn snapshot(&mut self, mode: u32, safe_stops: u64) -> CycleStats {
         self.stats.mode = mode;

@@ -1,6 +1,7 @@
 //! robot-io: publishes the arm's state every period, waits (within the
 //! budget) for the command answering it, and applies it through the gate.
 
+use std::fmt::Write;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -149,14 +150,18 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         }
         if seq.is_multiple_of(heartbeat_every) {
             let s = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
-            ctx.set_detail(&format!(
+            let detail = ctx.detail_mut();
+            detail.clear();
+            // Formatted in place: no allocation in the 250 Hz loop.
+            let _ = write!(
+                detail,
                 "mode={} cycles={} misses={} overruns={} safe_stops={}",
                 robot.gate().mode(),
                 s.cycles,
                 s.misses,
                 s.overruns,
-                s.safe_stops
-            ));
+                safe_stops
+            );
             ctx.send_heartbeat();
         }
     }
