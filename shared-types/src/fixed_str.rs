@@ -145,7 +145,8 @@ mod tests {
     fn formatting_appends_and_cuts() {
         use core::fmt::Write;
         let mut s: FixedStr<8> = FixedStr::new("ab");
-        write!(s, "{}-{}", 12, "xyzw").unwrap();
+        let tail = "xyzw";
+        write!(s, "{}-{tail}", 12).unwrap();
         assert_eq!(s.as_str(), "ab12-xyz");
         assert!(s.was_truncated());
         s.clear();

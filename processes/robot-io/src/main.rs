@@ -149,7 +149,8 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             hist_pub.send(stats.latency_histogram());
         }
         if seq.is_multiple_of(heartbeat_every) {
-            let s = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
+            let s = *stats.counters();
+            let safe_stops = robot.gate().safe_stops();
             let detail = ctx.detail_mut();
             detail.clear();
             // Formatted in place: no allocation in the 250 Hz loop.
