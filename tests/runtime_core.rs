@@ -363,6 +363,19 @@ fn bad_configs_exit_2_naming_file_and_key_and_start_nothing() {
         "busypoll.toml",
         "cell.busy_poll",
     );
+    expect_config_error(
+        Some(&config_with(&[(
+            "mode = \"hold\"",
+            "mode = \"hold\"\nalpha_e = 500.0",
+        )])),
+        "alpha.toml",
+        "dmp.alpha_e",
+    );
+    expect_config_error(
+        Some(&config_with(&[("backoff_ms = 50", "backoff_ms = 0")])),
+        "backoff.toml",
+        "processes.controller.backoff_ms",
+    );
     expect_config_error(None, "missing.toml", "cannot read");
     let (code, _, err) = snapcell(&["up", "--instance", "Bad Name", "x.toml"], None);
     assert_eq!(code, 2, "{err}");

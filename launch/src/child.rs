@@ -125,6 +125,12 @@ impl Child {
                 exit: ExitKind::from_wait_status(status),
                 cpu_s: tv(usage.ru_utime) + tv(usage.ru_stime),
             })
+        } else if r == -1 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ECHILD) {
+            // Reaped by someone else: gone, with its status lost.
+            Some(Reaped {
+                exit: ExitKind::Status(-1),
+                cpu_s: 0.0,
+            })
         } else {
             None
         }

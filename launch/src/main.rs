@@ -412,9 +412,22 @@ fn main() -> ExitCode {
                 print!("{}", console::render_table(&resp.cell));
             }
         }),
-        Cmd::Ctl { instance, words } => ctl(&instance, &words.join(" "), |resp| {
-            println!("{}", resp.message);
-        }),
+        Cmd::Ctl {
+            instance,
+            mut words,
+        } => {
+            // A file names a place on the client's side: send it absolute.
+            if words.len() == 3
+                && words[0] == "dmp"
+                && words[1] == "run"
+                && let Ok(abs) = std::path::absolute(&words[2])
+            {
+                words[2] = abs.display().to_string();
+            }
+            ctl(&instance, &words.join(" "), |resp| {
+                println!("{}", resp.message);
+            })
+        }
     }
 }
 

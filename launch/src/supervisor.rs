@@ -29,6 +29,8 @@ use crate::report::{Event, ProcessReport, RunReport};
 const TICK: Duration = Duration::from_millis(10);
 /// How often the CPU time of the children is sampled.
 const CPU_SAMPLE: Duration = Duration::from_secs(1);
+/// How long the launcher waits for a child to die after SIGKILL.
+const KILL_WAIT: Duration = Duration::from_secs(5);
 /// How long the ordered shutdown waits for the arm to come to rest.
 const REST_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -229,6 +231,10 @@ impl Supervisor {
         }
         runtime::ipc::quiet_iceoryx_logs();
         signals::install();
+        // Children must be reapable (an inherited SIG_IGN would reap them
+        // behind the launcher's back).
+        // SAFETY: restoring the default disposition of SIGCHLD.
+        unsafe { libc::signal(libc::SIGCHLD, libc::SIG_DFL) };
         let instance = cfg.cell.instance.clone();
         let found = cleanup::remove_stale(&instance);
         // Clients (console, recorders) may come and go; a live launcher or
@@ -503,6 +509,9 @@ impl Supervisor {
                 self.set_mode(CellMode::SafeStop);
             }
         }
+        if self.mode == CellMode::ShuttingDown {
+            return;
+        }
         let due: Vec<usize> = self
             .procs
             .iter()
@@ -542,6 +551,21 @@ impl Supervisor {
                         format!("unresponsive: no heartbeat for {} ms", stall.as_millis()),
                     ));
                 }
+                SupervisedState::Unresponsive
+                    if p.cfg.critical
+                        && p.last_hb.is_some_and(|t| now.duration_since(t) > 2 * stall) =>
+                {
+                    // A hung critical process is killed, so its restart
+                    // policy can bring it back.
+                    if let Some(c) = &p.child {
+                        c.signal_group(libc::SIGKILL);
+                        p.last_hb = None;
+                        events.push((
+                            p.name.clone(),
+                            format!("no heartbeat for {} ms: killed", 2 * stall.as_millis()),
+                        ));
+                    }
+                }
                 SupervisedState::Starting
                     if p.spawned_at.is_some_and(|t| now.duration_since(t) > ready) =>
                 {
@@ -566,12 +590,12 @@ impl Supervisor {
         if matches!(self.mode, CellMode::Starting | CellMode::ShuttingDown) {
             return;
         }
-        let critical_ok = self.procs.iter().filter(|p| p.cfg.critical).all(|p| {
-            matches!(
-                p.state,
-                SupervisedState::Running | SupervisedState::Unresponsive
-            )
-        });
+        // A critical process that stopped answering counts as down.
+        let critical_ok = self
+            .procs
+            .iter()
+            .filter(|p| p.cfg.critical)
+            .all(|p| p.state == SupervisedState::Running);
         if critical_ok && self.mode == CellMode::SafeStop {
             self.set_mode(CellMode::Running);
         } else if !critical_ok && self.mode == CellMode::Running {
@@ -629,7 +653,19 @@ impl Supervisor {
             .iter()
             .map(|p| p.child.as_ref().map_or_else(String::new, Child::scheduling))
             .collect();
-        self.set_mode(CellMode::Running);
+        if let Some(f) = &self.fatal {
+            return Err(UpError::Start {
+                process: "cell".into(),
+                reason: f.clone(),
+            });
+        }
+        // A critical process that failed during the start-up is being
+        // restarted: the cell starts in safe stop and runs once it is back.
+        self.mode = CellMode::SafeStop;
+        self.update_mode();
+        if self.mode == CellMode::SafeStop {
+            self.publish_status();
+        }
         Ok(())
     }
 
@@ -703,7 +739,8 @@ impl Supervisor {
                 let name = self.procs[i].name.clone();
                 c.signal_group(libc::SIGKILL);
                 self.event(&name, "did not stop in time: SIGKILL".into());
-                while self.procs[i].alive() {
+                let t = Instant::now();
+                while self.procs[i].alive() && t.elapsed() < KILL_WAIT {
                     self.sleep_tick();
                 }
             }
@@ -792,16 +829,18 @@ impl Supervisor {
 
     /// Kills whatever still runs (used when start-up fails).
     pub fn abort(&mut self) {
-        for p in &self.procs {
+        // Exits are recorded from now on, never restarted.
+        self.mode = CellMode::ShuttingDown;
+        for p in &mut self.procs {
+            p.restart_at = None;
             if let Some(c) = &p.child {
                 c.signal_group(libc::SIGKILL);
             }
         }
-        for i in 0..self.procs.len() {
-            while self.procs[i].alive() {
-                std::thread::sleep(TICK);
-                self.reap_and_restart(Instant::now());
-            }
+        let t = Instant::now();
+        while self.procs.iter().any(Proc::alive) && t.elapsed() < KILL_WAIT {
+            std::thread::sleep(TICK);
+            self.reap_and_restart(Instant::now());
         }
         cleanup::remove_stale(&self.cfg.cell.instance);
     }
@@ -809,14 +848,16 @@ impl Supervisor {
 
 impl Drop for Supervisor {
     fn drop(&mut self) {
-        // No orphans, whatever path led here.
-        for p in &self.procs {
-            if let Some(c) = &p.child {
-                c.signal_group(libc::SIGKILL);
-            }
+        // No orphans and no zombies, whatever path led here.
+        if self.procs.iter().any(Proc::alive) {
+            self.abort();
         }
     }
 }
+
+/// The largest DMP file `ctl dmp run` reads (a 7-joint DMP with 50 basis
+/// functions is about 10 KiB).
+const MAX_DMP_FILE: u64 = 1 << 20;
 
 /// What answering a command line may change.
 struct Answer<'a> {
@@ -888,19 +929,26 @@ impl Answer<'_> {
                 let n = self.cfg.robot.joints as usize;
                 // Checked here, so a bad file is refused with its field named
                 // and the running primitive is never touched.
-                match motion::file::load_expecting(&file, n) {
-                    Err(e) => Err(e.to_string()),
-                    Ok(_) if file.len() > 256 => {
-                        Err(format!("path '{file}' is longer than 256 bytes"))
+                let abs = std::path::absolute(&file)
+                    .map(|p| p.display().to_string())
+                    .unwrap_or(file.clone());
+                match std::fs::metadata(&abs) {
+                    Err(e) => Err(format!("dmp file '{abs}': {e}")),
+                    Ok(m) if !m.is_file() => Err(format!("dmp file '{abs}': not a regular file")),
+                    Ok(m) if m.len() > MAX_DMP_FILE => Err(format!(
+                        "dmp file '{abs}': {} bytes, more than a DMP file has ({MAX_DMP_FILE} at most)",
+                        m.len()
+                    )),
+                    Ok(_) if abs.len() > 256 => {
+                        Err(format!("path '{abs}' is longer than 256 bytes"))
                     }
-                    Ok(_) => {
-                        let abs = std::path::absolute(&file)
-                            .map(|p| p.display().to_string())
-                            .unwrap_or(file.clone());
-                        self.send(CommandKind::DmpRun, &[], [0.0; 4], &abs)
+                    Ok(_) => match motion::file::load_expecting(&abs, n) {
+                        Err(e) => Err(e.to_string()),
+                        Ok(_) => self
+                            .send(CommandKind::DmpRun, &[], [0.0; 4], &abs)
                             .then(|| format!("queued the primitive of '{abs}'"))
-                            .ok_or_else(|| "dmp did not take the command".to_string())
-                    }
+                            .ok_or_else(|| "dmp did not take the command".to_string()),
+                    },
                 }
             }
             Err(e) => Err(e),

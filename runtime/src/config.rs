@@ -885,6 +885,20 @@ impl CellConfig {
                 return Err(bad(key, format!("{v} must be a finite value >= 0")));
             }
         }
+        let dt = 1.0 / f64::from(c.rate_hz);
+        if k.kv.is_some_and(|kv| kv * dt >= 1.0) || k.kp.is_some_and(|kp| kp * dt * dt >= 1.0) {
+            return Err(bad(
+                if k.kv.is_some_and(|kv| kv * dt >= 1.0) {
+                    "controller.kv"
+                } else {
+                    "controller.kp"
+                },
+                format!(
+                    "gains (kp {:?}, kv {:?}) too high for {} Hz: the sampled loop is unstable unless kv/rate < 1 and kp/rate² < 1",
+                    k.kp, k.kv, c.rate_hz
+                ),
+            ));
+        }
         if !(k.velocity_filter_hz.is_finite() && k.velocity_filter_hz >= 0.0) {
             return Err(bad(
                 "controller.velocity_filter_hz",
@@ -936,6 +950,12 @@ impl CellConfig {
                         "a process cannot depend on itself".into(),
                     ));
                 }
+            }
+            if p.backoff_ms < 10 {
+                return Err(bad(
+                    &key("backoff_ms"),
+                    format!("{} ms is below the supervisor's 10 ms tick", p.backoff_ms),
+                ));
             }
             if p.restart_window_s == 0 {
                 return Err(bad(&key("restart_window_s"), "must be above 0".into()));

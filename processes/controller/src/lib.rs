@@ -93,7 +93,11 @@ impl Tracker {
             y: state.q,
             yd: state.qd,
         };
-        let bad_joints = !(1..=MAX_JOINTS).contains(&n);
+        // A reference dmp marked as a fault, or one for another arm, is not
+        // tracked: the arm is stopped instead.
+        let bad_joints = !(1..=MAX_JOINTS).contains(&n)
+            || reference.n_joints != state.n_joints
+            || reference.motion_status() == Some(shared_types::MotionStatus::Fault);
         match (bad_joints, self.controller.step(&r, &m, self.dt)) {
             (false, Ok(c)) => cmd.qdd = c.ydd_r,
             (_, Err(f)) => {
@@ -138,5 +142,9 @@ mod tests {
         assert!(c.qdd.iter().all(|v| *v == 0.0));
         assert_eq!(t.faults(), 1);
         assert!(c.is_valid());
+        // a reference dmp flagged as a fault stops the arm
+        r.ydd[2] = 0.0;
+        r.status = shared_types::MotionStatus::Fault.code();
+        assert_eq!(t.step(&r, &s).safe_stop, 1);
     }
 }

@@ -46,16 +46,24 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         was_following = following;
         let faults = tracker.faults();
         let mut command = tracker.step(&reference, &state);
-        if tracker.faults() > faults {
-            ctx.fault();
-            if let Some(f) = tracker.last_fault() {
-                tracing::warn!("state {}: {f}; asking for a safe stop", state.seq);
-            }
-        }
         command.trace.ctl_rx_ns = rx;
         command.trace.ctl_tx_ns = monotonic_ns();
         commands.send(&command);
         ctx.processed(1);
+        // Reported after the answer went out, and rate-limited: a stream of
+        // bad samples must not turn the 250 Hz thread into a log writer.
+        if tracker.faults() > faults {
+            ctx.fault();
+            let n = ctx.faults();
+            if let Some(f) = tracker.last_fault()
+                && (n <= 10 || n.is_multiple_of(1000))
+            {
+                tracing::warn!(
+                    "state {}: {f}; asking for a safe stop (fault #{n})",
+                    state.seq
+                );
+            }
+        }
         Flow::Continue
     })
 }

@@ -54,18 +54,22 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             let rx = monotonic_ns();
             let faults = generator.faults();
             let mut reference = generator.step(&state);
-            if generator.faults() > faults {
-                ctx.fault();
-                tracing::warn!(
-                    "state {} rejected: non-finite or bad joint count",
-                    state.seq
-                );
-            }
             reference.trace.state_tx_ns = state.stamp_ns;
             reference.trace.dmp_rx_ns = rx;
             reference.trace.dmp_tx_ns = monotonic_ns();
             references.send(&reference);
             ctx.processed(1);
+            // After the answer, rate-limited (see the controller).
+            if generator.faults() > faults {
+                ctx.fault();
+                let n = ctx.faults();
+                if n <= 10 || n.is_multiple_of(1000) {
+                    tracing::warn!(
+                        "state {} rejected: non-finite or bad joint count (fault #{n})",
+                        state.seq
+                    );
+                }
+            }
         }
         if wake == Wake::Tick {
             commands.for_each(|c| {

@@ -10,6 +10,7 @@ pub struct CycleStatsCollector {
     period_ns: u64,
     overrun_threshold_ns: u64,
     last_wake_ns: Option<u64>,
+    last_late_ns: u64,
     jitter: Histogram,
     wake: Histogram,
     latency: Histogram,
@@ -28,6 +29,7 @@ impl CycleStatsCollector {
             period_ns,
             overrun_threshold_ns,
             last_wake_ns: None,
+            last_late_ns: 0,
             jitter: Histogram::new(),
             wake: Histogram::new(),
             latency: Histogram::new(),
@@ -53,7 +55,11 @@ impl CycleStatsCollector {
                 .record((wake_ns.saturating_sub(prev)).abs_diff(self.period_ns));
         }
         self.last_wake_ns = Some(wake_ns);
-        if late > self.overrun_threshold_ns {
+        // The ticks run back to back after a stall are late too: one stall
+        // is one overrun, the size of its first, latest wake-up.
+        let catching_up = self.last_late_ns > self.period_ns;
+        self.last_late_ns = late;
+        if late > self.overrun_threshold_ns && !catching_up {
             self.stats.overruns += 1;
             self.stats.overrun_last_ns = late;
             self.stats.overrun_max_ns = self.stats.overrun_max_ns.max(late);
@@ -141,15 +147,18 @@ mod tests {
         assert_eq!(c.on_wake(8_000_000, 8_000_010), 0);
         // the OS stalled the clock for 9 ms
         assert_eq!(c.on_wake(12_000_000, 21_000_000), 2);
+        // the two catch-up ticks right after are late too, but the same stall
+        assert_eq!(c.on_wake(16_000_000, 21_000_100), 1);
+        assert_eq!(c.on_wake(20_000_000, 21_000_200), 0);
         c.on_skipped(2);
         c.on_expected();
         let s = c.snapshot(1, 0);
-        assert_eq!(s.cycles, 3);
-        assert_eq!(s.overruns, 1);
+        assert_eq!(s.cycles, 5);
+        assert_eq!(s.overruns, 1, "one stall, one overrun");
         assert_eq!(s.overrun_max_ns, 9_000_000);
         assert_eq!(s.skipped_ticks, 2);
         assert_eq!(s.misses, 0, "an overrun is not a miss");
-        assert_eq!(s.period_jitter.count, 2);
+        assert_eq!(s.period_jitter.count, 4);
         assert!(s.period_jitter.max_ns >= 8_999_000);
     }
 
