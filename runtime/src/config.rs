@@ -770,6 +770,15 @@ impl CellConfig {
                 return Err(bad(key, format!("{v} must be a finite value >= 0")));
             }
         }
+        if self.dmp.alpha_e / f64::from(c.rate_hz) >= 1.0 {
+            return Err(bad(
+                "dmp.alpha_e",
+                format!(
+                    "{} is too fast for {} Hz: alpha_e / rate_hz must stay below 1 (the error filter would diverge)",
+                    self.dmp.alpha_e, c.rate_hz
+                ),
+            ));
+        }
         let cond = &r.conditions;
         if cond.delay_samples > 250 {
             return Err(bad(
