@@ -37,10 +37,7 @@ fn live_cell_and_simulator_give_identical_sequences() {
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (states, refs) = (states.finish(), refs.finish());
     let report = cell.report();
-    assert_eq!(
-        report.misses, 0,
-        "the comparison needs a run without a missed cycle"
-    );
+    cell.assert_no_misses(&report); // the comparison needs a run without a missed cycle
 
     let out = cell.dir.path().join("sim.csv");
     let (code, _, err) = snapcell(
@@ -105,7 +102,7 @@ fn a_seven_joint_primitive_runs_live_to_its_goal() {
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (states, refs) = (states.finish(), refs.finish());
     let report = cell.report();
-    assert_eq!(report.misses, 0);
+    cell.assert_no_misses(&report);
     // the last state before the shutdown's safe stop
     let last = states
         .iter()
@@ -242,7 +239,7 @@ fn a_coworker_holds_and_pushes_the_arm_from_the_console_and_it_recovers() {
     assert!(err.contains("joint 9 does not exist"), "{err}");
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (states, refs) = (states.finish(), refs.finish());
-    assert_eq!(cell.report().misses, 0);
+    cell.assert_no_misses(&cell.report());
     // held: every joint still for about a second while the arm was running
     let held = states
         .iter()
@@ -339,7 +336,7 @@ fn a_running_cell_refuses_a_bad_dmp_file_and_keeps_its_primitive() {
     assert!(out.contains("queued"), "{out}");
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (refs, states) = (refs.finish(), states.finish());
-    assert_eq!(cell.report().misses, 0);
+    cell.assert_no_misses(&cell.report());
     // the bad file changed nothing: primitive 0 ran to its end, then the way back
     let first_back = refs
         .iter()

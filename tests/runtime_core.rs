@@ -24,7 +24,7 @@ fn headless_10s_run_is_exact_and_reports() {
         r.running_cycles,
         r.overruns.skipped_ticks
     );
-    assert_eq!(r.misses, 0, "deadline misses on an idle machine");
+    cell.assert_no_misses(&r);
     assert_eq!(r.rejected, 0);
     // Overruns are reported (with their size), whatever their number here.
     assert!(r.overruns.max_ms >= 0.0);
@@ -104,7 +104,11 @@ fn kill_9_of_the_classifier_costs_the_path_nothing() {
             std::thread::sleep(Duration::from_millis(20));
         }
     });
-    assert_eq!(r.misses, 0, "the 250 Hz path lost cycles: {:?}", r.events);
+    assert_eq!(
+        r.misses, 0,
+        "the 250 Hz path lost cycles (steal {} ms, overruns {:?}): {:?}",
+        r.steal_ms, r.overruns, r.events
+    );
     assert_eq!(r.safe_stops, 1, "only the final shutdown stops the arm");
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
     assert_eq!(c.restarts, 1);
@@ -131,7 +135,11 @@ fn stopping_the_classifier_for_3s_costs_the_path_nothing() {
         assert_eq!(p.state, shared_types::SupervisedState::Unresponsive.code());
         signal(pid, libc::SIGCONT);
     });
-    assert_eq!(r.misses, 0, "the 250 Hz path lost cycles: {:?}", r.events);
+    assert_eq!(
+        r.misses, 0,
+        "the 250 Hz path lost cycles (steal {} ms, overruns {:?}): {:?}",
+        r.steal_ms, r.overruns, r.events
+    );
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
     assert_eq!(c.unresponsive, 1, "the stall is reported");
     assert_eq!(c.restarts, 0, "a stopped process is not killed");
@@ -262,7 +270,7 @@ fn kill_9_of_the_launcher_leaves_no_orphans_and_the_next_up_is_clean() {
     assert!(status.success(), "second run failed:\n{}", again.stderr());
     let r = again.report();
     assert!(r.ok);
-    assert_eq!(r.misses, 0);
+    again.assert_no_misses(&r);
     assert!(
         r.events
             .iter()
@@ -513,7 +521,7 @@ fn sigterm_to_the_launcher_is_a_safe_stop_then_an_ordered_shutdown() {
     let r = cell.report();
     assert!(r.ok);
     assert_eq!(r.ended_by, "signal");
-    assert_eq!(r.misses, 0);
+    cell.assert_no_misses(&r);
     // the moving arm was brought to rest before the processes were stopped
     assert!(
         r.events
@@ -556,7 +564,7 @@ fn a_six_joint_cell_runs() {
     let states = rec.finish();
     let r = cell.report();
     assert!(r.ok);
-    assert_eq!(r.misses, 0);
+    cell.assert_no_misses(&r);
     assert!(states.iter().all(|s| s.n_joints == 6 && s.q[6] == 0.0));
     // the jog moved all six joints
     let moved = |j: usize| {

@@ -198,6 +198,31 @@ impl Cell {
         serde_json::from_str(&text).expect("report is valid JSON of a RunReport")
     }
 
+    /// Asserts that the run missed no deadline; on failure says what the
+    /// machine did meanwhile (steal time, overruns) and which hop was late.
+    pub fn assert_no_misses(&self, r: &RunReport) {
+        if r.misses == 0 {
+            return;
+        }
+        let late: Vec<String> = self
+            .stderr()
+            .lines()
+            .filter(|l| l.contains("late command") || l.contains("tick(s) given up"))
+            .take(12)
+            .map(String::from)
+            .collect();
+        panic!(
+            "{} deadline misses in {} cycles; hypervisor steal {} ms, {} overruns (max {:.2} ms); state->command max {:.0} us\n{}",
+            r.misses,
+            r.running_cycles,
+            r.steal_ms,
+            r.overruns.count,
+            r.overruns.max_ms,
+            r.state_to_command_us.max,
+            late.join("\n")
+        );
+    }
+
     /// Forgets the launcher (after the test killed it itself).
     pub fn forget_launcher(&mut self) -> Option<Child> {
         self.launcher.take()
