@@ -316,74 +316,62 @@ fn bad_configs_exit_2_naming_file_and_key_and_start_nothing() {
         "malformed.toml",
         "malformed.toml",
     );
-    expect_config_error(
-        Some(&config_with(&[(
+    // (fragment of the default config, its replacement, file name, what the message names)
+    let cases: &[(&str, &str, &str, &str)] = &[
+        (
             "hold_cycles = 5",
             "hold_cycles = 5\nhold_cylces = 4",
-        )])),
-        "unknown.toml",
-        "cell.hold_cylces",
-    );
-    expect_config_error(
-        Some(&config_with(&[("rate_hz = 250", "rate_hz = 0")])),
-        "range.toml",
-        "cell.rate_hz",
-    );
-    expect_config_error(
-        Some(&config_with(&[(
+            "unknown.toml",
+            "cell.hold_cylces",
+        ),
+        ("rate_hz = 250", "rate_hz = 0", "range.toml", "cell.rate_hz"),
+        (
             "command_budget_us = 2000",
             "command_budget_us = 5000",
-        )])),
-        "budget.toml",
-        "cell.command_budget_us",
-    );
-    expect_config_error(
-        Some(&config_with(&[("joints = 7", "joints = 9")])),
-        "joints.toml",
-        "robot.joints",
-    );
-    expect_config_error(
-        Some(&config_with(&[(
+            "budget.toml",
+            "cell.command_budget_us",
+        ),
+        ("joints = 7", "joints = 9", "joints.toml", "robot.joints"),
+        (
             "restart = \"on-failure\"",
             "restart = \"sometimes\"",
-        )])),
-        "policy.toml",
-        "processes.classifier.restart",
-    );
-    expect_config_error(
-        Some(&config_with(&[(
+            "policy.toml",
+            "processes.classifier.restart",
+        ),
+        (
             "binary = \"snapcell-logger\"",
             "binary = \"no-such-binary\"",
-        )])),
-        "binary.toml",
-        "processes.logger.binary",
-    );
-    expect_config_error(
-        Some(&config_with(&[(
+            "binary.toml",
+            "processes.logger.binary",
+        ),
+        (
             "depends_on = [\"controller\", \"dmp\"]",
             "depends_on = [\"controller\", \"dmp\", \"logger\"]",
-        )])),
-        "cycle.toml",
-        "dependency cycle",
-    );
-    expect_config_error(
-        Some(&config_with(&[("busy_poll = false", "busy_poll = true")])),
-        "busypoll.toml",
-        "cell.busy_poll",
-    );
-    expect_config_error(
-        Some(&config_with(&[(
+            "cycle.toml",
+            "dependency cycle",
+        ),
+        (
+            "busy_poll = false",
+            "busy_poll = true",
+            "busypoll.toml",
+            "cell.busy_poll",
+        ),
+        (
             "mode = \"hold\"",
             "mode = \"hold\"\nalpha_e = 500.0",
-        )])),
-        "alpha.toml",
-        "dmp.alpha_e",
-    );
-    expect_config_error(
-        Some(&config_with(&[("backoff_ms = 50", "backoff_ms = 0")])),
-        "backoff.toml",
-        "processes.controller.backoff_ms",
-    );
+            "alpha.toml",
+            "dmp.alpha_e",
+        ),
+        (
+            "backoff_ms = 50",
+            "backoff_ms = 0",
+            "backoff.toml",
+            "processes.controller.backoff_ms",
+        ),
+    ];
+    for (old, new, file, key) in cases {
+        expect_config_error(Some(&config_with(&[(old, new)])), file, key);
+    }
     expect_config_error(None, "missing.toml", "cannot read");
     let (code, _, err) = snapcell(&["up", "--instance", "Bad Name", "x.toml"], None);
     assert_eq!(code, 2, "{err}");

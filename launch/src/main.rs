@@ -313,19 +313,8 @@ fn main() -> ExitCode {
                 .and_then(|_| {
                     plot.as_ref()
                         .map(|p| {
-                            let rows: Vec<launch::plot::PlotRow> = run
-                                .rows
-                                .iter()
-                                .map(|r| launch::plot::PlotRow {
-                                    t: r.t,
-                                    y_a: r.y_a,
-                                    y_c: r.y_c,
-                                    y_u: r.y_u,
-                                    ydd_r: r.ydd_r,
-                                    ydd_c: r.ydd_c,
-                                    ydd_u: r.ydd_u,
-                                })
-                                .collect();
+                            let rows: Vec<launch::plot::PlotRow> =
+                                run.rows.iter().map(Into::into).collect();
                             launch::plot::plot_run(&rows, &title, p).map_err(|e| e.to_string())
                         })
                         .transpose()

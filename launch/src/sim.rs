@@ -41,6 +41,20 @@ pub struct SimRow {
     pub tau_a: f64,
 }
 
+impl From<&SimRow> for crate::plot::PlotRow {
+    fn from(r: &SimRow) -> Self {
+        Self {
+            t: r.t,
+            y_a: r.y_a,
+            y_c: r.y_c,
+            y_u: r.y_u,
+            ydd_r: r.ydd_r,
+            ydd_c: r.ydd_c,
+            ydd_u: r.ydd_u,
+        }
+    }
+}
+
 /// The figures of a run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SimSummary {

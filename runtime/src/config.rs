@@ -708,26 +708,12 @@ impl CellConfig {
             ("robot.max_acceleration", &r.max_acceleration),
             ("robot.inertia", &r.inertia),
         ] {
-            if values.len() != 1 && values.len() != n {
-                return Err(bad(
-                    key,
-                    format!("needs 1 value or {n} (one per joint), has {}", values.len()),
-                ));
-            }
-            check_finite(values, key, &bad, Some(|v: f64| v > 0.0))?;
+            check_per_joint(values, key, n, &bad, Some(|v: f64| v > 0.0))?;
         }
-        if r.viscous_friction.len() != 1 && r.viscous_friction.len() != n {
-            return Err(bad(
-                "robot.viscous_friction",
-                format!(
-                    "needs 1 value or {n} (one per joint), has {}",
-                    r.viscous_friction.len()
-                ),
-            ));
-        }
-        check_finite(
+        check_per_joint(
             &r.viscous_friction,
             "robot.viscous_friction",
+            n,
             &bad,
             Some(|v: f64| v >= 0.0),
         )?;
@@ -812,13 +798,7 @@ impl CellConfig {
                         ));
                     }
                     if p.kind == "move" {
-                        if p.velocity.len() != 1 && p.velocity.len() != n {
-                            return Err(bad(
-                                &key("velocity"),
-                                format!("needs 1 value or {n}, has {}", p.velocity.len()),
-                            ));
-                        }
-                        check_finite(&p.velocity, &key("velocity"), &bad, None)?;
+                        check_per_joint(&p.velocity, &key("velocity"), n, &bad, None)?;
                     }
                 }
                 "velocity-profile" | "accel-profile" => {
@@ -864,16 +844,13 @@ impl CellConfig {
                 ));
             }
         }
-        if self.dmp.sine_amplitude.len() != 1 && self.dmp.sine_amplitude.len() != n {
-            return Err(bad(
-                "dmp.sine_amplitude",
-                format!(
-                    "needs 1 value or {n} (one per joint), has {}",
-                    self.dmp.sine_amplitude.len()
-                ),
-            ));
-        }
-        check_finite(&self.dmp.sine_amplitude, "dmp.sine_amplitude", &bad, None)?;
+        check_per_joint(
+            &self.dmp.sine_amplitude,
+            "dmp.sine_amplitude",
+            n,
+            &bad,
+            None,
+        )?;
         if !(self.dmp.sine_period_s.is_finite() && self.dmp.sine_period_s >= 0.1) {
             return Err(bad(
                 "dmp.sine_period_s",
@@ -1056,6 +1033,24 @@ impl CellConfig {
         }
         None
     }
+}
+
+/// A per-joint list: one value for all joints or one per joint, each finite
+/// (and satisfying `pred`).
+fn check_per_joint(
+    values: &[f64],
+    key: &str,
+    n: usize,
+    bad: &impl Fn(&str, String) -> ConfigError,
+    pred: Option<fn(f64) -> bool>,
+) -> Result<(), ConfigError> {
+    if values.len() != 1 && values.len() != n {
+        return Err(bad(
+            key,
+            format!("needs 1 value or {n} (one per joint), has {}", values.len()),
+        ));
+    }
+    check_finite(values, key, bad, pred)
 }
 
 fn check_finite(

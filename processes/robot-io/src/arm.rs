@@ -153,21 +153,27 @@ impl SimArm {
     }
 }
 
+/// Ideal, noise-free arm parameters with the same limits on every joint (tests).
+#[cfg(test)]
+pub(crate) fn uniform_params(n: usize, vmax: f64, amax: f64, inertia: f64, seed: u64) -> ArmParams {
+    ArmParams {
+        n,
+        max_velocity: [vmax; MAX_JOINTS],
+        max_acceleration: [amax; MAX_JOINTS],
+        inertia: [inertia; MAX_JOINTS],
+        viscous_friction: [0.0; MAX_JOINTS],
+        torque_noise: 0.0,
+        seed,
+        conditions: Conditions::ideal(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    pub(crate) fn params() -> ArmParams {
-        ArmParams {
-            n: 2,
-            max_velocity: [1.0; MAX_JOINTS],
-            max_acceleration: [10.0; MAX_JOINTS],
-            inertia: [0.5; MAX_JOINTS],
-            viscous_friction: [0.0; MAX_JOINTS],
-            torque_noise: 0.0,
-            seed: 1,
-            conditions: Conditions::ideal(),
-        }
+    fn params() -> ArmParams {
+        uniform_params(2, 1.0, 10.0, 0.5, 1)
     }
 
     #[test]

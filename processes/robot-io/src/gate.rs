@@ -138,24 +138,11 @@ fn brake_reaches_rest(arm: &SimArm, brake: &Joints, dt: f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arm::ArmParams;
+    use crate::arm::uniform_params;
     use shared_types::MAX_JOINTS;
 
     fn arm() -> SimArm {
-        SimArm::new(
-            ArmParams {
-                n: 1,
-                max_velocity: [2.0; MAX_JOINTS],
-                max_acceleration: [5.0; MAX_JOINTS],
-                inertia: [1.0; MAX_JOINTS],
-                viscous_friction: [0.0; MAX_JOINTS],
-                torque_noise: 0.0,
-                seed: 0,
-                conditions: motion::plant::Conditions::ideal(),
-            },
-            [0.0; MAX_JOINTS],
-        )
-        .unwrap()
+        SimArm::new(uniform_params(1, 2.0, 5.0, 1.0, 0), [0.0; MAX_JOINTS]).unwrap()
     }
 
     fn run(gate: &mut Gate, arm: &mut SimArm, o: Outcome, cell: CellMode) -> Joints {
