@@ -72,7 +72,9 @@ fn run_with_fault(tag: &str, fault: impl FnOnce(&Cell)) -> launch::report::RunRe
     fault(&cell);
     let status = cell.wait_exit(RUN);
     assert!(status.success(), "launcher failed:\n{}", cell.stderr());
-    cell.report()
+    let r = cell.report();
+    cell.assert_no_misses(&r);
+    r
 }
 
 #[test]
@@ -104,11 +106,6 @@ fn kill_9_of_the_classifier_costs_the_path_nothing() {
             std::thread::sleep(Duration::from_millis(20));
         }
     });
-    assert_eq!(
-        r.misses, 0,
-        "the 250 Hz path lost cycles (steal {} ms, overruns {:?}): {:?}",
-        r.steal_ms, r.overruns, r.events
-    );
     assert_eq!(r.safe_stops, 1, "only the final shutdown stops the arm");
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
     assert_eq!(c.restarts, 1);
@@ -135,11 +132,6 @@ fn stopping_the_classifier_for_3s_costs_the_path_nothing() {
         assert_eq!(p.state, shared_types::SupervisedState::Unresponsive.code());
         signal(pid, libc::SIGCONT);
     });
-    assert_eq!(
-        r.misses, 0,
-        "the 250 Hz path lost cycles (steal {} ms, overruns {:?}): {:?}",
-        r.steal_ms, r.overruns, r.events
-    );
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
     assert_eq!(c.unresponsive, 1, "the stall is reported");
     assert_eq!(c.restarts, 0, "a stopped process is not killed");
@@ -494,6 +486,21 @@ fn a_process_written_with_the_sdk_joins_the_cell() {
         .expect("listed");
     assert!(p.processed > 500, "it processed {} states", p.processed);
     assert_eq!(p.last_exit, "exit status 0");
+
+    // A process with its own `realtime.cpu_affinity` runs on those CPUs
+    // (set before exec, so from its first instruction on); one without
+    // inherits the launcher's.
+    let mine = runtime::rt::CpuSet::of_calling_thread().unwrap().cpus();
+    if mine.starts_with(&[0, 1]) {
+        let cpus = |name: &str| {
+            let p = r.processes.iter().find(|p| p.name == name).unwrap();
+            p.scheduling.rsplit("CPUs ").next().unwrap().to_string()
+        };
+        let all: Vec<String> = mine.iter().map(usize::to_string).collect();
+        assert_eq!(cpus("torque-monitor"), all.join(","));
+        assert_eq!(cpus("robot-io"), "1");
+        assert_eq!(cpus("classifier"), "0");
+    }
 }
 
 #[test]

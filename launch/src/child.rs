@@ -65,12 +65,14 @@ pub fn locate(binary: &str, config_dir: &Path) -> Result<PathBuf, String> {
 
 /// Spawns `path` as its own process group, with SIGKILL as its
 /// parent-death signal, so it dies with the launcher even after `kill -9`,
-/// and at `nice` (if given) from its first instruction on.
+/// and at `nice` and on the CPUs of `affinity` (if given) from its first
+/// instruction on.
 pub fn spawn(
     path: &Path,
     args: &[String],
     envs: &[(&str, &str)],
     nice: Option<i32>,
+    affinity: Option<runtime::rt::CpuSet>,
 ) -> std::io::Result<Child> {
     let parent = std::process::id() as i32;
     let mut cmd = Command::new(path);
@@ -91,6 +93,10 @@ pub fn spawn(
                 // A refusal (lowering without privilege) is reported by the
                 // child itself, which tries again.
                 libc::setpriority(libc::PRIO_PROCESS, 0, n);
+            }
+            if let Some(set) = &affinity {
+                // Likewise: the child applies its own options again.
+                let _ = set.pin_calling_thread();
             }
             // The launcher may have died before prctl took effect.
             if libc::getppid() != parent {
@@ -145,20 +151,9 @@ impl Child {
             let mut param = libc::sched_param { sched_priority: 0 };
             libc::sched_getparam(self.pid, &mut param);
             let nice = libc::getpriority(libc::PRIO_PROCESS, self.pid as libc::id_t);
-            let mut set: libc::cpu_set_t = core::mem::zeroed();
-            let cpus: Vec<String> = if libc::sched_getaffinity(
-                self.pid,
-                core::mem::size_of::<libc::cpu_set_t>(),
-                &mut set,
-            ) == 0
-            {
-                (0..libc::CPU_SETSIZE as usize)
-                    .filter(|&c| libc::CPU_ISSET(c, &set))
-                    .map(|c| c.to_string())
-                    .collect()
-            } else {
-                Vec::new()
-            };
+            let cpus: Vec<String> = runtime::rt::CpuSet::of_thread(self.pid)
+                .map(|s| s.cpus().iter().map(usize::to_string).collect())
+                .unwrap_or_default();
             let sched = match policy {
                 libc::SCHED_FIFO => format!("SCHED_FIFO {}", param.sched_priority),
                 libc::SCHED_RR => format!("SCHED_RR {}", param.sched_priority),

@@ -349,8 +349,10 @@ impl Supervisor {
         let envs = [(CONFIG_ENV, self.config_text.as_str())];
         let mut args = vec!["--name".to_string(), self.procs[i].name.clone()];
         args.extend(self.procs[i].cfg.args.iter().cloned());
-        let nice = self.procs[i].cfg.realtime.nice;
-        let child = child::spawn(&self.procs[i].path, &args, &envs, nice)
+        let rt = &self.procs[i].cfg.realtime;
+        let affinity =
+            (!rt.cpu_affinity.is_empty()).then(|| runtime::rt::CpuSet::of(&rt.cpu_affinity));
+        let child = child::spawn(&self.procs[i].path, &args, &envs, rt.nice, affinity)
             .map_err(|e| format!("{}: {e}", self.procs[i].path.display()))?;
         let p = &mut self.procs[i];
         let pid = child.pid;

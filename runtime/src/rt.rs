@@ -76,22 +76,11 @@ pub fn apply(cfg: &RealtimeConfig) -> RealtimeGrant {
         }
     }
     if !cfg.cpu_affinity.is_empty() {
-        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET stays in bounds (< 1024, validated).
-        let ok = unsafe {
-            let mut set: libc::cpu_set_t = core::mem::zeroed();
-            for &cpu in &cfg.cpu_affinity {
-                libc::CPU_SET(cpu, &mut set);
-            }
-            libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set) == 0
-        };
-        if ok {
-            grant.cpus = cfg.cpu_affinity.clone();
-        } else {
-            grant.refused.push(format!(
-                "CPU affinity {:?}: {}",
-                cfg.cpu_affinity,
-                os_error()
-            ));
+        match CpuSet::of(&cfg.cpu_affinity).pin_calling_thread() {
+            Ok(()) => grant.cpus = cfg.cpu_affinity.clone(),
+            Err(e) => grant
+                .refused
+                .push(format!("CPU affinity {:?}: {e}", cfg.cpu_affinity)),
         }
     }
     if let Some(prio) = cfg.fifo_priority {
@@ -111,4 +100,92 @@ pub fn apply(cfg: &RealtimeConfig) -> RealtimeGrant {
         tracing::warn!("real-time option refused by the OS, carrying on without it: {r}");
     }
     grant
+}
+
+/// A set of CPUs (a `cpu_set_t`), for pinning threads and children.
+#[derive(Clone, Copy)]
+pub struct CpuSet(libc::cpu_set_t);
+
+impl CpuSet {
+    /// The CPUs in `cpus` (those of 1024 and above are left out; the
+    /// config refuses them).
+    pub fn of(cpus: &[usize]) -> Self {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET stays in bounds.
+        let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+        for &cpu in cpus.iter().filter(|&&c| c < 1024) {
+            unsafe { libc::CPU_SET(cpu, &mut set) };
+        }
+        Self(set)
+    }
+
+    /// The CPUs the calling thread may run on now.
+    pub fn of_calling_thread() -> std::io::Result<Self> {
+        Self::of_thread(0)
+    }
+
+    /// The CPUs thread (or process) `tid` may run on now; 0: the caller.
+    pub fn of_thread(tid: i32) -> std::io::Result<Self> {
+        // SAFETY: a zeroed cpu_set_t is valid; the kernel fills it.
+        let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+        if unsafe {
+            libc::sched_getaffinity(tid, core::mem::size_of::<libc::cpu_set_t>(), &mut set)
+        } == 0
+        {
+            Ok(Self(set))
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+
+    /// The CPUs of the set, in order.
+    pub fn cpus(&self) -> Vec<usize> {
+        // SAFETY: CPU_ISSET reads within the set.
+        (0..1024)
+            .filter(|&c| unsafe { libc::CPU_ISSET(c, &self.0) })
+            .collect()
+    }
+
+    /// Pins the calling thread (and what it forks from now on) to the set.
+    /// A plain syscall: async-signal-safe, usable between fork and exec.
+    pub fn pin_calling_thread(&self) -> std::io::Result<()> {
+        // SAFETY: a valid cpu_set_t for the calling thread.
+        if unsafe { libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &self.0) }
+            == 0
+        {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+}
+
+impl std::fmt::Debug for CpuSet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "CpuSet{:?}", self.cpus())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cpu_set_holds_its_cpus() {
+        assert_eq!(CpuSet::of(&[0, 3, 5000]).cpus(), vec![0, 3]);
+        assert!(CpuSet::of(&[]).cpus().is_empty());
+    }
+
+    #[test]
+    fn pinning_a_thread_is_seen_by_the_thread_and_not_by_others() {
+        let before = CpuSet::of_calling_thread().unwrap().cpus();
+        let first = before[0];
+        let inside = std::thread::spawn(move || {
+            CpuSet::of(&[first]).pin_calling_thread().unwrap();
+            CpuSet::of_calling_thread().unwrap().cpus()
+        })
+        .join()
+        .unwrap();
+        assert_eq!(inside, vec![first]);
+        assert_eq!(CpuSet::of_calling_thread().unwrap().cpus(), before);
+    }
 }

@@ -212,14 +212,15 @@ impl Cell {
             .map(String::from)
             .collect();
         panic!(
-            "{} deadline misses in {} cycles; hypervisor steal {} ms, {} overruns (max {:.2} ms); state->command max {:.0} us\n{}",
+            "{} deadline misses in {} cycles; hypervisor steal {} ms, {} overruns (max {:.2} ms); state->command max {:.0} us\n{}\nevents: {:?}",
             r.misses,
             r.running_cycles,
             r.steal_ms,
             r.overruns.count,
             r.overruns.max_ms,
             r.state_to_command_us.max,
-            late.join("\n")
+            late.join("\n"),
+            r.events
         );
     }
 
