@@ -364,3 +364,112 @@ fn a_running_cell_refuses_a_bad_dmp_file_and_keeps_its_primitive() {
             .any(|e| e.what.contains("refused") && e.what.contains("weights[3][0]"))
     );
 }
+
+#[test]
+fn a_restarted_dmp_carries_on_with_its_primitive() {
+    const HOME: [f64; 7] = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3, 0.7];
+    let dir = tempfile::tempdir().unwrap();
+    // reach7 at τ = 0.5 s: a primitive is done after about 2.3 s.
+    let mut doc: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo_file("config/dmp/reach7.json")).unwrap(),
+    )
+    .unwrap();
+    doc["tau"] = 0.5.into();
+    let fast = dir.path().join("fast.json");
+    std::fs::write(&fast, doc.to_string()).unwrap();
+    let f = fast.display();
+    let scenario = std::fs::read_to_string(repo_file("config/scenarios/reach7.toml"))
+        .unwrap()
+        .replace(
+            "tasks = [{ name = \"reach\", file = \"../dmp/reach7.json\" }]",
+            &format!(
+                "tasks = [{{ name = \"there\", file = \"{f}\" }}, {{ name = \"back\", file = \"{f}\", goal = {HOME:?} }}]"
+            ),
+        );
+    assert!(scenario.contains("\"back\""));
+    let cfg = dir.path().join("cell.toml");
+    std::fs::write(&cfg, scenario).unwrap();
+
+    let inst = unique_instance("dmp-resume");
+    let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
+    let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
+    let mut cell = Cell::start_file(&inst, &cfg, Some("9s"));
+    cell.wait_running(Duration::from_secs(20));
+    // Kill dmp a little into the second primitive.
+    let t = std::time::Instant::now();
+    loop {
+        let s = cell.status().expect("status");
+        let dmp = s
+            .processes()
+            .iter()
+            .find(|p| p.name.as_str() == "dmp")
+            .unwrap();
+        if dmp.detail.as_str().starts_with("primitive 2/2") {
+            break;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(6),
+            "never reached primitive 2"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    signal(cell.pid_of("dmp"), libc::SIGKILL);
+    assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
+    let (states, refs) = (states.finish(), refs.finish());
+    let r = cell.report();
+
+    let dmp = r.processes.iter().find(|p| p.name == "dmp").unwrap();
+    assert_eq!(dmp.restarts, 1, "{:?}", r.events);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.process == "dmp" && e.what == "resuming at primitive 2"),
+        "{:?}",
+        r.events
+    );
+    // Once the second primitive ran, the first never came back (while
+    // the arm was stopped the new dmp held it: no primitive then).
+    let second = refs.iter().position(|r| r.primitive == 1).unwrap();
+    let moving = |r: &&MotionReference| {
+        matches!(
+            r.motion_status(),
+            Some(MotionStatus::Executing | MotionStatus::Done)
+        )
+    };
+    let back: Vec<u32> = refs[second..]
+        .iter()
+        .filter(moving)
+        .map(|r| r.primitive)
+        .collect();
+    assert!(
+        back.iter().all(|&p| p == 1),
+        "{} references of the first primitive after the second began",
+        back.iter().filter(|&&p| p == 0).count()
+    );
+    let held = refs[second..].iter().filter(|r| !moving(r)).count();
+    assert!(held > 0, "the new dmp held the stopped arm");
+    assert_eq!(
+        refs.last().unwrap().motion_status(),
+        Some(MotionStatus::Done)
+    );
+    // Safe stop while dmp was down, then the rest of the way home.
+    assert!(
+        states
+            .iter()
+            .any(|s| s.robot_mode() == Some(RobotMode::Stopped))
+    );
+    let last = states
+        .iter()
+        .rev()
+        .find(|s| s.robot_mode() == Some(RobotMode::Running))
+        .unwrap();
+    for (j, home) in HOME.iter().enumerate() {
+        assert!(
+            (last.q[j] - home).abs() < 1e-3,
+            "joint {j} ended at {} (home {home})",
+            last.q[j]
+        );
+    }
+    assert_smooth(&states, 7, 10.0, 0.004);
+}

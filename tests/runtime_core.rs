@@ -166,25 +166,7 @@ fn kill_9_of_the_controller_safe_stops_within_the_hold_time_and_resumes() {
 
     assert!(states.len() > 1000, "recorded {} states", states.len());
     // Acceleration limit never exceeded, no jump, over the whole run.
-    let dt = 0.004;
-    for w in states.windows(2) {
-        if w[1].seq == w[0].seq + 1 {
-            for j in 0..7 {
-                let a = (w[1].qd[j] - w[0].qd[j]) / dt;
-                assert!(
-                    a.abs() <= amax * (1.0 + 1e-9),
-                    "seq {}: joint {j} accelerated at {a}",
-                    w[1].seq
-                );
-                let v = (w[1].q[j] - w[0].q[j]) / dt;
-                assert!(
-                    (v - w[1].qd[j]).abs() < 1e-9,
-                    "position jumped at seq {}",
-                    w[1].seq
-                );
-            }
-        }
-    }
+    assert_smooth(&states, 7, amax, 0.004);
     // The arm was moving, lost its commands, held the last one for the
     // hold time, then braked.
     let stop = states

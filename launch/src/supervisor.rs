@@ -14,10 +14,12 @@ use runtime::process::CONFIG_ENV;
 use runtime::signals;
 use shared_types::services::{
     CELL_COMMAND, CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE, LATENCY_HISTOGRAM,
+    MOTION_REFERENCE,
 };
 use shared_types::{
     CellMode, CellStatus, CommandKind, CommandResponse, CycleStats, FixedStr, Heartbeat,
-    JointState, MAX_PROCESSES, ProcessState, ProcessStatus, RobotMode, SupervisedState,
+    JointState, MAX_PROCESSES, MotionStatus, ProcessState, ProcessStatus, RobotMode,
+    SupervisedState,
 };
 
 use crate::child::{self, Child};
@@ -150,6 +152,12 @@ pub struct Supervisor {
     events: Vec<Event>,
     last_stats: Option<CycleStats>,
     histograms: Sub<shared_types::LatencyHistogram>,
+    /// dmp's references: which primitive of the task sequence runs.
+    references: Sub<shared_types::MotionReference>,
+    /// Progress handed to a restarted dmp: the running primitive (once a
+    /// sequence ran) and the DMP files queued by `ctl dmp run`.
+    dmp_primitive: Option<u32>,
+    queued: Vec<String>,
     last_histogram: Option<shared_types::LatencyHistogram>,
     scheduling: Vec<String>,
     robot_mode: Option<RobotMode>,
@@ -263,6 +271,9 @@ impl Supervisor {
         let states = node.subscriber(JOINT_STATE)?;
         let stats = node.subscriber(CYCLE_STATS)?;
         let histograms = node.subscriber(LATENCY_HISTOGRAM)?;
+        // Subscribed before the path runs: joining later would cost dmp a
+        // connection set-up inside a send.
+        let references = node.subscriber(MOTION_REFERENCE)?;
         let status = node.publisher(CELL_STATUS)?;
         let commands = node.publisher(CELL_COMMAND)?;
         let server = node.command_server()?;
@@ -287,6 +298,9 @@ impl Supervisor {
             events: Vec::new(),
             last_stats: None,
             histograms,
+            references,
+            dmp_primitive: None,
+            queued: Vec::new(),
             last_histogram: None,
             scheduling: Vec::new(),
             robot_mode: None,
@@ -346,7 +360,21 @@ impl Supervisor {
     }
 
     fn spawn(&mut self, i: usize) -> Result<(), String> {
-        let envs = [(CONFIG_ENV, self.config_text.as_str())];
+        let mut envs = vec![(CONFIG_ENV, self.config_text.clone())];
+        // A restarted dmp carries on with the primitive its predecessor ran.
+        if self.procs[i].name == "dmp"
+            && !self.procs[i].exits.is_empty()
+            && let Some(primitive) = self.dmp_primitive
+        {
+            let r = dmp_process::resume::Resume {
+                primitive,
+                queued: self.queued.clone(),
+            };
+            envs.push((dmp_process::resume::RESUME_ENV, r.to_env()));
+            let what = format!("resuming at primitive {}", r.primitive + 1);
+            self.event("dmp", what);
+        }
+        let envs: Vec<(&str, &str)> = envs.iter().map(|(k, v)| (*k, v.as_str())).collect();
         let mut args = vec!["--name".to_string(), self.procs[i].name.clone()];
         args.extend(self.procs[i].cfg.args.iter().cloned());
         let rt = &self.procs[i].cfg.realtime;
@@ -379,6 +407,7 @@ impl Supervisor {
             seq: &mut self.command_seq,
             stop: &mut stop,
             log: &mut log,
+            queued: &mut self.queued,
         };
         self.server.serve(|line| answer.answer(line));
         for l in log {
@@ -400,6 +429,14 @@ impl Supervisor {
         }
         if let Some(h) = self.histograms.latest() {
             self.last_histogram = Some(h);
+        }
+        if let Some(r) = self.references.latest()
+            && matches!(
+                r.motion_status(),
+                Some(MotionStatus::Executing | MotionStatus::Done)
+            )
+        {
+            self.dmp_primitive = Some(r.primitive);
         }
         let now = Instant::now();
         let mut ready_events = Vec::new();
@@ -869,6 +906,7 @@ struct Answer<'a> {
     seq: &'a mut u64,
     stop: &'a mut Option<String>,
     log: &'a mut Vec<String>,
+    queued: &'a mut Vec<String>,
 }
 
 impl Answer<'_> {
@@ -946,10 +984,15 @@ impl Answer<'_> {
                     }
                     Ok(_) => match motion::file::load_expecting(&abs, n) {
                         Err(e) => Err(e.to_string()),
-                        Ok(_) => self
-                            .send(CommandKind::DmpRun, &[], [0.0; 4], &abs)
-                            .then(|| format!("queued the primitive of '{abs}'"))
-                            .ok_or_else(|| "dmp did not take the command".to_string()),
+                        Ok(_) => {
+                            if self.send(CommandKind::DmpRun, &[], [0.0; 4], &abs) {
+                                let m = format!("queued the primitive of '{abs}'");
+                                self.queued.push(abs);
+                                Ok(m)
+                            } else {
+                                Err("dmp did not take the command".to_string())
+                            }
+                        }
                     },
                 }
             }

@@ -329,3 +329,27 @@ impl<T: Copy + Send + core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'stat
         self.handle.take().unwrap().join().expect("recorder thread")
     }
 }
+
+/// Asserts that recorded states never exceed `amax` (rad/s²) on any of the
+/// first `joints` joints and that the position never jumps: between
+/// consecutive cycles, (q₁ − q₀)/dt equals the new velocity.
+pub fn assert_smooth(states: &[shared_types::JointState], joints: usize, amax: f64, dt: f64) {
+    for w in states.windows(2) {
+        if w[1].seq == w[0].seq + 1 {
+            for j in 0..joints {
+                let a = (w[1].qd[j] - w[0].qd[j]) / dt;
+                assert!(
+                    a.abs() <= amax * (1.0 + 1e-9),
+                    "seq {}: joint {j} accelerated at {a}",
+                    w[1].seq
+                );
+                let v = (w[1].q[j] - w[0].q[j]) / dt;
+                assert!(
+                    (v - w[1].qd[j]).abs() < 1e-9,
+                    "position jumped at seq {}",
+                    w[1].seq
+                );
+            }
+        }
+    }
+}

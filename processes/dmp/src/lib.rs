@@ -7,6 +7,7 @@
 //! [`MotionReference`]: shared_types::MotionReference
 
 pub mod generator;
+pub mod resume;
 pub mod sequencer;
 
 use sequencer::Primitive;
@@ -32,4 +33,11 @@ pub fn load_primitives(cfg: &runtime::CellConfig) -> Result<Vec<Primitive>, Stri
             })
         })
         .collect()
+}
+
+/// The name of a primitive queued from a DMP file: its file stem.
+pub fn dmp_name(path: &str) -> String {
+    std::path::Path::new(path)
+        .file_stem()
+        .map_or_else(|| path.to_string(), |s| s.to_string_lossy().into_owned())
 }

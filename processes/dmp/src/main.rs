@@ -3,10 +3,10 @@
 use std::process::ExitCode;
 
 use dmp_process::generator::{Generator, Mode};
-use dmp_process::sequencer::{Primitive, Sequencer};
+use dmp_process::resume::{RESUME_ENV, Resume, initial_mode};
+use dmp_process::sequencer::Primitive;
 use motion::coupled::CouplingParams;
 use runtime::clock::monotonic_ns;
-use runtime::config::RobotSection;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::CommandKind;
 use shared_types::services::{CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE};
@@ -15,26 +15,23 @@ fn main() -> ExitCode {
     runtime::process::main("dmp", run)
 }
 
-fn sequencer(cfg: &runtime::CellConfig) -> Result<Sequencer, ProcessError> {
-    let primitives = dmp_process::load_primitives(cfg).map_err(ProcessError::BadInput)?;
-    let coupling = CouplingParams {
-        alpha_e: cfg.dmp.alpha_e,
-        k_c: cfg.dmp.k_c,
-        k_t: cfg.dmp.k_t,
-    };
-    Ok(Sequencer::new(primitives, coupling, cfg.dt()))
-}
-
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
-    let cfg = ctx.config().dmp.clone();
-    let mode = match cfg.mode.as_str() {
-        "sine" => Mode::Sine {
-            amplitude: RobotSection::per_joint(&cfg.sine_amplitude, ctx.config().robot.joints),
-            period: cfg.sine_period_s,
-        },
-        "tasks" => Mode::Tasks(Box::new(sequencer(ctx.config())?)),
-        _ => Mode::Hold,
+    let resume = match std::env::var(RESUME_ENV) {
+        Ok(text) => Some(Resume::from_env(&text).map_err(ProcessError::BadInput)?),
+        Err(_) => None,
     };
+    let (mode, warning) =
+        initial_mode(ctx.config(), resume.as_ref()).map_err(ProcessError::BadInput)?;
+    if let Some(w) = warning {
+        tracing::error!("{w}");
+    }
+    if let (Some(r), Mode::Tasks(seq)) = (&resume, &mode) {
+        tracing::info!(
+            "resuming the task sequence at primitive {} of {} (from where the arm is)",
+            (r.primitive as usize).min(seq.len() - 1) + 1,
+            seq.len()
+        );
+    }
     let mut generator = Generator::new(mode);
     let states = ctx.node().subscriber(JOINT_STATE)?;
     let references = ctx.node().publisher(MOTION_REFERENCE)?;
@@ -102,12 +99,6 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     })
 }
 
-fn dmp_name(path: &str) -> String {
-    std::path::Path::new(path)
-        .file_stem()
-        .map_or_else(|| path.to_string(), |s| s.to_string_lossy().into_owned())
-}
-
 /// Reading and checking a DMP file takes milliseconds: a thread of its own,
 /// at normal priority, does it, so the 250 Hz thread only picks up the result.
 fn spawn_loader(
@@ -127,7 +118,7 @@ fn spawn_loader(
             for path in requests {
                 let r = motion::file::load_expecting(&path, joints)
                     .map(|dmp| Primitive {
-                        name: dmp_name(&path),
+                        name: dmp_process::dmp_name(&path),
                         dmp,
                     })
                     .map_err(|e| e.to_string());

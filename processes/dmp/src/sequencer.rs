@@ -32,6 +32,7 @@ pub struct Sequencer {
     active: Option<(usize, CoupledDmp)>,
     done: bool,
     resume: bool,
+    first: usize,
 }
 
 impl Sequencer {
@@ -45,7 +46,15 @@ impl Sequencer {
             active: None,
             done: false,
             resume: false,
+            first: 0,
         }
+    }
+
+    /// Starts the sequence at primitive `i` (the last one if `i` is past
+    /// it) instead of the first: a restarted dmp carries on where its
+    /// predecessor was. The primitive starts from where the arm is.
+    pub fn resume_at(&mut self, i: usize) {
+        self.first = i.min(self.primitives.len() - 1);
     }
 
     /// The index and name of the active primitive.
@@ -102,7 +111,7 @@ impl Sequencer {
     /// writes the reference into `r`.
     pub fn step(&mut self, state: &JointState, r: &mut MotionReference) {
         if self.active.is_none() {
-            self.start(0, &state.q);
+            self.start(self.first, &state.q);
         }
         if self.resume {
             self.resume = false;
