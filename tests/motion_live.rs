@@ -396,23 +396,9 @@ fn a_restarted_dmp_carries_on_with_its_primitive() {
     let mut cell = Cell::start_file(&inst, &cfg, Some("9s"));
     cell.wait_running(Duration::from_secs(20));
     // Kill dmp a little into the second primitive.
-    let t = std::time::Instant::now();
-    loop {
-        let s = cell.status().expect("status");
-        let dmp = s
-            .processes()
-            .iter()
-            .find(|p| p.name.as_str() == "dmp")
-            .unwrap();
-        if dmp.detail.as_str().starts_with("primitive 2/2") {
-            break;
-        }
-        assert!(
-            t.elapsed() < Duration::from_secs(6),
-            "never reached primitive 2"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    cell.wait_process("dmp", Duration::from_secs(6), "reached primitive 2", |p| {
+        p.detail.as_str().starts_with("primitive 2/2")
+    });
     std::thread::sleep(Duration::from_millis(300));
     signal(cell.pid_of("dmp"), libc::SIGKILL);
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());

@@ -83,28 +83,13 @@ fn kill_9_of_the_classifier_costs_the_path_nothing() {
         let pid = cell.pid_of("classifier");
         signal(pid, libc::SIGKILL);
         // it comes back with a new pid
-        let t = Instant::now();
-        loop {
-            let s = cell.status().expect("status");
-            let p = s
-                .processes()
-                .iter()
-                .find(|p| p.name.as_str() == "classifier")
-                .unwrap();
-            if p.pid != 0
+        let p = cell.wait_process("classifier", Duration::from_secs(5), "restarted", |p| {
+            p.pid != 0
                 && p.pid as i32 != pid
                 && p.state == shared_types::SupervisedState::Running.code()
-            {
-                assert_eq!(p.restarts, 1);
-                assert_eq!(p.last_exit.as_str(), "killed by signal 9 (SIGKILL)");
-                break;
-            }
-            assert!(
-                t.elapsed() < Duration::from_secs(5),
-                "classifier not restarted"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        });
+        assert_eq!(p.restarts, 1);
+        assert_eq!(p.last_exit.as_str(), "killed by signal 9 (SIGKILL)");
     });
     assert_eq!(r.safe_stops, 1, "only the final shutdown stops the arm");
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
@@ -123,12 +108,7 @@ fn stopping_the_classifier_for_3s_costs_the_path_nothing() {
         let pid = cell.pid_of("classifier");
         signal(pid, libc::SIGSTOP);
         std::thread::sleep(Duration::from_secs(3));
-        let s = cell.status().expect("status");
-        let p = s
-            .processes()
-            .iter()
-            .find(|p| p.name.as_str() == "classifier")
-            .unwrap();
+        let p = cell.process("classifier");
         assert_eq!(p.state, shared_types::SupervisedState::Unresponsive.code());
         signal(pid, libc::SIGCONT);
     });

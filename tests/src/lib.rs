@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use launch::report::RunReport;
-use shared_types::{CellMode, CellStatus, SupervisedState};
+use shared_types::{CellMode, CellStatus, ProcessStatus, SupervisedState};
 
 /// The default cell config, as shipped.
 pub const DEFAULT_CONFIG: &str = include_str!("../../config/cell.toml");
@@ -151,14 +151,38 @@ impl Cell {
         }
     }
 
-    /// The pid of process `name` now.
-    pub fn pid_of(&self, name: &str) -> i32 {
+    /// The supervised status of process `name` now.
+    pub fn process(&self, name: &str) -> ProcessStatus {
         let s = self.status().expect("status");
-        s.processes()
+        *s.processes()
             .iter()
             .find(|p| p.name.as_str() == name)
-            .map(|p| p.pid as i32)
             .unwrap_or_else(|| panic!("no process '{name}'"))
+    }
+
+    /// Polls the status of process `name` until `until` holds, for at most
+    /// `timeout` (then fails, saying `what` did not happen).
+    pub fn wait_process(
+        &self,
+        name: &str,
+        timeout: Duration,
+        what: &str,
+        until: impl Fn(&ProcessStatus) -> bool,
+    ) -> ProcessStatus {
+        let t = Instant::now();
+        loop {
+            let p = self.process(name);
+            if until(&p) {
+                return p;
+            }
+            assert!(t.elapsed() < timeout, "{name}: {what} within {timeout:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// The pid of process `name` now.
+    pub fn pid_of(&self, name: &str) -> i32 {
+        self.process(name).pid as i32
     }
 
     /// Waits for the launcher to exit (up to `timeout`) and returns its status.
