@@ -1,7 +1,10 @@
 //! logger: records every topic and counts what it receives and drops.
 //!
-//! For now it counts (MCAP recording comes with its own issue); the counts
-//! are exact: a gap in a topic's sequence numbers is a drop.
+//! The counts are exact: a gap in a topic's sequence numbers is a drop.
+//! With `logger.directory` it records every sample to MCAP
+//! ([`mcap_log`]).
+
+pub mod mcap_log;
 
 /// Counts samples of one topic and the gaps in its sequence numbers.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]

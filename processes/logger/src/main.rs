@@ -1,12 +1,12 @@
 //! logger: drains every topic ten times a second, counts, and (with
-//! `logger.directory`) records every sample as CSV lines, synced to disk.
+//! `logger.directory`) records every sample to MCAP, synced to disk at
+//! every drain.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::Path;
+use std::collections::BTreeMap;
 use std::process::ExitCode;
 
 use logger::SeqCounter;
+use logger::mcap_log::{LogError, McapLog, wall_offset_ns};
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::services::{JOINT_COMMAND, JOINT_STATE, MOTION_REFERENCE, SNAP_DETECTION};
 
@@ -14,46 +14,43 @@ fn main() -> ExitCode {
     runtime::process::main("logger", run)
 }
 
-/// The CSV files of a recording.
-struct Recording {
-    files: [BufWriter<File>; 4],
-}
-
-impl Recording {
-    fn open(dir: &Path) -> std::io::Result<Self> {
-        std::fs::create_dir_all(dir)?;
-        let open = |name: &str, header: &str| -> std::io::Result<BufWriter<File>> {
-            let mut f = BufWriter::new(File::create(dir.join(name))?);
-            writeln!(f, "{header}")?;
-            Ok(f)
+/// Starts a recording named for the instance and the UTC start time
+/// (`-2`, `-3`, ... when a restarted logger starts within the same second).
+fn start_recording(ctx: &ProcessContext, dir: &std::path::Path) -> Result<McapLog, LogError> {
+    let cfg = ctx.config();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs() as i64);
+    let started = motion::file::rfc3339_utc(now);
+    let base = format!("{}-{}", cfg.cell.instance, started.replace(':', "-"));
+    let metadata = BTreeMap::from([
+        ("instance".to_string(), cfg.cell.instance.clone()),
+        ("started_utc".to_string(), started),
+        ("rate_hz".to_string(), cfg.cell.rate_hz.to_string()),
+        ("joints".to_string(), cfg.robot.joints.to_string()),
+        ("config_toml".to_string(), cfg.to_toml()),
+        (
+            "snapcell_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
+    ]);
+    let offset = wall_offset_ns();
+    let mut n = 1;
+    loop {
+        let name = if n == 1 {
+            base.clone()
+        } else {
+            format!("{base}-{n}")
         };
-        Ok(Self {
-            files: [
-                open("joint_state.csv", "seq,stamp_ns,mode,q,qd,tau")?,
-                open(
-                    "motion_reference.csv",
-                    "state_seq,status,phase,tau_a,y,yd,ydd",
-                )?,
-                open("joint_command.csv", "state_seq,safe_stop,qdd")?,
-                open(
-                    "snap_detection.csv",
-                    "state_seq,probability,decision,detector",
-                )?,
-            ],
-        })
-    }
-
-    fn sync(&mut self) -> std::io::Result<()> {
-        for f in &mut self.files {
-            f.flush()?;
-            f.get_ref().sync_data()?;
+        match McapLog::create(dir, &name, metadata.clone(), offset) {
+            Err(LogError::Io { source, .. })
+                if source.kind() == std::io::ErrorKind::AlreadyExists && n < 100 =>
+            {
+                n += 1;
+            }
+            r => return r,
         }
-        Ok(())
     }
-}
-
-fn joined(v: &[f64]) -> String {
-    v.iter().map(f64::to_string).collect::<Vec<_>>().join(" ")
 }
 
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
@@ -69,13 +66,16 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         SeqCounter::default(),
     );
     let mut recording = match &ctx.config().logger.directory {
-        Some(dir) => match Recording::open(dir) {
+        Some(dir) => match start_recording(ctx, dir) {
             Ok(rec) => {
-                tracing::info!("recording every topic to {}", dir.display());
+                tracing::info!(
+                    "recording every topic to {} (.part until it is finished)",
+                    rec.path().display()
+                );
                 Some(rec)
             }
             Err(e) => {
-                tracing::error!("cannot record to {}: {e}; counting only", dir.display());
+                tracing::error!("cannot record: {e}; counting only");
                 ctx.fault();
                 None
             }
@@ -85,78 +85,42 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     ctx.ready();
     // Woken by the ticks only: drains ~25 cycles of samples each time,
     // well within the 256-sample buffers, and costs 10 wake-ups a second.
-    ctx.run(&[], |ctx, wake| {
+    let result = ctx.run(&[], |ctx, wake| {
         if wake != Wake::Tick {
             return Flow::Continue;
         }
-        let mut failed = None;
-        let mut w = |i: usize, line: String, rec: &mut Option<Recording>| {
+        let mut failed: Option<LogError> = None;
+        let mut w = |rec: &mut Option<McapLog>,
+                     f: &mut dyn FnMut(&mut McapLog) -> Result<(), LogError>| {
             if let Some(rec) = rec
-                && let Err(e) = writeln!(rec.files[i], "{line}")
+                && failed.is_none()
+                && let Err(e) = f(rec)
             {
                 failed = Some(e);
             }
         };
         let n = states.for_each(|x| {
             s.record(x.seq);
-            let k = x.n_joints as usize;
-            w(
-                0,
-                format!(
-                    "{},{},{},{},{},{}",
-                    x.seq,
-                    x.stamp_ns,
-                    x.mode,
-                    joined(&x.q[..k]),
-                    joined(&x.qd[..k]),
-                    joined(&x.tau[..k])
-                ),
-                &mut recording,
-            );
+            w(&mut recording, &mut |r| r.joint_state(x));
         }) + references.for_each(|x| {
             r.record(x.state_seq);
-            let k = x.n_joints as usize;
-            w(
-                1,
-                format!(
-                    "{},{},{},{},{},{},{}",
-                    x.state_seq,
-                    x.status,
-                    x.phase,
-                    x.tau_a,
-                    joined(&x.y[..k]),
-                    joined(&x.yd[..k]),
-                    joined(&x.ydd[..k])
-                ),
-                &mut recording,
-            );
+            w(&mut recording, &mut |r| r.motion_reference(x));
         }) + commands.for_each(|x| {
             c.record(x.state_seq);
-            let k = x.n_joints as usize;
-            w(
-                2,
-                format!("{},{},{}", x.state_seq, x.safe_stop, joined(&x.qdd[..k])),
-                &mut recording,
-            );
+            w(&mut recording, &mut |r| r.joint_command(x));
         }) + detections.for_each(|x| {
             d.record(x.state_seq);
-            w(
-                3,
-                format!(
-                    "{},{},{},{}",
-                    x.state_seq, x.probability, x.decision, x.detector
-                ),
-                &mut recording,
-            );
+            w(&mut recording, &mut |r| r.snap_detection(x));
         });
         if let Some(rec) = &mut recording
             && failed.is_none()
-            && let Err(e) = rec.sync()
+            && let Err(e) = rec.checkpoint()
         {
             failed = Some(e);
         }
         if let Some(e) = failed {
             // Never back-pressure the cell: stop recording, keep counting.
+            // The `.part` file keeps every chunk up to the last checkpoint.
             tracing::error!("recording failed: {e}; counting only from now on");
             ctx.fault();
             recording = None;
@@ -176,5 +140,16 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             }
         ));
         Flow::Continue
-    })
+    });
+    if let Some(rec) = recording {
+        let messages = rec.messages();
+        match rec.finish() {
+            Ok(path) => tracing::info!("recorded {messages} messages to {}", path.display()),
+            Err(e) => {
+                tracing::error!("finishing the recording failed: {e}");
+                ctx.fault();
+            }
+        }
+    }
+    result
 }
