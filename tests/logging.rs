@@ -229,11 +229,19 @@ fn a_killed_logger_leaves_a_readable_part_file_and_its_successor_records_on() {
         before.len()
     );
     let (_, last_before) = assert_states_match(before, &wire);
+    let torn = &crashed["torn"];
+    assert!(torn.is_null() || torn == "EndOfFile", "{torn}");
     // ... and the one of its successor, finished at the shutdown.
     let after = read_mcap(done[0], false);
     let states = after["messages"]["/joint_state"].as_array().unwrap();
     let (first_after, _) = assert_states_match(states, &wire);
+    // Lost: what came after the last checkpoint (a tenth of a second), the
+    // restart's back-off and start-up; not the seconds of an unclosed chunk.
     assert!(first_after > last_before);
+    assert!(
+        first_after - last_before < 200,
+        "states {last_before}..{first_after} lost around the kill"
+    );
     assert!(
         states.len() >= 250,
         "{} states after the restart",

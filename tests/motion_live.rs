@@ -393,7 +393,7 @@ fn a_restarted_dmp_carries_on_with_its_primitive() {
     let inst = unique_instance("dmp-resume");
     let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
     let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
-    let mut cell = Cell::start_file(&inst, &cfg, Some("9s"));
+    let mut cell = Cell::start_file(&inst, &cfg, None);
     cell.wait_running(Duration::from_secs(20));
     // Kill dmp a little into the second primitive.
     cell.wait_process("dmp", Duration::from_secs(6), "reached primitive 2", |p| {
@@ -401,6 +401,15 @@ fn a_restarted_dmp_carries_on_with_its_primitive() {
     });
     std::thread::sleep(Duration::from_millis(300));
     signal(cell.pid_of("dmp"), libc::SIGKILL);
+    // The new dmp runs "back" to its end; then the test stops the cell.
+    cell.wait_process(
+        "dmp",
+        Duration::from_secs(30),
+        "finished primitive 2",
+        |p| p.restarts == 1 && p.detail.as_str() == "primitive 2/2 'back' done",
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    signal(cell.launcher_pid(), libc::SIGTERM);
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (states, refs) = (states.finish(), refs.finish());
     let r = cell.report();
@@ -433,8 +442,23 @@ fn a_restarted_dmp_carries_on_with_its_primitive() {
         "{} references of the first primitive after the second began",
         back.iter().filter(|&&p| p == 0).count()
     );
-    let held = refs[second..].iter().filter(|r| !moving(r)).count();
+    let held = refs[second..].iter().position(|r| !moving(&r)).unwrap();
     assert!(held > 0, "the new dmp held the stopped arm");
+    // Its primitive starts where the arm stood: the first reference after
+    // the hold is within a step of the measured position, no jump.
+    let resumed = refs[second + held..].iter().find(moving).unwrap();
+    let at = states
+        .iter()
+        .find(|s| s.seq == resumed.state_seq)
+        .expect("the state it answers");
+    for j in 0..7 {
+        assert!(
+            (resumed.y[j] - at.q[j]).abs() < 1e-3,
+            "joint {j}: reference {} with the arm at {}",
+            resumed.y[j],
+            at.q[j]
+        );
+    }
     assert_eq!(
         refs.last().unwrap().motion_status(),
         Some(MotionStatus::Done)

@@ -6,7 +6,8 @@ logger writes with) and prints a JSON summary on stdout: the metadata, each
 channel's schema and encodings, and the decoded messages the tests compare
 with what they saw on the wire. `--lenient` reads a file that was never
 finished (no summary, perhaps a torn last record), as a crashed logger
-leaves it.
+leaves it; only a torn end is tolerated (reported as "torn"), any other
+damage fails.
 
     python3 -m pip install mcap==1.6.0
 """
@@ -18,6 +19,7 @@ try:
     from mcap.reader import make_reader
     from mcap.stream_reader import StreamReader
     from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.exceptions import EndOfFile
 except ImportError:
     sys.exit("the Python package 'mcap' is missing: python3 -m pip install mcap==1.6.0")
 
@@ -47,8 +49,8 @@ def records(path, lenient):
                 elif isinstance(r, Message):
                     ch = channels[r.channel_id]
                     yield ("message", (schemas[ch.schema_id], ch, r))
-        except Exception as e:  # a torn end: everything before it counts
-            yield ("torn", str(e))
+        except EndOfFile:  # a torn end: everything before it counts
+            yield ("torn", "EndOfFile")
 
 
 def main():

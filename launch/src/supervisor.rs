@@ -362,12 +362,13 @@ impl Supervisor {
     fn spawn(&mut self, i: usize) -> Result<(), String> {
         let mut envs = vec![(CONFIG_ENV, self.config_text.clone())];
         // A restarted dmp carries on with the primitive its predecessor ran.
-        if self.procs[i].name == "dmp"
-            && !self.procs[i].exits.is_empty()
-            && let Some(primitive) = self.dmp_primitive
-        {
+        // (Where there is a sequence: the config's tasks or queued files.
+        // A file queued but not started yet still counts, as index 0 of a
+        // sequence of queued files when the dmp was holding.)
+        let sequence = self.cfg.dmp.mode == "tasks" || !self.queued.is_empty();
+        if self.procs[i].name == "dmp" && !self.procs[i].exits.is_empty() && sequence {
             let r = dmp_process::resume::Resume {
-                primitive,
+                primitive: self.dmp_primitive.unwrap_or(0),
                 queued: self.queued.clone(),
             };
             envs.push((dmp_process::resume::RESUME_ENV, r.to_env()));

@@ -90,6 +90,21 @@ pub fn initial_mode(
             }
         }
     }
+    if let Some(r) = resume
+        && r.primitive as usize >= primitives.len()
+    {
+        // Only a list cut short by a bad queued file ends before the
+        // running primitive: never drive the arm back to an earlier goal.
+        let why = format!(
+            "resuming: primitive {} of {} is gone; holding where the arm is",
+            r.primitive + 1,
+            primitives.len()
+        );
+        return Ok((
+            Mode::Hold,
+            Some(warning.map_or(why.clone(), |w| format!("{w}; {why}"))),
+        ));
+    }
     if primitives.is_empty() {
         return Ok((base(), warning));
     }
@@ -171,10 +186,11 @@ mod tests {
         for j in 0..7 {
             assert!((r.y[j] - GOAL[j]).abs() < 1e-3, "no jump on joint {j}");
         }
-        // A finished sequence resumes at its last primitive (past the end:
-        // the last), from the arm at its goal: it holds there (4.6 τ to done).
+        // A finished sequence (Done reports the last primitive) resumes at
+        // its last primitive from the arm at its goal: it holds there (4.6 τ
+        // to done).
         let resume = Resume {
-            primitive: 7,
+            primitive: 1,
             queued: vec![],
         };
         let (mode, _) = initial_mode(&cfg, Some(&resume)).unwrap();
@@ -211,6 +227,18 @@ mod tests {
         g.step(&state(1, GOAL));
         let (i, name, n) = g.progress().unwrap();
         assert_eq!((i, name.as_str(), n), (1, "reach7", 2));
+        // A list cut before the running primitive holds, never goes back.
+        let past = Resume {
+            primitive: 3,
+            ..resume.clone()
+        };
+        let (mode, warning) = initial_mode(&cfg, Some(&past)).unwrap();
+        assert!(matches!(mode, Mode::Hold));
+        let w = warning.unwrap();
+        assert!(
+            w.contains("bad.json") && w.contains("primitive 4 of 2 is gone"),
+            "{w}"
+        );
         // Without a resume, or with nothing to resume, hold stays hold.
         let (mode, _) = initial_mode(&cfg, None).unwrap();
         assert!(matches!(mode, Mode::Hold));

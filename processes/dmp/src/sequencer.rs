@@ -51,8 +51,9 @@ impl Sequencer {
     }
 
     /// Starts the sequence at primitive `i` (the last one if `i` is past
-    /// it) instead of the first: a restarted dmp carries on where its
-    /// predecessor was. The primitive starts from where the arm is.
+    /// it; [`crate::resume::initial_mode`] holds instead) rather than the
+    /// first: a restarted dmp carries on where its predecessor was. The
+    /// primitive starts from where the arm is.
     pub fn resume_at(&mut self, i: usize) {
         self.first = i.min(self.primitives.len() - 1);
     }

@@ -229,11 +229,19 @@ impl McapLog {
             path: dir.display().to_string(),
             source,
         })?;
+        if path.exists() {
+            return Err(LogError::Io {
+                path: path.display().to_string(),
+                source: std::io::ErrorKind::AlreadyExists.into(),
+            });
+        }
         let file = File::create_new(&part).map_err(io)?;
         let sync_handle = file.try_clone().map_err(io)?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
+            // Compressed in the drain itself: no worker threads to schedule.
+            .compression_threads(0)
             .library(concat!("snapcell-logger ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(mc)?;
@@ -339,7 +347,12 @@ impl McapLog {
         self.sync_handle
             .sync_all()
             .map_err(|source| self.io_error(source))?;
-        std::fs::rename(&self.part, &self.path).map_err(|source| self.io_error(source))?;
+        // A link never replaces an existing file (a rename would).
+        std::fs::hard_link(&self.part, &self.path).map_err(|source| LogError::Io {
+            path: self.path.display().to_string(),
+            source,
+        })?;
+        std::fs::remove_file(&self.part).map_err(|source| self.io_error(source))?;
         if let Some(dir) = self.path.parent()
             && let Ok(d) = File::open(dir)
         {
@@ -404,6 +417,14 @@ mod tests {
             other => panic!("expected AlreadyExists, got {:?}", other.map(|_| ())),
         }
         assert_eq!(log.messages(), 10);
+        // Nor is a name whose finished file exists.
+        std::fs::write(dir.path().join("old.mcap"), b"finished").unwrap();
+        assert!(McapLog::create(dir.path(), "old", BTreeMap::new(), 0).is_err());
+        assert!(!dir.path().join("old.mcap.part").exists());
+        assert_eq!(
+            std::fs::read(dir.path().join("old.mcap")).unwrap(),
+            b"finished"
+        );
         let path = log.finish().unwrap();
         assert_eq!(path, dir.path().join("run.mcap"));
         assert!(!dir.path().join("run.mcap.part").exists());
