@@ -36,14 +36,14 @@ fn files(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
-fn recording_config(dir: &Path) -> String {
-    config_with(&[
+fn recording_config(dir: &Path, extra: &[(&str, &str)]) -> String {
+    let directory = format!("[logger]\ndirectory = \"{}\"\n", dir.display());
+    let mut edits = vec![
         ("mode = \"hold\"", "mode = \"sine\""),
-        (
-            "[logger]\n",
-            &format!("[logger]\ndirectory = \"{}\"\n", dir.display()),
-        ),
-    ])
+        ("[logger]\n", directory.as_str()),
+    ];
+    edits.extend_from_slice(extra);
+    config_with(&edits)
 }
 
 /// The recorded joint states, each exactly as published: every state the
@@ -100,7 +100,14 @@ fn every_topic_is_recorded_to_an_mcap_file_an_independent_reader_opens() {
     let rec = dir.path().join("rec");
     let inst = unique_instance("mcap");
     let wire = Recorder::<JointState>::start(&inst, JOINT_STATE);
-    let mut cell = Cell::start(&inst, &recording_config(&rec), Some("4s"));
+    // Heartbeats every 2 s: the logger drains at its own pace (500 states
+    // between heartbeats would overflow its 256-sample buffers).
+    let slow_heartbeats = [
+        ("heartbeat_ms = 100", "heartbeat_ms = 2000"),
+        ("stall_timeout_ms = 1000", "stall_timeout_ms = 5000"),
+    ];
+    let config = recording_config(&rec, &slow_heartbeats);
+    let mut cell = Cell::start(&inst, &config, Some("4s"));
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let wire = wire.finish();
     let report = cell.report();
@@ -192,7 +199,7 @@ fn a_killed_logger_leaves_a_readable_part_file_and_its_successor_records_on() {
     let rec = dir.path().join("rec");
     let inst = unique_instance("mcap-kill");
     let wire = Recorder::<JointState>::start(&inst, JOINT_STATE);
-    let mut cell = Cell::start(&inst, &recording_config(&rec), Some("5s"));
+    let mut cell = Cell::start(&inst, &recording_config(&rec, &[]), Some("5s"));
     cell.wait_running(Duration::from_secs(20));
     std::thread::sleep(Duration::from_millis(2000));
     signal(cell.pid_of("logger"), libc::SIGKILL);

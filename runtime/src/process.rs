@@ -169,6 +169,7 @@ pub struct ProcessContext {
     detail: FixedStr<160>,
     grant: RealtimeGrant,
     rest: Vec<String>,
+    tick: Option<Duration>,
 }
 
 impl core::fmt::Debug for ProcessContext {
@@ -262,6 +263,7 @@ impl ProcessContext {
             detail: FixedStr::empty(),
             grant,
             rest,
+            tick: None,
         };
         ctx.send_heartbeat();
         tracing::info!(
@@ -369,8 +371,19 @@ impl ProcessContext {
         Duration::from_millis(u64::from(self.config.cell.heartbeat_ms))
     }
 
+    /// Makes [`Wake::Tick`] come every `period` instead of every heartbeat
+    /// period (a process that drains buffers, say, needs its own pace);
+    /// heartbeats still go out at the heartbeat period.
+    pub fn set_tick_period(&mut self, period: Duration) {
+        self.tick = Some(period.max(Duration::from_millis(1)));
+    }
+
+    fn tick_period(&self) -> Duration {
+        self.tick.unwrap_or_else(|| self.heartbeat_period())
+    }
+
     /// The event-driven cycle loop. Sleeps until a trigger topic notifies or
-    /// the heartbeat period elapses (no busy spinning unless
+    /// the tick period (by default the heartbeat period) elapses (no busy spinning unless
     /// `cell.busy_poll` asks for it), calls `handler`, sends heartbeats, and
     /// returns on a termination signal or when `handler` returns
     /// [`Flow::Stop`].
@@ -403,8 +416,10 @@ impl ProcessContext {
             );
         }
         let tick = waitset
-            .attach_interval(self.heartbeat_period())
+            .attach_interval(self.tick_period())
             .map_err(|e| loop_err(format!("{e:?}")))?;
+        let heartbeat_every = self.heartbeat_period();
+        let mut last_heartbeat = std::time::Instant::now();
         let mut stop = false;
         while !stop && !signals::stop_requested() {
             let mut woke_tick = false;
@@ -432,7 +447,10 @@ impl ProcessContext {
                 if handler(self, Wake::Tick) == Flow::Stop {
                     stop = true;
                 }
-                self.send_heartbeat();
+                if last_heartbeat.elapsed() + self.tick_period() / 2 >= heartbeat_every {
+                    last_heartbeat = std::time::Instant::now();
+                    self.send_heartbeat();
+                }
             }
         }
         drop(guards);
@@ -444,8 +462,10 @@ impl ProcessContext {
         triggers: &[&dyn Trigger],
         mut handler: impl FnMut(&mut Self, Wake) -> Flow,
     ) -> Result<(), ProcessError> {
-        let period = self.heartbeat_period().as_nanos() as u64;
+        let period = self.tick_period().as_nanos() as u64;
+        let heartbeat_every = self.heartbeat_period().as_nanos() as u64;
         let mut next_tick = monotonic_ns() + period;
+        let mut last_heartbeat = monotonic_ns();
         while !signals::stop_requested() {
             let mut input = false;
             for t in triggers {
@@ -461,7 +481,11 @@ impl ProcessContext {
                 if handler(self, Wake::Tick) == Flow::Stop {
                     return Ok(());
                 }
-                self.send_heartbeat();
+                let now = monotonic_ns();
+                if now - last_heartbeat + period / 2 >= heartbeat_every {
+                    last_heartbeat = now;
+                    self.send_heartbeat();
+                }
             }
             std::thread::yield_now();
         }

@@ -4,6 +4,7 @@
 
 use std::collections::BTreeMap;
 use std::process::ExitCode;
+use std::time::Duration;
 
 use logger::SeqCounter;
 use logger::mcap_log::{LogError, McapLog, wall_offset_ns};
@@ -82,13 +83,15 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         },
         None => None,
     };
-    ctx.ready();
-    // Woken by the ticks only: drains ~25 cycles of samples each time,
-    // well within the 256-sample buffers, and costs 10 wake-ups a second.
-    let result = ctx.run(&[], |ctx, wake| {
-        if wake != Wake::Tick {
-            return Flow::Continue;
-        }
+    // Every topic is drained at a pace that keeps a quarter of the
+    // 256-sample buffers free: 100 ms (25 cycles) at 250 Hz.
+    let rate = u64::from(ctx.config().cell.rate_hz.max(1));
+    let drain_every = Duration::from_millis((256 * 1000 / rate / 4).clamp(1, 100));
+    ctx.set_tick_period(drain_every);
+    // Drains every topic into the counters and the recording; a failed
+    // write or checkpoint ends the recording (never back-pressure the cell:
+    // the `.part` file keeps every chunk up to the last checkpoint).
+    let mut drain = |ctx: &mut ProcessContext, recording: &mut Option<McapLog>| -> usize {
         let mut failed: Option<LogError> = None;
         let mut w = |rec: &mut Option<McapLog>,
                      f: &mut dyn FnMut(&mut McapLog) -> Result<(), LogError>| {
@@ -101,32 +104,30 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         };
         let n = states.for_each(|x| {
             s.record(x.seq);
-            w(&mut recording, &mut |r| r.joint_state(x));
+            w(recording, &mut |r| r.joint_state(x));
         }) + references.for_each(|x| {
             r.record(x.state_seq);
-            w(&mut recording, &mut |r| r.motion_reference(x));
+            w(recording, &mut |r| r.motion_reference(x));
         }) + commands.for_each(|x| {
             c.record(x.state_seq);
-            w(&mut recording, &mut |r| r.joint_command(x));
+            w(recording, &mut |r| r.joint_command(x));
         }) + detections.for_each(|x| {
             d.record(x.state_seq);
-            w(&mut recording, &mut |r| r.snap_detection(x));
+            w(recording, &mut |r| r.snap_detection(x));
         });
-        if let Some(rec) = &mut recording
+        if let Some(rec) = recording.as_mut()
             && failed.is_none()
             && let Err(e) = rec.checkpoint()
         {
             failed = Some(e);
         }
         if let Some(e) = failed {
-            // Never back-pressure the cell: stop recording, keep counting.
-            // The `.part` file keeps every chunk up to the last checkpoint.
             tracing::error!("recording failed: {e}; counting only from now on");
             ctx.fault();
-            recording = None;
+            *recording = None;
         }
         ctx.processed(n as u64);
-        ctx.set_detail(&format!(
+        let detail = format!(
             "rx state={} ref={} cmd={} det={} dropped={}{}",
             s.received,
             r.received,
@@ -138,9 +139,19 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             } else {
                 ""
             }
-        ));
+        );
+        ctx.set_detail(&detail);
+        n
+    };
+    ctx.ready();
+    let result = ctx.run(&[], |ctx, wake| {
+        if wake == Wake::Tick {
+            drain(ctx, &mut recording);
+        }
         Flow::Continue
     });
+    // What arrived since the last tick goes into the recording too.
+    drain(ctx, &mut recording);
     if let Some(rec) = recording {
         let messages = rec.messages();
         match rec.finish() {
