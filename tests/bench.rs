@@ -52,16 +52,11 @@ fn a_short_bench_gives_a_complete_consistent_report() {
         assert!((498..=502).contains(&cycles), "{cycles} cycles in 2 s");
         let e2e = &rep["state_to_command_us"];
         assert!(ordered(e2e));
-        // Every running cycle that was answered in time is measured; while
-        // the cell starts, a state may go unanswered (not a miss: no command
-        // is expected yet), and a late answer is measured as well as missed.
-        let measured = e2e["count"].as_u64().unwrap();
-        let answered_in_time =
-            rep["running_cycles"].as_u64().unwrap() - rep["misses"].as_u64().unwrap();
-        assert!(
-            (answered_in_time..=rep["cycles"].as_u64().unwrap()).contains(&measured),
-            "{measured} commands measured, {answered_in_time} running cycles answered in time, {} cycles",
-            rep["cycles"]
+        assert_latency_counted(
+            e2e["count"].as_u64().unwrap(),
+            rep["running_cycles"].as_u64().unwrap(),
+            rep["misses"].as_u64().unwrap(),
+            rep["cycles"].as_u64().unwrap(),
         );
         for hop in [
             "robot_io_to_dmp",

@@ -34,7 +34,12 @@ fn headless_10s_run_is_exact_and_reports() {
             "an overrun is a wake-up over the 1 ms threshold"
         );
     }
-    assert_eq!(r.state_to_command_us.count, r.cycles);
+    assert_latency_counted(
+        r.state_to_command_us.count,
+        r.running_cycles,
+        r.misses,
+        r.cycles,
+    );
     assert!(r.state_to_command_us.p50 > 0.0);
     assert!(r.state_to_command_us.p50 <= r.state_to_command_us.p99);
     assert!(r.state_to_command_us.p99 <= r.state_to_command_us.max);

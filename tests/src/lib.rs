@@ -354,6 +354,20 @@ impl<T: Copy + Send + core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'stat
     }
 }
 
+/// Asserts that the state→command latency was measured for every running
+/// cycle answered in time, and for no more states than were published.
+///
+/// While the cell starts and stops, a state may go unanswered without it
+/// being a miss (no command is expected then), so the count may fall short
+/// of `cycles`; a late answer is measured as well as missed.
+pub fn assert_latency_counted(measured: u64, running_cycles: u64, misses: u64, cycles: u64) {
+    let answered_in_time = running_cycles.saturating_sub(misses);
+    assert!(
+        (answered_in_time..=cycles).contains(&measured),
+        "{measured} commands measured, {answered_in_time} running cycles answered in time, {cycles} cycles"
+    );
+}
+
 /// Asserts that recorded states never exceed `amax` (rad/s²) on any of the
 /// first `joints` joints and that the position never jumps: between
 /// consecutive cycles, (q₁ − q₀)/dt equals the new velocity.
