@@ -572,7 +572,8 @@ mod tests {
             );
             assert!(p.max > 0.0, "{p:?}");
         }
-        assert!(r.one_way.p50 < r.round_trip.p50, "{r:?}");
+        // Both may fall in the lowest (1 us) bucket on a fast host.
+        assert!(r.one_way.p50 <= r.round_trip.p50, "{r:?}");
         assert!(r.one_way.max <= r.round_trip.max, "{r:?}");
         assert!(r.half_round_trip.p50 <= r.round_trip.p50, "{r:?}");
         let total: u64 = r.one_way_hist.iter().map(|b| b.2).sum();

@@ -52,6 +52,11 @@ impl Rng {
         ((self.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
     }
 
+    /// Uniform sample in the open interval (`lo`, `hi`).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+
     /// Standard normal sample N(0, 1) by the Box–Muller transform.
     pub fn normal(&mut self) -> f64 {
         if let Some(v) = self.spare.take() {

@@ -50,6 +50,8 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         command.trace.ctl_tx_ns = monotonic_ns();
         commands.send(&command);
         ctx.processed(1);
+        // New subscribers are connected after the answer, not inside a send.
+        commands.update_connections();
         // Reported after the answer went out, and rate-limited: a stream of
         // bad samples must not turn the 250 Hz thread into a log writer.
         if tracker.faults() > faults {

@@ -56,6 +56,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             reference.trace.dmp_tx_ns = monotonic_ns();
             references.send(&reference);
             ctx.processed(1);
+            // A new subscriber (a restarted logger, say) is connected now,
+            // after the answer went out, not inside the next state's send.
+            references.update_connections();
             // After the answer, rate-limited (see the controller).
             if generator.faults() > faults {
                 ctx.fault();

@@ -1,0 +1,207 @@
+//! Recorded (or simulated) press episodes and the labelled windows of
+//! Paper III cut from them.
+
+use crate::model::{InputMode, Normalizer};
+use crate::rnn::{MAX_CH, Vector};
+
+/// One press: joint torques at 250 Hz and, if it snapped, the index of the
+/// transient's peak (the label).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    /// Joints (channels) in use.
+    pub n: usize,
+    /// Joint torques, one sample per 4 ms.
+    pub tau: Vec<Vector>,
+    /// Index of the snap transient's peak, if the press snapped.
+    pub snap: Option<usize>,
+    /// What happened in it ("snap", "touch", ...), for reports.
+    pub kind: String,
+}
+
+/// A window of raw torques with its label.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabeledWindow {
+    /// Raw torques, oldest first, T samples.
+    pub raw: Vec<Vector>,
+    /// Whether it is the positive window of a snap.
+    pub positive: bool,
+    /// Index of the episode it was cut from.
+    pub episode: usize,
+    /// Index of its first sample in the episode.
+    pub start: usize,
+}
+
+/// Cuts the windows of Paper III: per snap one positive window, from
+/// `n_pre` samples before the peak to `n_post` after (inclusive), and up to
+/// `negatives_per_episode` non-overlapping negative windows before it, the
+/// nearest first. An episode without a snap gives non-overlapping negative
+/// windows from its end backwards.
+pub fn windows(
+    episodes: &[Episode],
+    n_pre: usize,
+    n_post: usize,
+    negatives_per_episode: usize,
+) -> Vec<LabeledWindow> {
+    let t = n_pre + 1 + n_post;
+    let mut out = Vec::new();
+    for (e, ep) in episodes.iter().enumerate() {
+        let cut = |start: usize, positive: bool| LabeledWindow {
+            raw: ep.tau[start..start + t].to_vec(),
+            positive,
+            episode: e,
+            start,
+        };
+        let negatives_end = match ep.snap {
+            Some(peak) if peak >= n_pre && peak + n_post < ep.tau.len() => {
+                out.push(cut(peak - n_pre, true));
+                peak - n_pre
+            }
+            Some(_) => continue, // too close to an end for this window
+            None => ep.tau.len(),
+        };
+        let mut end = negatives_end;
+        for _ in 0..negatives_per_episode {
+            if end < t {
+                break;
+            }
+            end -= t;
+            out.push(cut(end, false));
+        }
+    }
+    out
+}
+
+/// Splits episodes in two halves (alternating: even → first, odd → second),
+/// so both halves see every kind of press.
+pub fn split_halves(episodes: &[Episode]) -> (Vec<Episode>, Vec<Episode>) {
+    let (a, b): (Vec<_>, Vec<_>) = episodes
+        .iter()
+        .cloned()
+        .enumerate()
+        .partition(|(i, _)| i % 2 == 0);
+    (
+        a.into_iter().map(|(_, e)| e).collect(),
+        b.into_iter().map(|(_, e)| e).collect(),
+    )
+}
+
+/// The input transform fitted to a training set: for
+/// [`InputMode::Standardized`] the mean and spread of all samples; for
+/// [`InputMode::WindowRelative`] the spread of the samples relative to each
+/// window's first, positives and negatives weighted equally (so the rare
+/// snaps set the scale as much as the many quiet windows).
+pub fn fit_normalizer(mode: InputMode, n: usize, set: &[LabeledWindow]) -> Normalizer {
+    let mut offset = [0.0; MAX_CH];
+    let mut scale = [1.0; MAX_CH];
+    match mode {
+        InputMode::Standardized => {
+            let count = set.iter().map(|w| w.raw.len()).sum::<usize>().max(1) as f64;
+            for j in 0..n {
+                let mean = set.iter().flat_map(|w| &w.raw).map(|x| x[j]).sum::<f64>() / count;
+                let var = set
+                    .iter()
+                    .flat_map(|w| &w.raw)
+                    .map(|x| (x[j] - mean).powi(2))
+                    .sum::<f64>()
+                    / count;
+                offset[j] = mean;
+                scale[j] = var.sqrt().max(1e-3);
+            }
+        }
+        InputMode::WindowRelative => {
+            for j in 0..n {
+                let mut ms = [0.0; 2];
+                let mut counts = [0usize; 2];
+                for w in set {
+                    let c = usize::from(w.positive);
+                    for x in &w.raw {
+                        ms[c] += (x[j] - w.raw[0][j]).powi(2);
+                        counts[c] += 1;
+                    }
+                }
+                let mean_sq: Vec<f64> = (0..2)
+                    .filter(|&c| counts[c] > 0)
+                    .map(|c| ms[c] / counts[c] as f64)
+                    .collect();
+                let m = mean_sq.iter().sum::<f64>() / mean_sq.len().max(1) as f64;
+                scale[j] = m.sqrt().max(1e-3);
+            }
+        }
+    }
+    Normalizer {
+        mode,
+        offset,
+        scale,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp(len: usize, snap: Option<usize>) -> Episode {
+        Episode {
+            n: 7,
+            tau: (0..len).map(|k| [k as f64; MAX_CH]).collect(),
+            snap,
+            kind: "test".into(),
+        }
+    }
+
+    #[test]
+    fn windows_are_cut_as_in_the_paper() {
+        let eps = [ramp(100, Some(60)), ramp(40, None), ramp(100, Some(2))];
+        let w = windows(&eps, 5, 3, 4);
+        // Episode 0: positive 55..=63, then negatives 46..55, 37..46, ...
+        assert!(w[0].positive);
+        assert_eq!((w[0].start, w[0].raw.len()), (55, 9));
+        assert_eq!(
+            w[0].raw[5][0], 60.0,
+            "the peak is sample n_pre of the window"
+        );
+        let starts: Vec<usize> = w[1..5].iter().map(|x| x.start).collect();
+        assert_eq!(starts, [46, 37, 28, 19]);
+        assert!(w[1..5].iter().all(|x| !x.positive && x.episode == 0));
+        // Episode 1 (no snap): from its end backwards, never overlapping.
+        let starts: Vec<usize> = w[5..].iter().map(|x| x.start).collect();
+        assert_eq!(starts, [31, 22, 13, 4]);
+        // Episode 2: the peak is too close to the start for n_pre = 5.
+        assert!(w.iter().all(|x| x.episode != 2));
+    }
+
+    #[test]
+    fn halves_alternate() {
+        let eps: Vec<Episode> = (0..5).map(|k| ramp(10 + k, None)).collect();
+        let (a, b) = split_halves(&eps);
+        assert_eq!(
+            a.iter().map(|e| e.tau.len()).collect::<Vec<_>>(),
+            [10, 12, 14]
+        );
+        assert_eq!(b.iter().map(|e| e.tau.len()).collect::<Vec<_>>(), [11, 13]);
+    }
+
+    #[test]
+    fn normalizers_fit_their_set() {
+        let set = vec![
+            LabeledWindow {
+                raw: vec![[1.0; MAX_CH], [3.0; MAX_CH]],
+                positive: true,
+                episode: 0,
+                start: 0,
+            },
+            LabeledWindow {
+                raw: vec![[1.0; MAX_CH], [1.0; MAX_CH]],
+                positive: false,
+                episode: 0,
+                start: 2,
+            },
+        ];
+        let s = fit_normalizer(InputMode::Standardized, 7, &set);
+        assert_eq!(s.offset[0], 1.5);
+        assert!((s.scale[0] - 0.75f64.sqrt()).abs() < 1e-12);
+        let r = fit_normalizer(InputMode::WindowRelative, 7, &set);
+        // Positives: mean of (0², 2²) = 2; negatives: 0 → (2 + 0) / 2 = 1.
+        assert_eq!(r.scale[0], 1.0);
+        assert_eq!(r.offset, [0.0; MAX_CH]);
+    }
+}
