@@ -31,11 +31,16 @@ pub struct LabeledWindow {
     pub start: usize,
 }
 
+/// Take every negative window an episode has (see [`windows`]).
+pub const ALL: usize = usize::MAX;
+
 /// Cuts the windows of Paper III: per snap one positive window, from
-/// `n_pre` samples before the peak to `n_post` after (inclusive), and up to
-/// `negatives_per_episode` non-overlapping negative windows before it, the
-/// nearest first. An episode without a snap gives non-overlapping negative
-/// windows from its end backwards.
+/// `n_pre` samples before the peak to `n_post` after (inclusive), and
+/// negative windows from the part before it: the episode is tiled into
+/// non-overlapping windows backwards from the positive one, and
+/// `negatives_per_episode` of those tiles are taken, spread evenly over the
+/// whole part (the nearest always), or all of them with [`ALL`]. An episode
+/// without a snap is tiled from its end backwards.
 pub fn windows(
     episodes: &[Episode],
     n_pre: usize,
@@ -59,13 +64,12 @@ pub fn windows(
             Some(_) => continue, // too close to an end for this window
             None => ep.tau.len(),
         };
-        let mut end = negatives_end;
-        for _ in 0..negatives_per_episode {
-            if end < t {
-                break;
-            }
-            end -= t;
-            out.push(cut(end, false));
+        let tiles = negatives_end / t;
+        let take = negatives_per_episode.min(tiles);
+        for i in 0..take {
+            // Tile `k` (0 = nearest) ends at negatives_end − k·t.
+            let k = i * tiles / take;
+            out.push(cut(negatives_end - (k + 1) * t, false));
         }
     }
     out
@@ -152,7 +156,8 @@ mod tests {
     fn windows_are_cut_as_in_the_paper() {
         let eps = [ramp(100, Some(60)), ramp(40, None), ramp(100, Some(2))];
         let w = windows(&eps, 5, 3, 4);
-        // Episode 0: positive 55..=63, then negatives 46..55, 37..46, ...
+        // Episode 0: positive 55..=63; 6 tiles before it (46..55, 37..46,
+        // ..., 1..10), of which 4 spread evenly: tiles 0, 1, 3, 4.
         assert!(w[0].positive);
         assert_eq!((w[0].start, w[0].raw.len()), (55, 9));
         assert_eq!(
@@ -160,11 +165,14 @@ mod tests {
             "the peak is sample n_pre of the window"
         );
         let starts: Vec<usize> = w[1..5].iter().map(|x| x.start).collect();
-        assert_eq!(starts, [46, 37, 28, 19]);
+        assert_eq!(starts, [46, 37, 19, 10]);
         assert!(w[1..5].iter().all(|x| !x.positive && x.episode == 0));
-        // Episode 1 (no snap): from its end backwards, never overlapping.
+        // Episode 1 (no snap): from its end backwards, never overlapping;
+        // it has exactly 4 tiles.
         let starts: Vec<usize> = w[5..].iter().map(|x| x.start).collect();
         assert_eq!(starts, [31, 22, 13, 4]);
+        let all = windows(&eps, 5, 3, ALL);
+        assert_eq!(all.len(), 1 + 6 + 4);
         // Episode 2: the peak is too close to the start for n_pre = 5.
         assert!(w.iter().all(|x| x.episode != 2));
     }

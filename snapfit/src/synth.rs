@@ -89,7 +89,7 @@ pub struct Press {
     viscous: Vector,
     noise: f64,
     /// Hard negatives.
-    bump: Option<(f64, usize, Vector3<f64>)>, // start (s), samples, force
+    bump: Option<(f64, usize, Vector3<f64>)>, // start (s), samples, peak force (a hand: slow)
     speed_change: Option<(f64, f64)>, // time (s), factor
     touch_force: f64,                 // a touch stops the press here
     stick_slip_rate: f64,             // events per second
@@ -112,10 +112,11 @@ impl Press {
         let side = rng.range(0.0, std::f64::consts::TAU);
         let tilt = rng.range(0.0, 0.15);
         let dir = Vector3::new(tilt * side.cos(), tilt * side.sin(), 1.0).normalize();
-        let snap_force = rng.range(4.0, 9.0);
+        let snap_force = rng.range(2.5, 4.5);
         let bump = (rng.uniform() < 0.4).then(|| {
             let a = rng.range(0.0, std::f64::consts::TAU);
-            let e = rng.range(-1.0, 1.0);
+            // A hand or a cable bumps the tool from the side.
+            let e = rng.range(-0.3, 0.3);
             let d = Vector3::new(
                 a.cos() * (1.0 - e * e).sqrt(),
                 a.sin() * (1.0 - e * e).sqrt(),
@@ -123,8 +124,8 @@ impl Press {
             );
             (
                 rng.range(0.3, 1.5),
-                rng.range(6.0, 20.0) as usize,
-                d * rng.range(2.0, 6.0),
+                rng.range(15.0, 40.0) as usize,
+                d * rng.range(0.5, 2.0),
             )
         });
         let speed_change =
@@ -140,8 +141,8 @@ impl Press {
             gap: rng.range(0.0015, 0.003),
             stiffness: rng.range(2000.0, 5000.0),
             snap_force: if snaps { snap_force } else { f64::INFINITY },
-            drop_share: rng.range(0.5, 0.8),
-            drop_samples: rng.range(4.0, 10.0) as usize,
+            drop_share: rng.range(0.55, 0.75),
+            drop_samples: rng.range(5.0, 9.0) as usize,
             ring_hz: rng.range(25.0, 50.0),
             ring_tau: rng.range(0.01, 0.03),
             dir,
@@ -157,9 +158,9 @@ impl Press {
         }
     }
 
-    /// Runs the press to its end: until 0.4 s after the snap (then the press
-    /// stops), or for a touch until the force reached its level, the press
-    /// stopped and the tool came back up.
+    /// Runs the press to its end: 0.4 s after the snap (the press stops
+    /// 0.3 s after it), or for a touch 0.6 s after the force reached its
+    /// level and the press stopped.
     pub fn run(mut self) -> Episode {
         let n = self.arm.n;
         let mut tau_out = Vec::new();
@@ -172,6 +173,12 @@ impl Press {
         let mut k = 0usize;
         let mut speed_now = self.speed;
         let mut retract_from = 0.0;
+        // Friction direction per joint, held at rest; the press was already
+        // moving when the recording starts.
+        let qd0 = self
+            .arm
+            .joint_velocity(&self.q, &Vector3::new(0.0, 0.0, -self.speed));
+        let mut sticking: Vector = qd0.map(|v| (v / 2e-4).tanh());
         loop {
             let t = k as f64 * DT;
             if let Some((ts, f)) = self.speed_change
@@ -184,12 +191,8 @@ impl Press {
                 Contact::Seated { since } if k > since + 75 => {
                     speed_now * (1.0 - (k - since - 75) as f64 / 25.0).max(0.0)
                 }
-                // A touch: the press stops, holds, and the tool goes back up.
-                Contact::Held { since } if k < since + 25 => {
-                    speed_now * (1.0 - (k - since) as f64 / 25.0)
-                }
-                Contact::Held { since } if k < since + 75 => 0.0,
-                Contact::Held { .. } => -4.0 * speed_now,
+                // A touch: the press stops and holds against the part.
+                Contact::Held { since } => speed_now * (1.0 - (k - since) as f64 / 25.0).max(0.0),
                 _ => speed_now,
             };
             depth_total += v_down * DT;
@@ -246,7 +249,12 @@ impl Press {
             let mut tau = [0.0; MAX_CH];
             for j in 0..n {
                 drift[j] = 0.999 * drift[j] + 0.002 * self.rng.normal();
-                let sgn = (qd[j] / 2e-4).tanh();
+                // Friction follows the direction of motion while a joint
+                // moves; at rest it holds what it had (stiction).
+                if qd[j].abs() > 1e-4 {
+                    sticking[j] += 0.5 * ((qd[j] / 2e-4).tanh() - sticking[j]);
+                }
+                let sgn = sticking[j];
                 let stribeck = self.stribeck[j] * (-(qd[j] / 2e-3).powi(2)).exp();
                 let friction =
                     (self.coulomb[j] * (1.0 + drift[j]) + stribeck) * sgn + self.viscous[j] * qd[j];
@@ -269,7 +277,7 @@ impl Press {
             k += 1;
             let done = match state {
                 Contact::Seated { since } => k > since + 100,
-                Contact::Held { since } => k > since + 100 && force <= 0.0,
+                Contact::Held { since } => k > since + 150,
                 _ => false,
             };
             if done || k > 4000 {

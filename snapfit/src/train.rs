@@ -1,7 +1,7 @@
 //! Training by Adam on the weighted cross-entropy of Paper III:
 //! L = −(1/D) Σ_d Σ_a y_a log ŷ_a · w_rᵀ y, w_r = [r 1]ᵀ, r = negatives /
-//! positives. Full-batch and seeded, so the same data and seed give the same
-//! model bit for bit.
+//! positives. Minibatches in a seeded order, so the same data and seed give
+//! the same model bit for bit.
 
 use motion::rng::Rng;
 
@@ -10,12 +10,17 @@ use crate::metrics::Confusion;
 use crate::model::{InputMode, MAX_WINDOW, Model, Provenance};
 use crate::rnn::{MAX_CH, Vector, Weights};
 
+/// Largest global norm of a minibatch gradient.
+const CLIP: f64 = 1.0;
+
 /// How to train.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainOptions {
-    /// Passes of Adam over the whole training set.
+    /// Passes over the whole training set.
     pub epochs: usize,
-    /// Adam's step size α.
+    /// Windows per step of Adam.
+    pub batch: usize,
+    /// Adam's initial step size α (decays linearly to α/10).
     pub learning_rate: f64,
     /// Seed of the initial weights.
     pub seed: u64,
@@ -26,8 +31,9 @@ pub struct TrainOptions {
 impl Default for TrainOptions {
     fn default() -> Self {
         Self {
-            epochs: 600,
-            learning_rate: 0.02,
+            epochs: 250,
+            batch: 64,
+            learning_rate: 0.005,
             seed: 1,
             input: InputMode::WindowRelative,
         }
@@ -39,7 +45,7 @@ impl Default for TrainOptions {
 pub struct Trained {
     /// The model.
     pub model: Model,
-    /// The loss L after every epoch.
+    /// The mean loss L over each epoch.
     pub losses: Vec<f64>,
 }
 
@@ -124,26 +130,45 @@ pub fn train(
 
     let mut rng = Rng::new(opts.seed);
     let mut weights = Weights::random(n, &mut rng);
-    let mut adam = Adam::new(weights.len(), opts.learning_rate);
+    let mut adam = Adam::new(weights.len());
     let mut hs = vec![[0.0; MAX_CH]; t];
     let mut grad_flat = Vec::with_capacity(weights.len());
     let mut losses = Vec::with_capacity(opts.epochs);
-    let d = set.len() as f64;
+    // The step size decays linearly to a tenth over the epochs.
+    let lr_at =
+        |epoch: usize| opts.learning_rate * (1.0 - 0.9 * epoch as f64 / opts.epochs.max(1) as f64);
+    let mut order: Vec<usize> = (0..xs.len()).collect();
+    let batch = opts.batch.max(1);
     for epoch in 0..opts.epochs {
-        let mut grad = Weights::zeros(n);
-        let mut loss = 0.0;
-        for (x, positive) in &xs {
-            let weight = if *positive { r } else { 1.0 };
-            loss += weights.accumulate_gradient(x, *positive, weight, &mut hs, &mut grad);
+        // Fisher–Yates with the training seed's stream.
+        for i in (1..order.len()).rev() {
+            order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
         }
-        loss /= d;
+        let mut loss = 0.0;
+        for chunk in order.chunks(batch) {
+            let mut grad = Weights::zeros(n);
+            for &i in chunk {
+                let (x, positive) = &xs[i];
+                let weight = if *positive { r } else { 1.0 };
+                loss += weights.accumulate_gradient(x, *positive, weight, &mut hs, &mut grad);
+            }
+            grad_flat.clear();
+            let scale = chunk.len() as f64;
+            grad.for_each_mut(|g| grad_flat.push(*g / scale));
+            // Gradients through time can explode on long windows: clip the
+            // global norm.
+            let norm = grad_flat.iter().map(|g| g * g).sum::<f64>().sqrt();
+            if norm > CLIP {
+                grad_flat.iter_mut().for_each(|g| *g *= CLIP / norm);
+            }
+            adam.step(&mut weights, &grad_flat, lr_at(epoch));
+        }
+        // The mean loss over the epoch (taken during it).
+        loss /= xs.len() as f64;
         if !loss.is_finite() {
             return Err(TrainError::Diverged { epoch });
         }
         losses.push(loss);
-        grad_flat.clear();
-        grad.for_each_mut(|g| grad_flat.push(*g / d));
-        adam.step(&mut weights, &grad_flat);
     }
     if !weights.is_finite() {
         return Err(TrainError::Diverged { epoch: opts.epochs });
@@ -179,30 +204,28 @@ pub fn evaluate(model: &Model, set: &[LabeledWindow]) -> Confusion {
 /// Adam (Kingma & Ba) with the usual β₁ = 0.9, β₂ = 0.999, ε = 1e-8.
 #[derive(Debug, Clone)]
 struct Adam {
-    lr: f64,
     m: Vec<f64>,
     v: Vec<f64>,
     t: i32,
 }
 
 impl Adam {
-    fn new(len: usize, lr: f64) -> Self {
+    fn new(len: usize) -> Self {
         Self {
-            lr,
             m: vec![0.0; len],
             v: vec![0.0; len],
             t: 0,
         }
     }
 
-    fn step(&mut self, p: &mut Weights, grad: &[f64]) {
+    fn step(&mut self, p: &mut Weights, grad: &[f64], lr: f64) {
         const B1: f64 = 0.9;
         const B2: f64 = 0.999;
         self.t += 1;
         let c1 = 1.0 - B1.powi(self.t);
         let c2 = 1.0 - B2.powi(self.t);
         let mut k = 0;
-        let (m, v, lr) = (&mut self.m, &mut self.v, self.lr);
+        let (m, v) = (&mut self.m, &mut self.v);
         p.for_each_mut(|x| {
             let g = grad[k];
             m[k] = B1 * m[k] + (1.0 - B1) * g;
