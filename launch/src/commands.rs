@@ -28,6 +28,13 @@ pub enum CellCommand {
         /// The file.
         file: String,
     },
+    /// Hot-swap a process onto a new model file (the classifier).
+    Swap {
+        /// The process.
+        process: String,
+        /// The model file.
+        file: String,
+    },
 }
 
 /// The commands and their one-line help.
@@ -47,6 +54,10 @@ pub const HELP: &[(&str, &str)] = &[
     (
         "dmp",
         "dmp run FILE: queue the primitive of a DMP file after the current one",
+    ),
+    (
+        "swap",
+        "swap classifier MODEL: start a classifier on MODEL; it takes over when ready",
     ),
 ];
 
@@ -101,6 +112,11 @@ pub fn parse(line: &str) -> Result<CellCommand, String> {
             file: (*file).to_string(),
         }),
         ["dmp", ..] => Err("usage: dmp run FILE".into()),
+        ["swap", process, file] => Ok(CellCommand::Swap {
+            process: (*process).to_string(),
+            file: (*file).to_string(),
+        }),
+        ["swap", ..] => Err("usage: swap classifier MODEL".into()),
         [c @ ("status" | "stop"), extra @ ..] => Err(format!(
             "command '{c}' takes no arguments (got '{}')",
             extra.join(" ")
@@ -144,6 +160,14 @@ mod tests {
         );
         assert!(parse("perturb stop 1 q").unwrap_err().contains("joint 'q'"));
         assert!(parse("perturb hop").unwrap_err().contains("usage: perturb"));
+        assert_eq!(
+            parse("swap classifier m.toml"),
+            Ok(CellCommand::Swap {
+                process: "classifier".into(),
+                file: "m.toml".into()
+            })
+        );
+        assert!(parse("swap m.toml").unwrap_err().contains("usage: swap"));
         assert_eq!(
             parse("dmp run a.json"),
             Ok(CellCommand::DmpRun {

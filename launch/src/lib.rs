@@ -10,3 +10,4 @@ pub mod raw_hop;
 pub mod report;
 pub mod sim;
 pub mod supervisor;
+pub mod train;

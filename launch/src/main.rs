@@ -120,6 +120,42 @@ enum Cmd {
         #[arg(long)]
         busy: bool,
     },
+    /// Train a snap-fit detector (Paper III's RNN) and write its model file.
+    ///
+    /// Trains on recorded presses (--data, CSV) or on synthetic ones. Without
+    /// --window, the paper's search chooses n_pre and n_post.
+    Train {
+        /// Write the model file here (atomically).
+        #[arg(long)]
+        out: PathBuf,
+        /// Recorded presses: CSV '# snapcell presses v1', header episode,snap,tau0,...
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Synthetic presses that snap (without --data).
+        #[arg(long, default_value_t = 200)]
+        snaps: usize,
+        /// Synthetic presses that touch and never snap (hard negatives).
+        #[arg(long, default_value_t = 40)]
+        touches: usize,
+        /// Joints of the synthetic arm (6 or 7).
+        #[arg(long, default_value_t = 7)]
+        joints: usize,
+        /// Seed of the synthetic presses and of the initial weights.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The window as N_PRE,N_POST (e.g. 5,3); without it, the paper's search.
+        #[arg(long)]
+        window: Option<String>,
+        /// Epochs of Adam per model.
+        #[arg(long, default_value_t = 250)]
+        epochs: usize,
+        /// Write the presses trained on as CSV (the --data format) here.
+        #[arg(long)]
+        export: Option<PathBuf>,
+        /// Write a JSON report (every model tried, live result) here.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
     /// Validate a config file and print the start order.
     Check {
         /// The cell config.
@@ -134,6 +170,18 @@ enum Cmd {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+    },
+    /// Hot-swap the classifier of a running cell onto a new model file;
+    /// returns when the new generation has taken over (or the swap failed).
+    Swap {
+        /// Instance name.
+        #[arg(long, default_value = "default")]
+        instance: String,
+        /// The model file (from `snapcell train`).
+        model: PathBuf,
+        /// How long to wait for the new generation to take over.
+        #[arg(long, default_value = "15s", value_parser = parse_duration)]
+        timeout: Duration,
     },
     /// Send a command to a running cell (`status`, `stop`).
     Ctl {
@@ -377,7 +425,81 @@ fn main() -> ExitCode {
                 ExitCode::from(1)
             }
         },
-        Cmd::Check { config } => match CellConfig::load(&config) {
+        Cmd::Train {
+            out,
+            data,
+            snaps,
+            touches,
+            joints,
+            seed,
+            window,
+            epochs,
+            export,
+            report,
+        } => {
+            if !(joints == 6 || joints == 7) {
+                return usage(&format!("--joints {joints}: the synthetic arm has 6 or 7"));
+            }
+            if data.is_none() && snaps < 2 {
+                return usage("--snaps: at least 2 (one per half)");
+            }
+            let window = match window
+                .as_deref()
+                .map(launch::train::parse_window)
+                .transpose()
+            {
+                Ok(w) => w,
+                Err(e) => return usage(&e),
+            };
+            let args = launch::train::TrainArgs {
+                out,
+                data,
+                synth: snapfit::synth::SynthConfig {
+                    seed,
+                    joints,
+                    snaps,
+                    touches,
+                    ..Default::default()
+                },
+                window,
+                epochs,
+                seed,
+                export,
+            };
+            match launch::train::run(&args) {
+                Ok(r) => {
+                    print!("{}", launch::train::table(&r));
+                    if let Some(p) = &report {
+                        let text = serde_json::to_string_pretty(&r).expect("report serialises");
+                        if let Err(e) = launch::report::write_atomic(p, text.as_bytes()) {
+                            eprintln!("snapcell: error: cannot write {}: {e}", p.display());
+                            return ExitCode::from(1);
+                        }
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("snapcell: error: {e}");
+                    ExitCode::from(EXIT_USAGE)
+                }
+            }
+        }
+        Cmd::Check { config } => match CellConfig::load(&config)
+            .map_err(|e| e.to_string())
+            .and_then(|c| {
+                // The files the config names, as `up` checks them.
+                if c.dmp.mode == "tasks" {
+                    dmp_process::load_primitives(&c)
+                        .map_err(|m| format!("{}: dmp.tasks: {m}", config.display()))?;
+                }
+                if c.classifier.detector == "rnn"
+                    && let Some(m) = &c.classifier.model
+                {
+                    classifier::detector::load_model(m, c.robot.joints as usize)
+                        .map_err(|e| format!("{}: classifier.model: {e}", config.display()))?;
+                }
+                Ok(c)
+            }) {
             Ok(c) => {
                 println!(
                     "{}: ok; instance '{}', {} joints at {} Hz; start order: {}",
@@ -401,14 +523,21 @@ fn main() -> ExitCode {
                 print!("{}", console::render_table(&resp.cell));
             }
         }),
+        Cmd::Swap {
+            instance,
+            model,
+            timeout,
+        } => swap(&instance, &model, timeout),
         Cmd::Ctl {
             instance,
             mut words,
         } => {
             // A file names a place on the client's side: send it absolute.
             if words.len() == 3
-                && words[0] == "dmp"
-                && words[1] == "run"
+                && matches!(
+                    (words[0].as_str(), words[1].as_str()),
+                    ("dmp", "run") | ("swap", _)
+                )
                 && let Ok(abs) = std::path::absolute(&words[2])
             {
                 words[2] = abs.display().to_string();
@@ -418,6 +547,69 @@ fn main() -> ExitCode {
             })
         }
     }
+}
+
+/// `snapcell swap`: asks for the swap, then watches the classifier until
+/// the new generation runs (its heartbeat says so) or the swap failed.
+fn swap(instance: &str, model: &std::path::Path, timeout: Duration) -> ExitCode {
+    if let Err(m) = shared_types::services::validate_instance(instance) {
+        return usage(&format!("--instance: {m}"));
+    }
+    let abs = std::path::absolute(model).unwrap_or_else(|_| model.to_path_buf());
+    let console = match console::Console::connect(instance) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("snapcell: error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let line = format!("swap classifier {}", abs.display());
+    let generation = match console.call(&line) {
+        Ok(r) if r.ok != 0 => {
+            println!("{}", r.message);
+            let msg = r.message.as_str().to_string();
+            msg.split("(generation ")
+                .nth(1)
+                .and_then(|s| s.split(')').next())
+                .and_then(|g| g.parse::<u32>().ok())
+                .unwrap_or(0)
+        }
+        Ok(r) => {
+            eprintln!("snapcell: the cell refused the swap: {}", r.message);
+            return ExitCode::from(EXIT_USAGE);
+        }
+        Err(e) => {
+            eprintln!("snapcell: error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let want = format!("generation={generation} ");
+    let t = std::time::Instant::now();
+    while t.elapsed() < timeout {
+        std::thread::sleep(Duration::from_millis(100));
+        let Ok(r) = console.call("status") else {
+            continue;
+        };
+        let cell = &r.cell;
+        let classifier = cell.processes[..cell.n_processes as usize]
+            .iter()
+            .find(|p| p.name.as_str() == "classifier");
+        if let Some(p) = classifier
+            && p.detail.as_str().contains(&want)
+        {
+            println!(
+                "generation {generation} runs (pid {}): {}",
+                p.pid,
+                p.detail.as_str()
+            );
+            return ExitCode::SUCCESS;
+        }
+    }
+    eprintln!(
+        "snapcell: error: generation {generation} did not take over within {:.0} s; the old one runs on (see `snapcell status` and the launcher's log)",
+        timeout.as_secs_f64()
+    );
+    ExitCode::from(1)
 }
 
 fn usage(message: &str) -> ExitCode {

@@ -85,6 +85,12 @@ pub struct ProcessReport {
     /// Scheduling the OS granted it ("SCHED_FIFO 60, CPUs 0-1", ...).
     #[serde(default)]
     pub scheduling: String,
+    /// Model generation at the end (hot swaps done; 0 without any).
+    #[serde(default)]
+    pub generation: u32,
+    /// The swapped-in model file it ran at the end, if any.
+    #[serde(default)]
+    pub model: Option<String>,
 }
 
 /// One supervisor event.

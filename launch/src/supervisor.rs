@@ -106,6 +106,24 @@ struct Proc {
     cpu_done_s: f64,
     cpu_live_s: f64,
     unresponsive: u32,
+    /// Model generation (0 at start, +1 per hot swap) and the swapped-in
+    /// model a restart must run again.
+    generation: u32,
+    model: Option<String>,
+    /// A hot swap in progress: the new instance, until it is ready.
+    successor: Option<Successor>,
+    /// The instance a swap replaced, until it has exited.
+    retiring: Option<(Child, Instant)>,
+}
+
+/// The new instance of a process being hot-swapped in.
+struct Successor {
+    child: Child,
+    model: String,
+    generation: u32,
+    spawned_at: Instant,
+    /// Ready and its window full (it has classified a window's worth).
+    ready: bool,
 }
 
 impl Proc {
@@ -195,6 +213,20 @@ impl Supervisor {
                 })
             })?;
         }
+        if cfg.classifier.detector == "rnn"
+            && let Some(model) = &cfg.classifier.model
+        {
+            // A bad model file is refused before anything starts.
+            classifier::detector::load_model(model, cfg.robot.joints as usize).map_err(
+                |message| {
+                    UpError::Config(ConfigError::Invalid {
+                        file: opts.config.display().to_string(),
+                        key: "classifier.model".into(),
+                        message,
+                    })
+                },
+            )?;
+        }
         let config_dir = opts
             .config
             .parent()
@@ -229,6 +261,10 @@ impl Supervisor {
                 cpu_done_s: 0.0,
                 cpu_live_s: 0.0,
                 unresponsive: 0,
+                generation: 0,
+                model: None,
+                successor: None,
+                retiring: None,
             });
         }
         if procs.len() > MAX_PROCESSES {
@@ -375,6 +411,14 @@ impl Supervisor {
             let what = format!("resuming at primitive {}", r.primitive + 1);
             self.event("dmp", what);
         }
+        // A classifier restarted after a swap runs the swapped-in model.
+        if let Some(m) = &self.procs[i].model {
+            envs.push((classifier::MODEL_ENV, m.clone()));
+            envs.push((
+                classifier::GENERATION_ENV,
+                self.procs[i].generation.to_string(),
+            ));
+        }
         let envs: Vec<(&str, &str)> = envs.iter().map(|(k, v)| (*k, v.as_str())).collect();
         let mut args = vec!["--name".to_string(), self.procs[i].name.clone()];
         args.extend(self.procs[i].cfg.args.iter().cloned());
@@ -400,6 +444,7 @@ impl Supervisor {
     fn tick(&mut self) {
         let status = self.cell_status();
         let mut stop = None;
+        let mut swap = None;
         let mut log = Vec::new();
         let mut answer = Answer {
             cfg: &self.cfg,
@@ -409,8 +454,19 @@ impl Supervisor {
             stop: &mut stop,
             log: &mut log,
             queued: &mut self.queued,
+            swap: &mut swap,
+            next_generation: self
+                .procs
+                .iter()
+                .find(|p| p.name == "classifier")
+                .and_then(|p| p.successor.is_none().then_some(p.generation + 1)),
         };
         self.server.serve(|line| answer.answer(line));
+        if let Some(model) = swap.take()
+            && let Some(i) = self.procs.iter().position(|p| p.name == "classifier")
+        {
+            self.start_swap(i, model);
+        }
         for l in log {
             if !l.starts_with("command 'status'") {
                 self.event("cell", l);
@@ -446,6 +502,17 @@ impl Supervisor {
             let Some(p) = procs.iter_mut().find(|p| p.name == hb.process.as_str()) else {
                 return;
             };
+            if let Some(succ) = &mut p.successor
+                && succ.child.pid as u32 == hb.pid
+            {
+                // Ready once its window is full: the old generation
+                // decides until the new one can.
+                succ.ready |= matches!(
+                    hb.process_state(),
+                    Some(ProcessState::Ready | ProcessState::Running)
+                ) && hb.processed >= snapfit::model::MAX_WINDOW as u64;
+                return;
+            }
             if p.child.as_ref().map(|c| c.pid as u32) != Some(hb.pid) {
                 return; // from a previous instance of the process
             }
@@ -479,9 +546,129 @@ impl Supervisor {
             self.sample_cpu();
         }
         self.reap_and_restart(now);
+        self.advance_swaps(now);
         self.check_stalls(now);
         self.update_mode();
         self.publish_status();
+    }
+
+    /// Starts the successor of process `i` on `model` (make before break:
+    /// the running instance goes on until the successor is ready).
+    fn start_swap(&mut self, i: usize, model: String) {
+        let generation = self.procs[i].generation + 1;
+        let envs = [
+            (CONFIG_ENV, self.config_text.as_str()),
+            (classifier::MODEL_ENV, model.as_str()),
+            (classifier::GENERATION_ENV, &generation.to_string()),
+        ];
+        let mut args = vec!["--name".to_string(), self.procs[i].name.clone()];
+        args.extend(self.procs[i].cfg.args.iter().cloned());
+        let rt = &self.procs[i].cfg.realtime;
+        let affinity =
+            (!rt.cpu_affinity.is_empty()).then(|| runtime::rt::CpuSet::of(&rt.cpu_affinity));
+        let name = self.procs[i].name.clone();
+        match child::spawn(&self.procs[i].path, &args, &envs, rt.nice, affinity) {
+            Ok(child) => {
+                let pid = child.pid;
+                self.procs[i].successor = Some(Successor {
+                    child,
+                    model: model.clone(),
+                    generation,
+                    spawned_at: Instant::now(),
+                    ready: false,
+                });
+                self.event(
+                    &name,
+                    format!("swap: generation {generation} started, pid {pid}, model '{model}'"),
+                );
+            }
+            Err(e) => self.event(&name, format!("swap failed: cannot start: {e}")),
+        }
+    }
+
+    /// Hands over to ready successors, gives up on failed ones, and reaps
+    /// the instances they replaced.
+    fn advance_swaps(&mut self, now: Instant) {
+        let ready_timeout = Duration::from_millis(u64::from(self.cfg.cell.ready_timeout_ms));
+        let shutting_down = self.mode == CellMode::ShuttingDown;
+        let mut events = Vec::new();
+        for p in &mut self.procs {
+            if let Some(succ) = &p.successor {
+                let failed = if shutting_down {
+                    Some("the cell is shutting down".to_string())
+                } else if let Some(r) = succ.child.try_reap() {
+                    Some(format!(
+                        "generation {} exited before it was ready: {}",
+                        succ.generation,
+                        r.exit.describe()
+                    ))
+                } else if !succ.ready && now.duration_since(succ.spawned_at) > ready_timeout {
+                    succ.child.signal_group(libc::SIGKILL);
+                    Some(format!(
+                        "generation {} not ready within {} ms: killed",
+                        succ.generation,
+                        ready_timeout.as_millis()
+                    ))
+                } else {
+                    None
+                };
+                if let Some(why) = failed {
+                    let succ = p.successor.take().expect("checked above");
+                    succ.child.signal_group(libc::SIGKILL);
+                    // Reaped at once or by the retiring path below.
+                    if succ.child.try_reap().is_none() {
+                        p.retiring.get_or_insert((succ.child, now));
+                    }
+                    events.push((
+                        p.name.clone(),
+                        format!("swap failed: {why}; generation {} runs on", p.generation),
+                    ));
+                } else if succ.ready {
+                    let succ = p.successor.take().expect("checked above");
+                    let ms = now.duration_since(succ.spawned_at).as_millis();
+                    if let Some(old) = p.child.take() {
+                        old.signal_group(libc::SIGTERM);
+                        p.cpu_done_s += p.cpu_live_s;
+                        p.cpu_live_s = 0.0;
+                        p.retiring = Some((old, now));
+                    }
+                    let from = p.generation;
+                    p.child = Some(succ.child);
+                    p.generation = succ.generation;
+                    p.model = Some(succ.model.clone());
+                    p.state = SupervisedState::Running;
+                    p.restart_at = None;
+                    p.spawned_at = Some(succ.spawned_at);
+                    p.last_hb = Some(now);
+                    events.push((
+                        p.name.clone(),
+                        format!(
+                            "swap: generation {} took over after {ms} ms ready (model '{}'); generation {from} stopping",
+                            p.generation, succ.model
+                        ),
+                    ));
+                }
+            }
+            if let Some((old, since)) = &p.retiring {
+                if let Some(r) = old.try_reap() {
+                    p.cpu_done_s += r.cpu_s;
+                    events.push((
+                        p.name.clone(),
+                        format!(
+                            "swap: replaced instance pid {} stopped: {}",
+                            old.pid,
+                            r.exit.describe()
+                        ),
+                    ));
+                    p.retiring = None;
+                } else if now.duration_since(*since) > RETIRE_TIMEOUT {
+                    old.signal_group(libc::SIGKILL);
+                }
+            }
+        }
+        for (n, w) in events {
+            self.event(&n, w);
+        }
     }
 
     fn sample_cpu(&mut self) {
@@ -757,6 +944,14 @@ impl Supervisor {
             let m = self.robot_mode.map_or("unknown".into(), |m| m.to_string());
             self.event("robot-io", format!("arm {m} before shutdown"));
         }
+        // A swap in progress is given up; a replaced instance is waited for.
+        self.advance_swaps(Instant::now());
+        let t = Instant::now();
+        while self.procs.iter().any(|p| p.retiring.is_some())
+            && t.elapsed() < RETIRE_TIMEOUT + KILL_WAIT
+        {
+            self.sleep_tick();
+        }
         let timeout = Duration::from_millis(u64::from(self.cfg.cell.shutdown_timeout_ms));
         for i in (0..self.procs.len()).rev() {
             if let Some(c) = &self.procs[i].child {
@@ -861,6 +1056,8 @@ impl Supervisor {
                 faults: p.faults,
                 unresponsive: p.unresponsive,
                 scheduling: self.scheduling.get(i).cloned().unwrap_or_default(),
+                generation: p.generation,
+                model: p.model.clone(),
             });
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();
@@ -876,6 +1073,20 @@ impl Supervisor {
             if let Some(c) = &p.child {
                 c.signal_group(libc::SIGKILL);
             }
+            // A successor or a replaced instance dies too, and is reaped.
+            let others = p
+                .successor
+                .take()
+                .map(|s| s.child)
+                .into_iter()
+                .chain(p.retiring.take().map(|(c, _)| c));
+            for c in others {
+                c.signal_group(libc::SIGKILL);
+                let t = Instant::now();
+                while c.try_reap().is_none() && t.elapsed() < KILL_WAIT {
+                    std::thread::sleep(TICK);
+                }
+            }
         }
         let t = Instant::now();
         while self.procs.iter().any(Proc::alive) && t.elapsed() < KILL_WAIT {
@@ -889,11 +1100,22 @@ impl Supervisor {
 impl Drop for Supervisor {
     fn drop(&mut self) {
         // No orphans and no zombies, whatever path led here.
-        if self.procs.iter().any(Proc::alive) {
+        if self
+            .procs
+            .iter()
+            .any(|p| p.alive() || p.successor.is_some() || p.retiring.is_some())
+        {
             self.abort();
         }
     }
 }
+
+/// The largest model file `ctl swap` reads (a 7-channel model is about
+/// 3 KiB).
+const MAX_MODEL_FILE: u64 = 1 << 20;
+
+/// How long a replaced instance may take to exit after SIGTERM.
+const RETIRE_TIMEOUT: Duration = Duration::from_secs(3);
 
 /// The largest DMP file `ctl dmp run` reads (a 7-joint DMP with 50 basis
 /// functions is about 10 KiB).
@@ -908,9 +1130,48 @@ struct Answer<'a> {
     stop: &'a mut Option<String>,
     log: &'a mut Vec<String>,
     queued: &'a mut Vec<String>,
+    /// A swap asked for (a model file) and the generation it would be;
+    /// `None` as generation while one is in progress.
+    swap: &'a mut Option<String>,
+    next_generation: Option<u32>,
 }
 
 impl Answer<'_> {
+    /// Checks a hot swap: only the classifier swaps, one swap at a time,
+    /// onto a model file that loads for this arm.
+    fn swap(&mut self, process: &str, file: &str) -> Result<String, String> {
+        if process != "classifier" {
+            return Err(format!(
+                "'{process}' cannot be swapped; only the classifier can"
+            ));
+        }
+        if !self.cfg.processes.contains_key("classifier") {
+            return Err("this cell has no classifier".into());
+        }
+        let Some(generation) = self.next_generation else {
+            return Err("a swap is in progress; wait until it is done".into());
+        };
+        let abs = std::path::absolute(file)
+            .map(|p| p.display().to_string())
+            .unwrap_or(file.to_string());
+        match std::fs::metadata(&abs) {
+            Err(e) => return Err(format!("model file '{abs}': {e}")),
+            Ok(m) if !m.is_file() => return Err(format!("model file '{abs}': not a regular file")),
+            Ok(m) if m.len() > MAX_MODEL_FILE => {
+                return Err(format!(
+                    "model file '{abs}': {} bytes, more than a model has ({MAX_MODEL_FILE} at most)",
+                    m.len()
+                ));
+            }
+            Ok(_) => {}
+        }
+        classifier::detector::load_model(Path::new(&abs), self.cfg.robot.joints as usize)?;
+        *self.swap = Some(abs.clone());
+        Ok(format!(
+            "swapping the classifier to '{abs}' (generation {generation}); it takes over when ready"
+        ))
+    }
+
     fn send(&mut self, kind: CommandKind, joints: &[u32], args: [f64; 4], text: &str) -> bool {
         *self.seq += 1;
         let mask = joints.iter().fold(0u32, |m, j| m | (1 << j));
@@ -997,6 +1258,7 @@ impl Answer<'_> {
                     },
                 }
             }
+            Ok(CellCommand::Swap { process, file }) => self.swap(&process, &file),
             Err(e) => Err(e),
         };
         let (ok, message) = match result {

@@ -319,9 +319,14 @@ impl Default for ControllerSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClassifierSection {
-    /// Detector: `torque-rate` (the classic threshold on |dτ/dt|).
+    /// Detector: `torque-rate` (the classic threshold on |dτ/dt|) or `rnn`
+    /// (Paper III's recurrent network, from `model`).
     #[serde(default = "default_detector")]
     pub detector: String,
+    /// Model file of the `rnn` detector (from `snapcell train`), relative
+    /// to the config file.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
     /// Threshold on the torque rate of any joint (Nm/s).
     #[serde(default = "default_rate_threshold")]
     pub torque_rate_threshold: f64,
@@ -334,6 +339,7 @@ impl Default for ClassifierSection {
     fn default() -> Self {
         Self {
             detector: default_detector(),
+            model: None,
             torque_rate_threshold: default_rate_threshold(),
             refractory_samples: default_refractory(),
         }
@@ -545,6 +551,9 @@ impl CellConfig {
         }
         if let Some(d) = &self.logger.directory {
             self.logger.directory = Some(abs(d));
+        }
+        if let Some(m) = &self.classifier.model {
+            self.classifier.model = Some(abs(m));
         }
     }
 
@@ -892,11 +901,20 @@ impl CellConfig {
             ));
         }
         let cl = &self.classifier;
-        if cl.detector != "torque-rate" {
-            return Err(bad(
-                "classifier.detector",
-                format!("unknown detector '{}'; known: torque-rate", cl.detector),
-            ));
+        match (cl.detector.as_str(), &cl.model) {
+            ("torque-rate", _) | ("rnn", Some(_)) => {}
+            ("rnn", None) => {
+                return Err(bad(
+                    "classifier.model",
+                    "the rnn detector needs a model file (make one with `snapcell train`)".into(),
+                ));
+            }
+            (other, _) => {
+                return Err(bad(
+                    "classifier.detector",
+                    format!("unknown detector '{other}'; known: torque-rate, rnn"),
+                ));
+            }
         }
         if !(cl.torque_rate_threshold.is_finite() && cl.torque_rate_threshold > 0.0) {
             return Err(bad(

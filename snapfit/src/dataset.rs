@@ -139,6 +139,122 @@ pub fn fit_normalizer(mode: InputMode, n: usize, set: &[LabeledWindow]) -> Norma
     }
 }
 
+/// First line of a presses file.
+pub const CSV_MAGIC: &str = "# snapcell presses v1";
+
+/// Writes presses as CSV: a magic line, a header `episode,snap,tau0,..`,
+/// then one row per sample; `snap` is 1 on the labelled peak of a snap.
+pub fn to_csv(episodes: &[Episode]) -> String {
+    let n = episodes.first().map_or(MAX_CH, |e| e.n);
+    let mut s = String::new();
+    s.push_str(CSV_MAGIC);
+    s.push_str("\nepisode,snap");
+    for j in 0..n {
+        s.push_str(&format!(",tau{j}"));
+    }
+    s.push('\n');
+    for (e, ep) in episodes.iter().enumerate() {
+        for (k, tau) in ep.tau.iter().enumerate() {
+            s.push_str(&format!("{e},{}", u8::from(ep.snap == Some(k))));
+            for x in &tau[..n] {
+                s.push_str(&format!(",{x}"));
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// Reads presses written by [`to_csv`] (or recorded and labelled by hand).
+/// Every error names the line and the column.
+pub fn from_csv(text: &str) -> Result<Vec<Episode>, String> {
+    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
+    match lines.next() {
+        Some((_, l)) if l.trim() == CSV_MAGIC => {}
+        _ => return Err(format!("line 1: expected '{CSV_MAGIC}'")),
+    }
+    let (_, header) = lines.next().ok_or("line 2: no header")?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let n = cols.len().saturating_sub(2);
+    let expected: Vec<String> = ["episode".to_string(), "snap".to_string()]
+        .into_iter()
+        .chain((0..n).map(|j| format!("tau{j}")))
+        .collect();
+    if !(1..=MAX_CH).contains(&n) || cols != expected {
+        return Err(format!(
+            "line 2: header '{header}': expected episode,snap,tau0,... with 1 to {MAX_CH} torque columns"
+        ));
+    }
+    let mut out: Vec<Episode> = Vec::new();
+    let mut current: Option<u64> = None;
+    for (line, l) in lines {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = l.split(',').map(str::trim).collect();
+        if fields.len() != cols.len() {
+            return Err(format!(
+                "line {line}: {} fields, expected {}",
+                fields.len(),
+                cols.len()
+            ));
+        }
+        let episode: u64 = fields[0].parse().map_err(|_| {
+            format!(
+                "line {line}, column episode: '{}' is not a number",
+                fields[0]
+            )
+        })?;
+        let snap = match fields[1] {
+            "0" => false,
+            "1" => true,
+            other => return Err(format!("line {line}, column snap: '{other}' is not 0 or 1")),
+        };
+        let mut tau = [0.0; MAX_CH];
+        for j in 0..n {
+            let v: f64 = fields[2 + j].parse().map_err(|_| {
+                format!(
+                    "line {line}, column tau{j}: '{}' is not a number",
+                    fields[2 + j]
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(format!("line {line}, column tau{j}: {v} is not finite"));
+            }
+            tau[j] = v;
+        }
+        if current != Some(episode) {
+            if current.is_some_and(|c| episode < c) {
+                return Err(format!(
+                    "line {line}: episode {episode} after episode {}; rows of an episode must be together, in order",
+                    current.unwrap_or(0)
+                ));
+            }
+            current = Some(episode);
+            out.push(Episode {
+                n,
+                tau: Vec::new(),
+                snap: None,
+                kind: format!("episode {episode}"),
+            });
+        }
+        let ep = out.last_mut().expect("pushed above");
+        if snap {
+            if let Some(first) = ep.snap {
+                return Err(format!(
+                    "line {line}: episode {episode} has a second snap (the first is its sample {first})"
+                ));
+            }
+            ep.snap = Some(ep.tau.len());
+        }
+        ep.tau.push(tau);
+    }
+    if out.is_empty() {
+        return Err("no samples".into());
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -175,6 +291,34 @@ mod tests {
         assert_eq!(all.len(), 1 + 6 + 4);
         // Episode 2: the peak is too close to the start for n_pre = 5.
         assert!(w.iter().all(|x| x.episode != 2));
+    }
+
+    #[test]
+    fn presses_survive_their_csv_and_bad_files_name_line_and_column() {
+        let mut a = ramp(5, Some(3));
+        a.tau[1][2] = -0.125;
+        let eps = vec![a, ramp(4, None)];
+        let back = from_csv(&to_csv(&eps)).unwrap();
+        assert_eq!(back.len(), 2);
+        for (x, y) in back.iter().zip(&eps) {
+            assert_eq!((x.n, &x.tau, x.snap), (y.n, &y.tau, y.snap));
+        }
+        let good = to_csv(&eps);
+        let bad = |from: &str, to: &str| from_csv(&good.replacen(from, to, 1)).unwrap_err();
+        assert!(bad("# snapcell presses v1", "x").starts_with("line 1"));
+        assert!(bad("tau6", "tau9").starts_with("line 2: header"));
+        let e = bad("\n0,0,1,1", "\n0,0,1,x");
+        assert_eq!(e, "line 4, column tau1: 'x' is not a number");
+        let e = bad("\n0,0,1,1", "\n0,2,1,1");
+        assert_eq!(e, "line 4, column snap: '2' is not 0 or 1");
+        let e = bad("\n0,0,1,1", "\n0,1,1,1");
+        assert!(e.contains("episode 0 has a second snap"), "{e}");
+        let e = bad("\n0,0,1,1", "\n0,0,1,NaN");
+        assert!(e.starts_with("line 4, column tau1"), "{e}");
+        let e = bad("\n1,0,0", "\n1,0");
+        assert!(e.contains("fields, expected 9"), "{e}");
+        let e = from_csv(&(good.clone() + "0,0,1,1,1,1,1,1,1\n")).unwrap_err();
+        assert!(e.contains("episode 0 after episode 1"), "{e}");
     }
 
     #[test]

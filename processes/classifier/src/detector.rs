@@ -1,0 +1,107 @@
+//! The detector a classifier runs, chosen from the config (and, on a hot
+//! swap, from the launcher's environment).
+
+use std::path::{Path, PathBuf};
+
+use runtime::config::ClassifierSection;
+use shared_types::{JointState, SnapDetection};
+use snapfit::detector::RnnDetector;
+use snapfit::model::Model;
+
+use crate::torque_rate::TorqueRateDetector;
+
+/// One of the detectors.
+#[derive(Debug, Clone)]
+pub enum Detector {
+    /// |dτ/dt| over a threshold.
+    TorqueRate(TorqueRateDetector),
+    /// Paper III's RNN.
+    Rnn(Box<RnnDetector>),
+}
+
+/// Loads and checks a model for a cell of `joints` joints; the error names
+/// the file and the field.
+pub fn load_model(path: &Path, joints: usize) -> Result<Model, String> {
+    let m = Model::load(path).map_err(|e| e.to_string())?;
+    if m.channels() != joints {
+        return Err(format!(
+            "model file {}: channels = {}, but the cell has {joints} joints",
+            path.display(),
+            m.channels()
+        ));
+    }
+    Ok(m)
+}
+
+impl Detector {
+    /// The detector of `cfg` for `joints` joints at sample time `dt`. A
+    /// swapped-in `model` (from the launcher) replaces whatever the config
+    /// names; `generation` is published with every decision.
+    pub fn from_config(
+        cfg: &ClassifierSection,
+        joints: usize,
+        dt: f64,
+        swapped: Option<PathBuf>,
+        generation: u32,
+    ) -> Result<Self, String> {
+        let model = match (swapped, cfg.detector.as_str()) {
+            (Some(path), _) => Some(path),
+            (None, "rnn") => Some(
+                cfg.model
+                    .clone()
+                    .ok_or("classifier.model: the rnn detector needs a model file")?,
+            ),
+            (None, _) => None,
+        };
+        Ok(match model {
+            Some(path) => {
+                let m = load_model(&path, joints)?;
+                Self::Rnn(Box::new(RnnDetector::new(
+                    m,
+                    generation,
+                    cfg.refractory_samples,
+                )))
+            }
+            None => Self::TorqueRate(TorqueRateDetector::new(
+                cfg.torque_rate_threshold,
+                dt,
+                cfg.refractory_samples,
+            )),
+        })
+    }
+
+    /// Classifies the newest state.
+    pub fn step(&mut self, s: &JointState) -> SnapDetection {
+        match self {
+            Self::TorqueRate(d) => d.step(s),
+            Self::Rnn(d) => d.step(s),
+        }
+    }
+
+    /// Positive decisions so far.
+    pub fn detections(&self) -> u64 {
+        match self {
+            Self::TorqueRate(d) => d.detections(),
+            Self::Rnn(d) => d.detections(),
+        }
+    }
+
+    /// Invalid states rejected so far.
+    pub fn rejected(&self) -> u64 {
+        match self {
+            Self::TorqueRate(d) => d.rejected(),
+            Self::Rnn(d) => d.rejected(),
+        }
+    }
+
+    /// A short description for the heartbeat's detail.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::TorqueRate(_) => "detector=torque-rate".into(),
+            Self::Rnn(d) => {
+                let m = d.model();
+                format!("detector=rnn T={} n_post={}", m.window(), m.n_post)
+            }
+        }
+    }
+}
