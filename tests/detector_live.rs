@@ -235,6 +235,11 @@ fn bad_models_and_presses_are_refused_naming_file_and_field() {
     let (code, _, stderr) = snapcell(&["check", cfg.to_str().unwrap()], None);
     assert_eq!(code, 2);
     assert!(stderr.contains("n_post = 40"), "{stderr}");
+    // The shipped RNN cell and its model check out.
+    let shipped = repo_file("config/scenarios/rnn.toml");
+    let (code, stdout, stderr) = snapcell(&["check", shipped.to_str().unwrap()], None);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains(": ok;"), "{stdout}");
     // rnn without a model file.
     std::fs::write(
         &cfg,

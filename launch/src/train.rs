@@ -107,7 +107,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainReport, String> {
             let row = Row {
                 n_pre,
                 n_post,
-                r: opts.r_final.min(te.len()),
+                r: (opts.r_final != dataset::ALL).then_some(opts.r_final),
                 test: snapfit::train::evaluate(&m, &te),
                 live: live(&m, &test),
             };
@@ -143,10 +143,10 @@ pub fn table(r: &TrainReport) -> String {
     for row in &r.rows {
         let c = &row.test;
         s.push_str(&format!(
-            "{:5} {:6} {:5} {:5} {:5} {:3} {:3}  {:.2}  {} / {} / {}\n",
+            "{:5} {:6} {:>5} {:5} {:5} {:3} {:3}  {:.2}  {} / {} / {}\n",
             row.n_pre,
             row.n_post,
-            row.r,
+            row.r.map_or("all".to_string(), |r| r.to_string()),
             c.tp,
             c.tn,
             c.fp,

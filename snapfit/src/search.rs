@@ -47,8 +47,8 @@ pub struct Row {
     pub n_pre: usize,
     /// Samples after it.
     pub n_post: usize,
-    /// Negatives per snap of the sets.
-    pub r: usize,
+    /// Negative windows per snap asked for (`None`: every one there is).
+    pub r: Option<usize>,
     /// Result on the test set's windows (the paper's table).
     pub test: Confusion,
     /// The same model run live over the test presses (every sample).
@@ -95,7 +95,7 @@ pub fn search(
         let row = Row {
             n_pre,
             n_post,
-            r,
+            r: (r != crate::dataset::ALL).then_some(r),
             test: evaluate(&model, &te),
             live: live(&model, test_eps),
         };
@@ -129,7 +129,7 @@ pub fn search(
     rows.push(Row {
         n_pre,
         n_post,
-        r: opts.r_final.min(te.len()),
+        r: (opts.r_final != crate::dataset::ALL).then_some(opts.r_final),
         test,
         live: live(&model, test_eps),
     });

@@ -22,7 +22,7 @@ fn the_papers_search_on_50_presses_grows_the_window_then_shortens_n_post() {
     let r = search(&train, &test, 7, &SearchOptions::default()).unwrap();
     for row in &r.rows {
         println!(
-            "{:2} {:2} r={:<5} {}  live: {} detected, {} false alarms, {} missed",
+            "{:2} {:2} r={:<5?} {}  live: {} detected, {} false alarms, {} missed",
             row.n_pre,
             row.n_post,
             row.r,
@@ -40,7 +40,7 @@ fn the_papers_search_on_50_presses_grows_the_window_then_shortens_n_post() {
         .expect("a perfect window");
     for (k, row) in search_rows[..=first_perfect].iter().enumerate() {
         assert_eq!((row.n_pre, row.n_post), (k + 1, k + 1));
-        assert_eq!(row.r, 20);
+        assert_eq!(row.r, Some(20));
     }
     assert!(
         !search_rows[0].perfect(),
@@ -66,6 +66,10 @@ fn the_papers_search_on_50_presses_grows_the_window_then_shortens_n_post() {
     let chosen = lowered.len().saturating_sub(1);
     let n_post = side - chosen;
     assert_eq!((last[0].n_pre, last[0].n_post), (side, n_post));
+    assert_eq!(
+        last[0].r, None,
+        "the final model takes every negative window"
+    );
     assert_eq!((r.model.n_pre, r.model.n_post), (side, n_post));
     // The final model, trained with every negative window: F1 on the test
     // windows and live over the test presses.
