@@ -349,3 +349,56 @@ fn training_on_exported_presses_gives_the_same_model_as_on_the_simulator() {
         "the CSV holds the presses exactly"
     );
 }
+
+#[test]
+fn a_successor_that_dies_leaves_the_old_generation_running() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let model = train_model(dir.path(), "m.toml", 7, 4);
+    // A classifier that refuses to start as a swapped-in generation.
+    let script = dir.path().join("picky-classifier.sh");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\nif [ -n \"$SNAPCELL_MODEL_GENERATION\" ]; then echo 'no swaps here' >&2; exit 3; fi\nexec '{}' \"$@\"\n",
+            bin("snapcell-classifier").display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let cfg = config_with(&[(
+        "binary = \"snapcell-classifier\"",
+        &format!("binary = \"{}\"", script.display()),
+    )]);
+    let inst = unique_instance("badswap");
+    let mut cell = Cell::start(&inst, &cfg, Some("5s"));
+    cell.wait_running(Duration::from_secs(20));
+    let old_pid = cell.pid_of("classifier");
+    let (code, stdout, stderr) = snapcell(
+        &["swap", "--instance", &inst, model.to_str().unwrap()],
+        None,
+    );
+    assert_eq!(code, 1, "{stdout}{stderr}");
+    assert!(stdout.contains("(generation 1)"), "{stdout}");
+    assert!(
+        stderr.contains(
+            "the swap failed: generation 1 failed: exited before it was ready: exit status 3"
+        ),
+        "{stderr}"
+    );
+    // The old generation never stopped; a new swap may be asked for again.
+    assert_eq!(cell.pid_of("classifier"), old_pid);
+    assert!(process_alive(old_pid));
+    let (code, stdout, _) = snapcell(&["ctl", "--instance", &inst, "status"], None);
+    assert_eq!(code, 0);
+    assert!(
+        stdout.contains("last swap: generation 1 failed"),
+        "{stdout}"
+    );
+    let status = cell.wait_exit(RUN);
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    let r = cell.report();
+    cell.assert_no_misses(&r);
+    let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
+    assert_eq!((c.generation, c.restarts, c.model.as_deref()), (0, 0, None));
+}

@@ -67,6 +67,14 @@ pub fn locate(binary: &str, config_dir: &Path) -> Result<PathBuf, String> {
 /// parent-death signal, so it dies with the launcher even after `kill -9`,
 /// and at `nice` and on the CPUs of `affinity` (if given) from its first
 /// instruction on.
+/// Variables the launcher sets for a child when it means to.
+const HANDED_ON: [&str; 3] = [
+    classifier::MODEL_ENV,
+    classifier::GENERATION_ENV,
+    dmp_process::resume::RESUME_ENV,
+];
+
+/// Starts `path` in its own process group, dying with the launcher.
 pub fn spawn(
     path: &Path,
     args: &[String],
@@ -77,6 +85,11 @@ pub fn spawn(
     let parent = std::process::id() as i32;
     let mut cmd = Command::new(path);
     cmd.args(args).stdin(Stdio::null());
+    // What the launcher hands a child on purpose is set below; the same
+    // variables in the launcher's own environment must not leak through.
+    for k in HANDED_ON {
+        cmd.env_remove(k);
+    }
     for (k, v) in envs {
         cmd.env(k, v);
     }

@@ -179,8 +179,9 @@ enum Cmd {
         instance: String,
         /// The model file (from `snapcell train`).
         model: PathBuf,
-        /// How long to wait for the new generation to take over.
-        #[arg(long, default_value = "15s", value_parser = parse_duration)]
+        /// How long to wait for the new generation to take over (the cell
+        /// itself gives up after its `ready_timeout_ms` and says so sooner).
+        #[arg(long, default_value = "60s", value_parser = parse_duration)]
         timeout: Duration,
     },
     /// Send a command to a running cell (`status`, `stop`).
@@ -567,12 +568,20 @@ fn swap(instance: &str, model: &std::path::Path, timeout: Duration) -> ExitCode 
     let generation = match console.call(&line) {
         Ok(r) if r.ok != 0 => {
             println!("{}", r.message);
-            let msg = r.message.as_str().to_string();
-            msg.split("(generation ")
+            let generation = r
+                .message
+                .as_str()
+                .split("(generation ")
                 .nth(1)
                 .and_then(|s| s.split(')').next())
-                .and_then(|g| g.parse::<u32>().ok())
-                .unwrap_or(0)
+                .and_then(|g| g.parse::<u32>().ok());
+            match generation {
+                Some(g) => g,
+                None => {
+                    eprintln!("snapcell: error: the cell's answer names no generation");
+                    return ExitCode::from(1);
+                }
+            }
         }
         Ok(r) => {
             eprintln!("snapcell: the cell refused the swap: {}", r.message);
@@ -583,30 +592,34 @@ fn swap(instance: &str, model: &std::path::Path, timeout: Duration) -> ExitCode 
             return ExitCode::from(1);
         }
     };
-    let want = format!("generation={generation} ");
+    // The cell's status answer tells how the last swap ended.
+    let took_over = format!("last swap: generation {generation} took over");
+    let failed = format!("last swap: generation {generation} failed");
     let t = std::time::Instant::now();
     while t.elapsed() < timeout {
-        std::thread::sleep(Duration::from_millis(100));
+        std::thread::sleep(Duration::from_millis(50));
         let Ok(r) = console.call("status") else {
             continue;
         };
-        let cell = &r.cell;
-        let classifier = cell.processes[..cell.n_processes as usize]
-            .iter()
-            .find(|p| p.name.as_str() == "classifier");
-        if let Some(p) = classifier
-            && p.detail.as_str().contains(&want)
-        {
-            println!(
-                "generation {generation} runs (pid {}): {}",
-                p.pid,
-                p.detail.as_str()
-            );
+        let message = r.message.as_str();
+        if message.contains(&took_over) {
+            let cell = &r.cell;
+            let detail = cell.processes[..cell.n_processes as usize]
+                .iter()
+                .find(|p| p.name.as_str() == "classifier")
+                .map(|p| format!("pid {}: {}", p.pid, p.detail.as_str()))
+                .unwrap_or_default();
+            println!("generation {generation} runs ({detail})");
             return ExitCode::SUCCESS;
+        }
+        if message.contains(&failed) {
+            let why = message.split("last swap: ").nth(1).unwrap_or(message);
+            eprintln!("snapcell: error: the swap failed: {why}; the old generation runs on");
+            return ExitCode::from(1);
         }
     }
     eprintln!(
-        "snapcell: error: generation {generation} did not take over within {:.0} s; the old one runs on (see `snapcell status` and the launcher's log)",
+        "snapcell: error: generation {generation} did not take over within {:.0} s (see `snapcell status` and the launcher's log)",
         timeout.as_secs_f64()
     );
     ExitCode::from(1)

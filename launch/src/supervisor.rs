@@ -112,8 +112,9 @@ struct Proc {
     model: Option<String>,
     /// A hot swap in progress: the new instance, until it is ready.
     successor: Option<Successor>,
-    /// The instance a swap replaced, until it has exited.
-    retiring: Option<(Child, Instant)>,
+    /// Instances a swap replaced or gave up on, until they have exited
+    /// (SIGKILL after [`RETIRE_TIMEOUT`]).
+    retiring: Vec<(Child, Instant)>,
 }
 
 /// The new instance of a process being hot-swapped in.
@@ -124,6 +125,9 @@ struct Successor {
     spawned_at: Instant,
     /// Ready and its window full (it has classified a window's worth).
     ready: bool,
+    /// What its last heartbeat said (shown once it has taken over).
+    detail: FixedStr<160>,
+    processed: u64,
 }
 
 impl Proc {
@@ -184,6 +188,8 @@ pub struct Supervisor {
     cpu_sampled: Instant,
     steal_start_ms: f64,
     steal_end_ms: Option<f64>,
+    /// How the last hot swap ended ("generation N took over" / "... failed").
+    last_swap: Option<String>,
 }
 
 impl Supervisor {
@@ -264,7 +270,7 @@ impl Supervisor {
                 generation: 0,
                 model: None,
                 successor: None,
-                retiring: None,
+                retiring: Vec::new(),
             });
         }
         if procs.len() > MAX_PROCESSES {
@@ -345,6 +351,7 @@ impl Supervisor {
             cpu_sampled: Instant::now(),
             steal_start_ms: 0.0,
             steal_end_ms: None,
+            last_swap: None,
         };
         if found.removed > 0 {
             sup.event(
@@ -443,6 +450,8 @@ impl Supervisor {
     /// stalls, status.
     fn tick(&mut self) {
         let status = self.cell_status();
+        let swap_ready = self.swap_ready();
+        let last_swap = self.last_swap.clone();
         let mut stop = None;
         let mut swap = None;
         let mut log = Vec::new();
@@ -455,11 +464,8 @@ impl Supervisor {
             log: &mut log,
             queued: &mut self.queued,
             swap: &mut swap,
-            next_generation: self
-                .procs
-                .iter()
-                .find(|p| p.name == "classifier")
-                .and_then(|p| p.successor.is_none().then_some(p.generation + 1)),
+            swap_ready,
+            last_swap: last_swap.as_deref(),
         };
         self.server.serve(|line| answer.answer(line));
         if let Some(model) = swap.take()
@@ -511,6 +517,8 @@ impl Supervisor {
                     hb.process_state(),
                     Some(ProcessState::Ready | ProcessState::Running)
                 ) && hb.processed >= snapfit::model::MAX_WINDOW as u64;
+                succ.detail = hb.detail;
+                succ.processed = hb.processed;
                 return;
             }
             if p.child.as_ref().map(|c| c.pid as u32) != Some(hb.pid) {
@@ -552,6 +560,27 @@ impl Supervisor {
         self.publish_status();
     }
 
+    /// The generation a swap of the classifier would start now, or why
+    /// none can: the cell must run (or be in safe stop), the classifier must
+    /// run, and no other swap may be under way.
+    fn swap_ready(&self) -> Result<u32, String> {
+        let p = self
+            .procs
+            .iter()
+            .find(|p| p.name == "classifier")
+            .ok_or("this cell has no classifier")?;
+        if !matches!(self.mode, CellMode::Running | CellMode::SafeStop) {
+            return Err(format!("the cell is {}; swap while it runs", self.mode));
+        }
+        if p.successor.is_some() || !p.retiring.is_empty() {
+            return Err("a swap is in progress; wait until it is done".into());
+        }
+        if p.child.is_none() || p.state != SupervisedState::Running {
+            return Err(format!("the classifier is {}; swap when it runs", p.state));
+        }
+        Ok(p.generation + 1)
+    }
+
     /// Starts the successor of process `i` on `model` (make before break:
     /// the running instance goes on until the successor is ready).
     fn start_swap(&mut self, i: usize, model: String) {
@@ -576,13 +605,19 @@ impl Supervisor {
                     generation,
                     spawned_at: Instant::now(),
                     ready: false,
+                    detail: FixedStr::empty(),
+                    processed: 0,
                 });
                 self.event(
                     &name,
                     format!("swap: generation {generation} started, pid {pid}, model '{model}'"),
                 );
             }
-            Err(e) => self.event(&name, format!("swap failed: cannot start: {e}")),
+            Err(e) => {
+                let what = format!("generation {generation} failed: cannot start: {e}");
+                self.event(&name, format!("swap: {what}"));
+                self.last_swap = Some(what);
+            }
         }
     }
 
@@ -592,64 +627,70 @@ impl Supervisor {
         let ready_timeout = Duration::from_millis(u64::from(self.cfg.cell.ready_timeout_ms));
         let shutting_down = self.mode == CellMode::ShuttingDown;
         let mut events = Vec::new();
+        let mut outcome = None;
         for p in &mut self.procs {
-            if let Some(succ) = &p.successor {
+            if let Some(succ) = p.successor.take() {
+                let generation = succ.generation;
                 let failed = if shutting_down {
-                    Some("the cell is shutting down".to_string())
+                    Some((None, "the cell is shutting down".to_string()))
                 } else if let Some(r) = succ.child.try_reap() {
-                    Some(format!(
-                        "generation {} exited before it was ready: {}",
-                        succ.generation,
-                        r.exit.describe()
-                    ))
+                    let why = format!("exited before it was ready: {}", r.exit.describe());
+                    Some((Some(r), why))
                 } else if !succ.ready && now.duration_since(succ.spawned_at) > ready_timeout {
-                    succ.child.signal_group(libc::SIGKILL);
-                    Some(format!(
-                        "generation {} not ready within {} ms: killed",
-                        succ.generation,
-                        ready_timeout.as_millis()
-                    ))
+                    let why = format!("not ready within {} ms", ready_timeout.as_millis());
+                    Some((None, why))
                 } else {
                     None
                 };
-                if let Some(why) = failed {
-                    let succ = p.successor.take().expect("checked above");
-                    succ.child.signal_group(libc::SIGKILL);
-                    // Reaped at once or by the retiring path below.
-                    if succ.child.try_reap().is_none() {
-                        p.retiring.get_or_insert((succ.child, now));
+                match failed {
+                    Some((reaped, why)) => {
+                        match reaped {
+                            Some(r) => p.cpu_done_s += r.cpu_s,
+                            None => {
+                                // Killed, and reaped with the retired ones.
+                                succ.child.signal_group(libc::SIGKILL);
+                                p.retiring.push((succ.child, now));
+                            }
+                        }
+                        let what = format!("generation {generation} failed: {why}");
+                        events.push((
+                            p.name.clone(),
+                            format!("swap: {what}; generation {} runs on", p.generation),
+                        ));
+                        outcome = Some(what);
                     }
-                    events.push((
-                        p.name.clone(),
-                        format!("swap failed: {why}; generation {} runs on", p.generation),
-                    ));
-                } else if succ.ready {
-                    let succ = p.successor.take().expect("checked above");
-                    let ms = now.duration_since(succ.spawned_at).as_millis();
-                    if let Some(old) = p.child.take() {
-                        old.signal_group(libc::SIGTERM);
-                        p.cpu_done_s += p.cpu_live_s;
-                        p.cpu_live_s = 0.0;
-                        p.retiring = Some((old, now));
+                    None if succ.ready => {
+                        let ms = now.duration_since(succ.spawned_at).as_millis();
+                        if let Some(old) = p.child.take() {
+                            old.signal_group(libc::SIGTERM);
+                            // Its CPU time is counted when it is reaped.
+                            p.cpu_live_s = 0.0;
+                            p.retiring.push((old, now));
+                        }
+                        let from = p.generation;
+                        p.child = Some(succ.child);
+                        p.generation = generation;
+                        p.model = Some(succ.model.clone());
+                        p.state = SupervisedState::Running;
+                        p.restart_at = None;
+                        p.spawned_at = Some(succ.spawned_at);
+                        p.last_hb = Some(now);
+                        p.detail = succ.detail;
+                        p.processed = succ.processed;
+                        events.push((
+                            p.name.clone(),
+                            format!(
+                                "swap: generation {generation} took over after {ms} ms (model '{}'); generation {from} stopping",
+                                succ.model
+                            ),
+                        ));
+                        outcome = Some(format!("generation {generation} took over"));
                     }
-                    let from = p.generation;
-                    p.child = Some(succ.child);
-                    p.generation = succ.generation;
-                    p.model = Some(succ.model.clone());
-                    p.state = SupervisedState::Running;
-                    p.restart_at = None;
-                    p.spawned_at = Some(succ.spawned_at);
-                    p.last_hb = Some(now);
-                    events.push((
-                        p.name.clone(),
-                        format!(
-                            "swap: generation {} took over after {ms} ms ready (model '{}'); generation {from} stopping",
-                            p.generation, succ.model
-                        ),
-                    ));
+                    None => p.successor = Some(succ),
                 }
             }
-            if let Some((old, since)) = &p.retiring {
+            let mut still = Vec::new();
+            for (old, since) in p.retiring.drain(..) {
                 if let Some(r) = old.try_reap() {
                     p.cpu_done_s += r.cpu_s;
                     events.push((
@@ -660,11 +701,17 @@ impl Supervisor {
                             r.exit.describe()
                         ),
                     ));
-                    p.retiring = None;
-                } else if now.duration_since(*since) > RETIRE_TIMEOUT {
-                    old.signal_group(libc::SIGKILL);
+                } else {
+                    if now.duration_since(since) > RETIRE_TIMEOUT {
+                        old.signal_group(libc::SIGKILL);
+                    }
+                    still.push((old, since));
                 }
             }
+            p.retiring = still;
+        }
+        if outcome.is_some() {
+            self.last_swap = outcome;
         }
         for (n, w) in events {
             self.event(&n, w);
@@ -947,7 +994,8 @@ impl Supervisor {
         // A swap in progress is given up; a replaced instance is waited for.
         self.advance_swaps(Instant::now());
         let t = Instant::now();
-        while self.procs.iter().any(|p| p.retiring.is_some())
+        while self.procs.iter().any(|p| !p.retiring.is_empty())
+            && signals::signal_count() < 2
             && t.elapsed() < RETIRE_TIMEOUT + KILL_WAIT
         {
             self.sleep_tick();
@@ -1079,7 +1127,7 @@ impl Supervisor {
                 .take()
                 .map(|s| s.child)
                 .into_iter()
-                .chain(p.retiring.take().map(|(c, _)| c));
+                .chain(p.retiring.drain(..).map(|(c, _)| c));
             for c in others {
                 c.signal_group(libc::SIGKILL);
                 let t = Instant::now();
@@ -1103,7 +1151,7 @@ impl Drop for Supervisor {
         if self
             .procs
             .iter()
-            .any(|p| p.alive() || p.successor.is_some() || p.retiring.is_some())
+            .any(|p| p.alive() || p.successor.is_some() || !p.retiring.is_empty())
         {
             self.abort();
         }
@@ -1113,6 +1161,28 @@ impl Drop for Supervisor {
 /// The largest model file `ctl swap` reads (a 7-channel model is about
 /// 3 KiB).
 const MAX_MODEL_FILE: u64 = 1 << 20;
+
+/// Reads a regular file of at most `limit` bytes through one handle (so it
+/// cannot be swapped for a FIFO or a huge file between check and read).
+fn read_small_file(path: &Path, limit: u64) -> Result<String, String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let m = f.metadata().map_err(|e| e.to_string())?;
+    if !m.is_file() {
+        return Err("not a regular file".into());
+    }
+    if m.len() > limit {
+        return Err(format!(
+            "{} bytes, more than a model has ({limit} at most)",
+            m.len()
+        ));
+    }
+    let mut text = String::new();
+    f.take(limit)
+        .read_to_string(&mut text)
+        .map_err(|e| e.to_string())?;
+    Ok(text)
+}
 
 /// How long a replaced instance may take to exit after SIGTERM.
 const RETIRE_TIMEOUT: Duration = Duration::from_secs(3);
@@ -1130,10 +1200,11 @@ struct Answer<'a> {
     stop: &'a mut Option<String>,
     log: &'a mut Vec<String>,
     queued: &'a mut Vec<String>,
-    /// A swap asked for (a model file) and the generation it would be;
-    /// `None` as generation while one is in progress.
+    /// A swap asked for (a model file), the generation it would start or
+    /// why none can, and how the last one ended.
     swap: &'a mut Option<String>,
-    next_generation: Option<u32>,
+    swap_ready: Result<u32, String>,
+    last_swap: Option<&'a str>,
 }
 
 impl Answer<'_> {
@@ -1145,28 +1216,22 @@ impl Answer<'_> {
                 "'{process}' cannot be swapped; only the classifier can"
             ));
         }
-        if !self.cfg.processes.contains_key("classifier") {
-            return Err("this cell has no classifier".into());
-        }
-        let Some(generation) = self.next_generation else {
-            return Err("a swap is in progress; wait until it is done".into());
-        };
+        let generation = self.swap_ready.clone()?;
         let abs = std::path::absolute(file)
             .map(|p| p.display().to_string())
             .unwrap_or(file.to_string());
-        match std::fs::metadata(&abs) {
-            Err(e) => return Err(format!("model file '{abs}': {e}")),
-            Ok(m) if !m.is_file() => return Err(format!("model file '{abs}': not a regular file")),
-            Ok(m) if m.len() > MAX_MODEL_FILE => {
-                return Err(format!(
-                    "model file '{abs}': {} bytes, more than a model has ({MAX_MODEL_FILE} at most)",
-                    m.len()
-                ));
-            }
-            Ok(_) => {}
-        }
-        classifier::detector::load_model(Path::new(&abs), self.cfg.robot.joints as usize)?;
+        let text = read_small_file(Path::new(&abs), MAX_MODEL_FILE)
+            .map_err(|e| format!("model file '{abs}': {e}"))?;
+        let model =
+            snapfit::model::Model::parse(&text).map_err(|e| format!("model file {abs}: {e}"))?;
+        classifier::detector::check_channels(
+            &model,
+            Path::new(&abs),
+            self.cfg.robot.joints as usize,
+        )?;
         *self.swap = Some(abs.clone());
+        // One swap per tick: a second request in the same batch waits.
+        self.swap_ready = Err("a swap is in progress; wait until it is done".into());
         Ok(format!(
             "swapping the classifier to '{abs}' (generation {generation}); it takes over when ready"
         ))
@@ -1196,7 +1261,10 @@ impl Answer<'_> {
 
     fn answer(&mut self, line: &str) -> CommandResponse {
         let result: Result<String, String> = match commands::parse(line) {
-            Ok(CellCommand::Status) => Ok("ok".into()),
+            Ok(CellCommand::Status) => Ok(match self.last_swap {
+                Some(w) => format!("ok; last swap: {w}"),
+                None => "ok".into(),
+            }),
             Ok(CellCommand::Stop) => {
                 *self.stop = Some("ctl stop".into());
                 Ok("stopping: safe stop, then ordered shutdown".into())

@@ -61,7 +61,13 @@ pub fn parse_window(s: &str) -> Result<(usize, usize), String> {
             .filter(|&x| x <= MAX_SIDE)
             .ok_or_else(|| format!("--window '{s}': {what} must be 0..={MAX_SIDE}"))
     };
-    Ok((num(a, "N_PRE")?, num(b, "N_POST")?))
+    let w = (num(a, "N_PRE")?, num(b, "N_POST")?);
+    if w == (0, 0) {
+        return Err(format!(
+            "--window '{s}': a window of one sample shows no transient"
+        ));
+    }
+    Ok(w)
 }
 
 /// Reads the presses of a CSV file (errors name the file, line, column).

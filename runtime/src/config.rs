@@ -902,7 +902,13 @@ impl CellConfig {
         }
         let cl = &self.classifier;
         match (cl.detector.as_str(), &cl.model) {
-            ("torque-rate", _) | ("rnn", Some(_)) => {}
+            ("torque-rate", None) | ("rnn", Some(_)) => {}
+            ("torque-rate", Some(_)) => {
+                return Err(bad(
+                    "classifier.model",
+                    "a model file is set, but classifier.detector = \"torque-rate\" would ignore it; set detector = \"rnn\" or remove the model".into(),
+                ));
+            }
             ("rnn", None) => {
                 return Err(bad(
                     "classifier.model",

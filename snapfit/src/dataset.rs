@@ -75,18 +75,23 @@ pub fn windows(
     out
 }
 
-/// Splits episodes in two halves (alternating: even → first, odd → second),
-/// so both halves see every kind of press.
+/// Splits episodes in two halves: the presses that snap alternate between
+/// them (even → first, odd → second), and so do the ones that do not, so
+/// both halves see every kind of press and a snap each as soon as there are
+/// two.
 pub fn split_halves(episodes: &[Episode]) -> (Vec<Episode>, Vec<Episode>) {
-    let (a, b): (Vec<_>, Vec<_>) = episodes
-        .iter()
-        .cloned()
-        .enumerate()
-        .partition(|(i, _)| i % 2 == 0);
-    (
-        a.into_iter().map(|(_, e)| e).collect(),
-        b.into_iter().map(|(_, e)| e).collect(),
-    )
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    let mut counts = [0usize; 2];
+    for e in episodes {
+        let c = &mut counts[usize::from(e.snap.is_some())];
+        if *c % 2 == 0 {
+            a.push(e.clone());
+        } else {
+            b.push(e.clone());
+        }
+        *c += 1;
+    }
+    (a, b)
 }
 
 /// The input transform fitted to a training set: for

@@ -94,11 +94,13 @@ impl RnnDetector {
         };
         if !s.is_valid() || s.n_joints as usize != self.model.channels() {
             self.rejected += 1;
-            self.reset();
+            self.len = 0;
+            self.last_seq = None;
             return d;
         }
         if self.last_seq.is_some_and(|q| s.seq != q + 1) {
-            self.reset();
+            // A new window, but the refractory time after a detection runs on.
+            self.len = 0;
         }
         self.last_seq = Some(s.seq);
         if let Some(p) = self.push(&s.tau) {

@@ -15,6 +15,9 @@ pub const FORMAT: &str = "snapcell-snapfit-rnn";
 pub const VERSION: u32 = 1;
 /// Largest n_pre and n_post (the paper's search stops at 30).
 pub const MAX_SIDE: usize = 30;
+/// Smallest input scale a model may have (a smaller one turns noise into
+/// infinities).
+pub const MIN_SCALE: f64 = 1e-6;
 /// Longest window: n_pre + 1 + n_post.
 pub const MAX_WINDOW: usize = 2 * MAX_SIDE + 1;
 
@@ -111,13 +114,16 @@ impl Model {
         self.weights.n
     }
 
-    /// ŷ₁ for a window of raw torques (oldest first, `window()` long).
+    /// ŷ₁ for a window of raw torques (oldest first, exactly `window()`
+    /// samples; fewer is a caller's bug, checked in debug builds).
     /// Allocation-free.
     pub fn probability(&self, raw: impl IntoIterator<Item = Vector>) -> f64 {
         let mut xs = [[0.0; MAX_CH]; MAX_WINDOW];
         let t = self.window();
-        self.input
-            .apply(self.weights.n, raw.into_iter().take(t), &mut xs[..t]);
+        let mut count = 0;
+        let raw = raw.into_iter().take(t).inspect(|_| count += 1);
+        self.input.apply(self.weights.n, raw, &mut xs[..t]);
+        debug_assert_eq!(count, t, "a window of {t} samples");
         self.weights.probability(&xs[..t])
     }
 
@@ -180,12 +186,27 @@ impl Model {
             path: path.to_owned(),
             what,
         };
-        let tmp = path.with_extension("toml.tmp");
-        let mut f = std::fs::File::create(&tmp).map_err(|e| err(format!("cannot create: {e}")))?;
-        f.write_all(self.to_toml().as_bytes())
-            .and_then(|_| f.sync_all())
-            .map_err(|e| err(format!("cannot write: {e}")))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(format!("cannot rename into place: {e}")))
+        // Beside the target (same file system), unique to this process.
+        let tmp = path.with_extension(format!("toml.{}.tmp", std::process::id()));
+        let written = std::fs::File::create(&tmp)
+            .and_then(|mut f| {
+                f.write_all(self.to_toml().as_bytes())?;
+                f.sync_all()
+            })
+            .map_err(|e| err(format!("cannot write {}: {e}", tmp.display())));
+        if let Err(e) = written {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
+        }
+        if let Err(e) = std::fs::rename(&tmp, path) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(err(format!("cannot rename into place: {e}")));
+        }
+        // The rename itself survives a power cut once the folder is synced.
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            let _ = std::fs::File::open(dir).and_then(|d| d.sync_all());
+        }
+        Ok(())
     }
 }
 
@@ -284,8 +305,16 @@ impl ModelFile {
         }
         let offset = vector("offset", &self.offset, n)?;
         let mut scale = vector("scale", &self.scale, n)?;
-        if let Some(j) = (0..n).find(|&j| scale[j] <= 0.0) {
-            return Err(format!("scale[{j}] = {}, expected > 0", scale[j]));
+        if let Some(j) = (0..n).find(|&j| scale[j] < MIN_SCALE) {
+            return Err(format!(
+                "scale[{j}] = {:e}, expected >= {MIN_SCALE:e}",
+                scale[j]
+            ));
+        }
+        if self.input == InputMode::WindowRelative && self.n_pre + self.n_post == 0 {
+            return Err(
+                "n_pre = n_post = 0 with input = \"window-relative\": a one-sample window relative to itself is always 0".into(),
+            );
         }
         scale[n..].fill(1.0);
         let mut weights = Weights::zeros(n);
@@ -356,7 +385,11 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("m.toml");
         example(7).save(&path).unwrap();
-        assert!(!dir.join("m.toml.tmp").exists());
+        let left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, ["m.toml"], "no temporary file left");
         assert_eq!(Model::load(&path).unwrap(), example(7));
         let missing = Model::load(&dir.join("nope.toml")).unwrap_err();
         assert!(missing.to_string().contains("nope.toml"), "{missing}");
@@ -381,6 +414,13 @@ mod tests {
         assert!(e.contains("threshold"), "{e}");
         let e = refused(|t| t.replacen("scale = [0.25", "scale = [-0.25", 1));
         assert!(e.contains("scale[0]"), "{e}");
+        let e = refused(|t| t.replacen("scale = [0.25", "scale = [1e-300", 1));
+        assert!(e.contains("scale[0] = 1e-300"), "{e}");
+        let e = refused(|t| {
+            t.replace("n_pre = 5", "n_pre = 0")
+                .replace("n_post = 3", "n_post = 0")
+        });
+        assert!(e.contains("one-sample window"), "{e}");
         let e = refused(|t| t.replace("[weights]", "extra = 1\n[weights]"));
         assert!(e.contains("extra"), "{e}");
         // A NaN weight: name the matrix, row and column.

@@ -201,19 +201,22 @@ pub fn false_alarms(model: &Model, episodes: &[Episode]) -> Vec<LabeledWindow> {
 pub struct LiveResult {
     /// Presses that snapped.
     pub snaps: usize,
-    /// Snaps whose first detection came with the transient in its window.
+    /// Snaps whose first detection's window overlapped the snap's positive
+    /// window.
     pub detected: usize,
     /// First detections before any snap (or in a press that never snapped).
     pub false_positives: usize,
-    /// Snaps never detected.
+    /// Snaps never detected, or first detected only after that.
     pub missed: usize,
     /// First detection minus peak, in samples, per detected snap.
     pub delays: Vec<i64>,
 }
 
 /// Runs `model` over each press as a live classifier would and judges its
-/// first detection: with the peak in its window (a detection, delayed by
-/// `first − peak` samples) or before (a false positive).
+/// first detection: a window overlapping the snap's positive window is a
+/// detection (delayed by `first − peak` samples; negative when the window
+/// caught the drop before its end), an earlier one a false alarm, a later
+/// one a miss.
 pub fn live(model: &Model, episodes: &[Episode]) -> LiveResult {
     let mut out = LiveResult::default();
     for e in episodes {
@@ -225,10 +228,18 @@ pub fn live(model: &Model, episodes: &[Episode]) -> LiveResult {
             (det.step(&s).decision == 1).then_some(k)
         });
         match (e.snap, first) {
-            (Some(peak), Some(k)) if k + model.n_pre >= peak => {
+            // The window ending at k overlaps the snap's positive window.
+            (Some(peak), Some(k))
+                if k + model.n_pre >= peak && k < peak + model.n_post + model.window() =>
+            {
                 out.snaps += 1;
                 out.detected += 1;
                 out.delays.push(k as i64 - peak as i64);
+            }
+            (Some(peak), Some(k)) if k > peak => {
+                // First detected long after the snap: as good as missed.
+                out.snaps += 1;
+                out.missed += 1;
             }
             (Some(_), Some(_)) => {
                 out.snaps += 1;

@@ -23,6 +23,12 @@ pub enum Detector {
 /// the file and the field.
 pub fn load_model(path: &Path, joints: usize) -> Result<Model, String> {
     let m = Model::load(path).map_err(|e| e.to_string())?;
+    check_channels(&m, path, joints)?;
+    Ok(m)
+}
+
+/// Checks that a model (read from `path`) fits a cell of `joints` joints.
+pub fn check_channels(m: &Model, path: &Path, joints: usize) -> Result<(), String> {
     if m.channels() != joints {
         return Err(format!(
             "model file {}: channels = {}, but the cell has {joints} joints",
@@ -30,7 +36,7 @@ pub fn load_model(path: &Path, joints: usize) -> Result<Model, String> {
             m.channels()
         ));
     }
-    Ok(m)
+    Ok(())
 }
 
 impl Detector {
