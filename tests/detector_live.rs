@@ -300,6 +300,18 @@ fn bad_models_and_presses_are_refused_naming_file_and_field() {
     );
     assert_eq!(code, 2);
     assert!(stderr.contains("N_PRE,N_POST"), "{stderr}");
+    // A 250 Hz model in a 500 Hz cell: its window would span half the time.
+    let fast = rnn_config(&model)
+        .replace("rate_hz = 250", "rate_hz = 500")
+        .replace("command_budget_us = 2000", "command_budget_us = 1000")
+        .replace("overrun_threshold_us = 1000", "overrun_threshold_us = 500");
+    std::fs::write(&cfg, fast).unwrap();
+    let (code, _, stderr) = snapcell(&["check", cfg.to_str().unwrap()], None);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("rate_hz = 250, but the cell runs at 500 Hz"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -401,4 +413,43 @@ fn a_successor_that_dies_leaves_the_old_generation_running() {
     cell.assert_no_misses(&r);
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
     assert_eq!((c.generation, c.restarts, c.model.as_deref()), (0, 0, None));
+}
+
+#[test]
+fn a_restarted_classifier_runs_the_swapped_in_model_even_if_its_file_is_gone() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = train_model(dir.path(), "v2.toml", 7, 5);
+    let inst = unique_instance("reswap");
+    let mut cell = Cell::start(&inst, DEFAULT_CONFIG, Some("6s"));
+    cell.wait_running(Duration::from_secs(20));
+    let (code, stdout, stderr) = snapcell(
+        &["swap", "--instance", &inst, model.to_str().unwrap()],
+        None,
+    );
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    // The file goes away (or is edited); then the classifier dies.
+    std::fs::remove_file(&model).unwrap();
+    let pid = cell.pid_of("classifier");
+    signal(pid, libc::SIGKILL);
+    let p = cell.wait_process(
+        "classifier",
+        Duration::from_secs(10),
+        "restarted on generation 1",
+        |p| {
+            p.pid as i32 != pid
+                && p.restarts == 1
+                && p.detail.as_str().contains("generation=1 model=v2.toml")
+        },
+    );
+    assert!(
+        p.detail.as_str().starts_with("detector=rnn"),
+        "{:?}",
+        p.detail
+    );
+    let status = cell.wait_exit(RUN);
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    let r = cell.report();
+    cell.assert_no_misses(&r);
+    let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
+    assert_eq!((c.generation, c.restarts), (1, 1));
 }

@@ -68,8 +68,9 @@ pub fn locate(binary: &str, config_dir: &Path) -> Result<PathBuf, String> {
 /// and at `nice` and on the CPUs of `affinity` (if given) from its first
 /// instruction on.
 /// Variables the launcher sets for a child when it means to.
-const HANDED_ON: [&str; 3] = [
+const HANDED_ON: [&str; 4] = [
     classifier::MODEL_ENV,
+    classifier::MODEL_TEXT_ENV,
     classifier::GENERATION_ENV,
     dmp_process::resume::RESUME_ENV,
 ];

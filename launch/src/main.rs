@@ -149,6 +149,9 @@ enum Cmd {
         /// Epochs of Adam per model.
         #[arg(long, default_value_t = 250)]
         epochs: usize,
+        /// Sample rate of the --data presses (Hz); the model fits only a cell at this rate.
+        #[arg(long, default_value_t = 250)]
+        rate_hz: u32,
         /// Write the presses trained on as CSV (the --data format) here.
         #[arg(long)]
         export: Option<PathBuf>,
@@ -435,6 +438,7 @@ fn main() -> ExitCode {
             seed,
             window,
             epochs,
+            rate_hz,
             export,
             report,
         } => {
@@ -465,6 +469,7 @@ fn main() -> ExitCode {
                 window,
                 epochs,
                 seed,
+                rate_hz,
                 export,
             };
             match launch::train::run(&args) {
@@ -496,7 +501,7 @@ fn main() -> ExitCode {
                 if c.classifier.detector == "rnn"
                     && let Some(m) = &c.classifier.model
                 {
-                    classifier::detector::load_model(m, c.robot.joints as usize)
+                    classifier::detector::load_model(m, c.robot.joints as usize, c.cell.rate_hz)
                         .map_err(|e| format!("{}: classifier.model: {e}", config.display()))?;
                 }
                 Ok(c)

@@ -109,7 +109,7 @@ struct Proc {
     /// Model generation (0 at start, +1 per hot swap) and the swapped-in
     /// model a restart must run again.
     generation: u32,
-    model: Option<String>,
+    model: Option<SwappedModel>,
     /// A hot swap in progress: the new instance, until it is ready.
     successor: Option<Successor>,
     /// Instances a swap replaced or gave up on, until they have exited
@@ -117,10 +117,17 @@ struct Proc {
     retiring: Vec<(Child, Instant)>,
 }
 
+/// A swapped-in model: its file and the text the launcher checked.
+#[derive(Clone)]
+struct SwappedModel {
+    path: String,
+    text: String,
+}
+
 /// The new instance of a process being hot-swapped in.
 struct Successor {
     child: Child,
-    model: String,
+    model: SwappedModel,
     generation: u32,
     spawned_at: Instant,
     /// Ready and its window full (it has classified a window's worth).
@@ -223,15 +230,14 @@ impl Supervisor {
             && let Some(model) = &cfg.classifier.model
         {
             // A bad model file is refused before anything starts.
-            classifier::detector::load_model(model, cfg.robot.joints as usize).map_err(
-                |message| {
+            classifier::detector::load_model(model, cfg.robot.joints as usize, cfg.cell.rate_hz)
+                .map_err(|message| {
                     UpError::Config(ConfigError::Invalid {
                         file: opts.config.display().to_string(),
                         key: "classifier.model".into(),
                         message,
                     })
-                },
-            )?;
+                })?;
         }
         let config_dir = opts
             .config
@@ -420,7 +426,8 @@ impl Supervisor {
         }
         // A classifier restarted after a swap runs the swapped-in model.
         if let Some(m) = &self.procs[i].model {
-            envs.push((classifier::MODEL_ENV, m.clone()));
+            envs.push((classifier::MODEL_ENV, m.path.clone()));
+            envs.push((classifier::MODEL_TEXT_ENV, m.text.clone()));
             envs.push((
                 classifier::GENERATION_ENV,
                 self.procs[i].generation.to_string(),
@@ -583,11 +590,12 @@ impl Supervisor {
 
     /// Starts the successor of process `i` on `model` (make before break:
     /// the running instance goes on until the successor is ready).
-    fn start_swap(&mut self, i: usize, model: String) {
+    fn start_swap(&mut self, i: usize, model: SwappedModel) {
         let generation = self.procs[i].generation + 1;
         let envs = [
             (CONFIG_ENV, self.config_text.as_str()),
-            (classifier::MODEL_ENV, model.as_str()),
+            (classifier::MODEL_ENV, model.path.as_str()),
+            (classifier::MODEL_TEXT_ENV, model.text.as_str()),
             (classifier::GENERATION_ENV, &generation.to_string()),
         ];
         let mut args = vec!["--name".to_string(), self.procs[i].name.clone()];
@@ -610,7 +618,10 @@ impl Supervisor {
                 });
                 self.event(
                     &name,
-                    format!("swap: generation {generation} started, pid {pid}, model '{model}'"),
+                    format!(
+                        "swap: generation {generation} started, pid {pid}, model '{}'",
+                        model.path
+                    ),
                 );
             }
             Err(e) => {
@@ -681,7 +692,7 @@ impl Supervisor {
                             p.name.clone(),
                             format!(
                                 "swap: generation {generation} took over after {ms} ms (model '{}'); generation {from} stopping",
-                                succ.model
+                                succ.model.path
                             ),
                         ));
                         outcome = Some(format!("generation {generation} took over"));
@@ -1105,7 +1116,7 @@ impl Supervisor {
                 unresponsive: p.unresponsive,
                 scheduling: self.scheduling.get(i).cloned().unwrap_or_default(),
                 generation: p.generation,
-                model: p.model.clone(),
+                model: p.model.as_ref().map(|m| m.path.clone()),
             });
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();
@@ -1202,7 +1213,7 @@ struct Answer<'a> {
     queued: &'a mut Vec<String>,
     /// A swap asked for (a model file), the generation it would start or
     /// why none can, and how the last one ended.
-    swap: &'a mut Option<String>,
+    swap: &'a mut Option<SwappedModel>,
     swap_ready: Result<u32, String>,
     last_swap: Option<&'a str>,
 }
@@ -1224,12 +1235,16 @@ impl Answer<'_> {
             .map_err(|e| format!("model file '{abs}': {e}"))?;
         let model =
             snapfit::model::Model::parse(&text).map_err(|e| format!("model file {abs}: {e}"))?;
-        classifier::detector::check_channels(
+        classifier::detector::check_fits(
             &model,
             Path::new(&abs),
             self.cfg.robot.joints as usize,
+            self.cfg.cell.rate_hz,
         )?;
-        *self.swap = Some(abs.clone());
+        *self.swap = Some(SwappedModel {
+            path: abs.clone(),
+            text,
+        });
         // One swap per tick: a second request in the same batch waits.
         self.swap_ready = Err("a swap is in progress; wait until it is done".into());
         Ok(format!(

@@ -24,6 +24,8 @@ pub struct TrainArgs {
     pub epochs: usize,
     /// Seed of the initial weights.
     pub seed: u64,
+    /// Sample rate of the presses (Hz); synthetic ones are at 250 Hz.
+    pub rate_hz: u32,
     /// Write the presses trained on as CSV here.
     pub export: Option<PathBuf>,
 }
@@ -87,6 +89,15 @@ pub fn read_presses(path: &Path) -> Result<Vec<Episode>, String> {
 
 /// Trains and writes the model; `progress` hears each row as it is done.
 pub fn run(args: &TrainArgs) -> Result<TrainReport, String> {
+    if args.data.is_none() && args.rate_hz != 250 {
+        return Err(format!(
+            "--rate-hz {}: the synthetic presses are sampled at 250 Hz",
+            args.rate_hz
+        ));
+    }
+    if !(1..=2000).contains(&args.rate_hz) {
+        return Err(format!("--rate-hz {}: expected 1..=2000", args.rate_hz));
+    }
     let (eps, data) = match &args.data {
         Some(p) => (read_presses(p)?, p.display().to_string()),
         None => (
@@ -106,6 +117,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainReport, String> {
     let mut opts = SearchOptions::default();
     opts.train.epochs = args.epochs;
     opts.train.seed = args.seed;
+    opts.train.rate_hz = args.rate_hz;
     let (mut model, rows): (Model, Vec<Row>) = match args.window {
         Some((n_pre, n_post)) => {
             let (m, te) =

@@ -135,6 +135,7 @@ mod tests {
             n_pre: 2,
             n_post: 1,
             threshold: 0.5,
+            rate_hz: 250,
             input: Normalizer {
                 mode: InputMode::WindowRelative,
                 offset: [0.0; MAX_CH],

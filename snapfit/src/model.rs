@@ -71,6 +71,9 @@ pub struct Model {
     pub n_post: usize,
     /// Decision threshold on ŷ₁ (0.5 in the paper).
     pub threshold: f64,
+    /// Sample rate of the torques it was trained on (Hz): a window of T
+    /// samples means T / rate_hz seconds, so it fits only a cell at that rate.
+    pub rate_hz: u32,
     /// Input transform.
     pub input: Normalizer,
     /// Network parameters (their `n` is the channel count).
@@ -157,6 +160,7 @@ impl Model {
             n_pre: self.n_pre,
             n_post: self.n_post,
             threshold: self.threshold,
+            rate_hz: self.rate_hz,
             input: self.input.mode,
             offset: self.input.offset[..n].to_vec(),
             scale: self.input.scale[..n].to_vec(),
@@ -229,6 +233,7 @@ struct ModelFile {
     n_pre: usize,
     n_post: usize,
     threshold: f64,
+    rate_hz: u32,
     input: InputMode,
     offset: Vec<f64>,
     scale: Vec<f64>,
@@ -303,6 +308,9 @@ impl ModelFile {
                 self.threshold
             ));
         }
+        if !(1..=2000).contains(&self.rate_hz) {
+            return Err(format!("rate_hz = {}, expected 1..=2000", self.rate_hz));
+        }
         let offset = vector("offset", &self.offset, n)?;
         let mut scale = vector("scale", &self.scale, n)?;
         if let Some(j) = (0..n).find(|&j| scale[j] < MIN_SCALE) {
@@ -335,6 +343,7 @@ impl ModelFile {
             n_pre: self.n_pre,
             n_post: self.n_post,
             threshold: self.threshold,
+            rate_hz: self.rate_hz,
             input: Normalizer {
                 mode: self.input,
                 offset,
@@ -357,6 +366,7 @@ mod tests {
             n_pre: 5,
             n_post: 3,
             threshold: 0.5,
+            rate_hz: 250,
             input: Normalizer {
                 mode: InputMode::WindowRelative,
                 offset: [0.0; MAX_CH],
@@ -410,6 +420,10 @@ mod tests {
         assert!(e.contains("offset has 7 values, expected 6"), "{e}");
         let e = refused(|t| t.replace("n_post = 3", "n_post = 31"));
         assert!(e.contains("n_post = 31"), "{e}");
+        let e = refused(|t| t.replace("rate_hz = 250", "rate_hz = 0"));
+        assert!(e.contains("rate_hz = 0"), "{e}");
+        let e = refused(|t| t.replace("rate_hz = 250\n", ""));
+        assert!(e.contains("rate_hz"), "a missing field is named: {e}");
         let e = refused(|t| t.replace("threshold = 0.5", "threshold = 1.5"));
         assert!(e.contains("threshold"), "{e}");
         let e = refused(|t| t.replacen("scale = [0.25", "scale = [-0.25", 1));

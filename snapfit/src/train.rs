@@ -26,6 +26,8 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Input transform to fit.
     pub input: InputMode,
+    /// Sample rate of the torques (Hz), written into the model.
+    pub rate_hz: u32,
 }
 
 impl Default for TrainOptions {
@@ -36,6 +38,7 @@ impl Default for TrainOptions {
             learning_rate: 0.005,
             seed: 1,
             input: InputMode::WindowRelative,
+            rate_hz: 250,
         }
     }
 }
@@ -178,6 +181,7 @@ pub fn train(
             n_pre,
             n_post,
             threshold: 0.5,
+            rate_hz: opts.rate_hz,
             input,
             weights,
             provenance: Provenance {

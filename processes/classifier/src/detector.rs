@@ -19,16 +19,17 @@ pub enum Detector {
     Rnn(Box<RnnDetector>),
 }
 
-/// Loads and checks a model for a cell of `joints` joints; the error names
-/// the file and the field.
-pub fn load_model(path: &Path, joints: usize) -> Result<Model, String> {
+/// Loads and checks a model for a cell of `joints` joints at `rate_hz`;
+/// the error names the file and the field.
+pub fn load_model(path: &Path, joints: usize, rate_hz: u32) -> Result<Model, String> {
     let m = Model::load(path).map_err(|e| e.to_string())?;
-    check_channels(&m, path, joints)?;
+    check_fits(&m, path, joints, rate_hz)?;
     Ok(m)
 }
 
-/// Checks that a model (read from `path`) fits a cell of `joints` joints.
-pub fn check_channels(m: &Model, path: &Path, joints: usize) -> Result<(), String> {
+/// Checks that a model (read from `path`) fits a cell of `joints` joints
+/// at `rate_hz`.
+pub fn check_fits(m: &Model, path: &Path, joints: usize, rate_hz: u32) -> Result<(), String> {
     if m.channels() != joints {
         return Err(format!(
             "model file {}: channels = {}, but the cell has {joints} joints",
@@ -36,17 +37,30 @@ pub fn check_channels(m: &Model, path: &Path, joints: usize) -> Result<(), Strin
             m.channels()
         ));
     }
+    if m.rate_hz != rate_hz {
+        return Err(format!(
+            "model file {}: rate_hz = {}, but the cell runs at {rate_hz} Hz (its window would span another time)",
+            path.display(),
+            m.rate_hz
+        ));
+    }
     Ok(())
 }
 
+/// Whether the handed-on model text belongs to `path` (the swapped-in
+/// model named by [`crate::MODEL_ENV`]).
+fn swapped_text_applies(path: &Path) -> bool {
+    std::env::var_os(crate::MODEL_ENV).is_some_and(|p| Path::new(&p) == path)
+}
+
 impl Detector {
-    /// The detector of `cfg` for `joints` joints at sample time `dt`. A
+    /// The detector of `cfg` for `joints` joints at `rate_hz`. A
     /// swapped-in `model` (from the launcher) replaces whatever the config
     /// names; `generation` is published with every decision.
     pub fn from_config(
         cfg: &ClassifierSection,
         joints: usize,
-        dt: f64,
+        rate_hz: u32,
         swapped: Option<PathBuf>,
         generation: u32,
     ) -> Result<Self, String> {
@@ -61,7 +75,17 @@ impl Detector {
         };
         Ok(match model {
             Some(path) => {
-                let m = load_model(&path, joints)?;
+                // A swapped-in model comes as the text the launcher checked.
+                let m = match std::env::var(crate::MODEL_TEXT_ENV) {
+                    Ok(text) if swapped_text_applies(&path) => {
+                        let m = Model::parse(&text).map_err(|e| {
+                            format!("model file {} (as handed on): {e}", path.display())
+                        })?;
+                        check_fits(&m, &path, joints, rate_hz)?;
+                        m
+                    }
+                    _ => load_model(&path, joints, rate_hz)?,
+                };
                 Self::Rnn(Box::new(RnnDetector::new(
                     m,
                     generation,
@@ -70,7 +94,7 @@ impl Detector {
             }
             None => Self::TorqueRate(TorqueRateDetector::new(
                 cfg.torque_rate_threshold,
-                dt,
+                1.0 / f64::from(rate_hz),
                 cfg.refractory_samples,
             )),
         })

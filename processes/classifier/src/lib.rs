@@ -11,5 +11,8 @@ pub mod torque_rate;
 
 /// A model file that overrides `classifier.model` (set on a hot swap).
 pub const MODEL_ENV: &str = "SNAPCELL_CLASSIFIER_MODEL";
+/// The text of that file as the launcher checked it: a classifier started
+/// or restarted after a swap runs exactly this, even if the file changed.
+pub const MODEL_TEXT_ENV: &str = "SNAPCELL_CLASSIFIER_MODEL_TOML";
 /// The model generation this classifier publishes (0 at start, +1 per swap).
 pub const GENERATION_ENV: &str = "SNAPCELL_MODEL_GENERATION";

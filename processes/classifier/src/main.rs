@@ -41,7 +41,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let mut detector = Detector::from_config(
         &cfg.classifier,
         cfg.robot.joints as usize,
-        cfg.dt(),
+        cfg.cell.rate_hz,
         swapped,
         generation,
     )
