@@ -135,8 +135,16 @@ fn stopping_the_classifier_for_3s_costs_the_path_nothing() {
 #[test]
 fn kill_9_of_the_controller_safe_stops_within_the_hold_time_and_resumes() {
     let inst = unique_instance("kill-ctl");
-    // A moving arm: the sine jog at up to 0.4·π rad/s.
-    let config = config_with(&[("mode = \"hold\"", "mode = \"sine\"")]);
+    // A moving arm: the sine jog at up to 0.4·π rad/s. The controller
+    // comes back after 300 ms, long after the arm is at rest (hold 20 ms,
+    // braking at most 63 ms), so the test sees rest, then the resumption.
+    let config = config_with(&[
+        ("mode = \"hold\"", "mode = \"sine\""),
+        (
+            "restart_window_s = 60\nbackoff_ms = 50",
+            "restart_window_s = 60\nbackoff_ms = 300",
+        ),
+    ]);
     let amax = 10.0;
     let hold_cycles = 5;
     // Subscribed before the cell starts: joining a running path costs it a connection set-up.

@@ -165,6 +165,13 @@ enum Cmd {
         #[arg(default_value = "config/cell.toml")]
         config: PathBuf,
     },
+    /// The terminal console of a running cell: processes, the 250 Hz path,
+    /// the snap-fit detector, and a command line (q quits).
+    Console {
+        /// Instance name.
+        #[arg(long, default_value = "default")]
+        instance: String,
+    },
     /// Show the processes of a running cell.
     Status {
         /// Instance name.
@@ -522,6 +529,18 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_USAGE)
             }
         },
+        Cmd::Console { instance } => {
+            if let Err(m) = shared_types::services::validate_instance(&instance) {
+                return usage(&format!("--instance: {m}"));
+            }
+            match console::tui::run(&instance) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("snapcell console: error: {e}");
+                    ExitCode::from(1)
+                }
+            }
+        }
         Cmd::Status { instance, json } => ctl(&instance, "status", |resp| {
             if json {
                 println!("{}", console::render_json(&resp.cell));

@@ -269,7 +269,7 @@ impl JointCommand {
 
 /// A snap-fit decision, published by the classifier (off the 250 Hz path).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("snapcell.SnapDetection.v1")]
 pub struct SnapDetection {
     /// The `seq` of the newest state in the classified window.

@@ -1,0 +1,149 @@
+//! The terminal console in a real terminal (tmux): it shows the running
+//! cell and sends commands to it.
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use snapcell_e2e::*;
+
+const RUN: Duration = Duration::from_secs(60);
+
+/// A tmux server of this test alone, killed when dropped.
+struct Tmux {
+    socket: String,
+    session: String,
+}
+
+impl Tmux {
+    fn new(tag: &str, program: &str) -> Self {
+        let t = Tmux {
+            socket: format!("snapcell-{tag}"),
+            session: "console".into(),
+        };
+        let ok = t
+            .cmd(&[
+                "new-session",
+                "-d",
+                "-s",
+                &t.session,
+                "-x",
+                "160",
+                "-y",
+                "40",
+                program,
+            ])
+            .status()
+            .expect("tmux runs (install it: apt-get install tmux)")
+            .success();
+        assert!(ok, "tmux new-session");
+        t
+    }
+
+    fn cmd(&self, args: &[&str]) -> Command {
+        let mut c = Command::new("tmux");
+        c.args(["-L", &self.socket]).args(args);
+        c
+    }
+
+    fn screen(&self) -> String {
+        let out = self
+            .cmd(&["capture-pane", "-p", "-t", &self.session])
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        let mut args = vec!["send-keys", "-t", self.session.as_str()];
+        args.extend_from_slice(keys);
+        assert!(self.cmd(&args).status().unwrap().success());
+    }
+
+    /// Waits until the screen shows every one of `what`.
+    fn wait_for(&self, what: &[&str]) -> String {
+        let t = Instant::now();
+        loop {
+            let s = self.screen();
+            if what.iter().all(|w| s.contains(w)) {
+                return s;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(15),
+                "the console never showed {what:?}:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    fn alive(&self) -> bool {
+        self.cmd(&["has-session", "-t", &self.session])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .unwrap()
+            .success()
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = self
+            .cmd(&["kill-server"])
+            .stderr(std::process::Stdio::null())
+            .status();
+    }
+}
+
+#[test]
+fn the_console_shows_the_cell_in_a_terminal_and_commands_it() {
+    let inst = unique_instance("tui");
+    let mut cell = Cell::start(
+        &inst,
+        &config_with(&[("mode = \"hold\"", "mode = \"sine\"")]),
+        Some("10s"),
+    );
+    cell.wait_running(Duration::from_secs(20));
+    let program = format!("{} console --instance {inst}", bin("snapcell").display());
+    let tmux = Tmux::new(&inst, &program);
+    // The processes, the path's statistics and the detector's decisions.
+    let s = tmux.wait_for(&[
+        "cell running",
+        "robot-io*",
+        "classifier",
+        "misses 0",
+        "state→command p50",
+        "torque-rate generation 0",
+    ]);
+    assert!(s.contains(&format!("instance {inst}")), "{s}");
+    // `p` holds the arm for a second, through the cell's command channel.
+    tmux.keys(&["p"]);
+    tmux.wait_for(&["ok: holding the arm for 1 s"]);
+    // A typed command, and the cell's refusal of a wrong one.
+    tmux.keys(&[":", "fly", "Enter"]);
+    tmux.wait_for(&["refused: unknown command 'fly'"]);
+    tmux.keys(&[":", "status", "Enter"]);
+    tmux.wait_for(&["ok: ok"]);
+    // q leaves the console (and its terminal).
+    tmux.keys(&["q"]);
+    let t = Instant::now();
+    while tmux.alive() && t.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(!tmux.alive(), "the console quit on q");
+
+    let status = cell.wait_exit(RUN);
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    let r = cell.report();
+    // Watching the cell costs the path nothing.
+    cell.assert_no_misses(&r);
+    assert!(
+        cell.stderr().contains("perturbation from the console"),
+        "the hold reached robot-io"
+    );
+}
+
+#[test]
+fn the_console_without_a_cell_says_so_and_leaves_the_terminal_alone() {
+    let (code, _, stderr) = snapcell(&["console", "--instance", "t-no-such-cell"], None);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("snapcell console: error:"), "{stderr}");
+}
