@@ -760,7 +760,8 @@ impl Supervisor {
                 continue;
             }
             self.event(&name, format!("exited: {reason}"));
-            let removed = cleanup::remove_stale(&self.cfg.cell.instance).removed;
+            let instance = self.cfg.cell.instance.clone();
+            let removed = at_low_priority(|| cleanup::remove_stale(&instance).removed);
             if removed > 0 {
                 self.event(&name, format!("removed {removed} stale node(s)"));
             }
@@ -1193,6 +1194,23 @@ fn read_small_file(path: &Path, limit: u64) -> Result<String, String> {
         .read_to_string(&mut text)
         .map_err(|e| e.to_string())?;
     Ok(text)
+}
+
+/// Runs `f` on a short-lived thread at nice 10: the clean-up after a child's
+/// exit takes the launcher a few milliseconds of CPU while the cell runs,
+/// and on a machine that grants no SCHED_FIFO the path processes must win
+/// the CPU from it. (A thread, because a process cannot lower its nice
+/// value again without privilege; on Linux the nice value is per thread.)
+fn at_low_priority<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            // SAFETY: plain syscall on the calling thread (who = 0).
+            unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
+            f()
+        })
+        .join()
+        .expect("the clean-up thread does not panic")
+    })
 }
 
 /// How long a replaced instance may take to exit after SIGTERM.
