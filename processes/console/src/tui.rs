@@ -242,6 +242,9 @@ impl View {
 pub fn run(instance: &str) -> Result<(), String> {
     use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind};
 
+    // A display yields to the cell: nice 10 (allowed without privilege).
+    // SAFETY: plain syscall on this process.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
     let console = Console::connect(instance).map_err(|e| e.to_string())?;
     // Fail before taking over the terminal when no cell runs.
     console.call("status").map_err(|e| e.to_string())?;
