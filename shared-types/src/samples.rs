@@ -288,6 +288,25 @@ pub struct SnapDetection {
     pub detector: FixedStr<24>,
 }
 
+impl SnapDetection {
+    /// A "no snap" decision about state `state_seq`, before the detector
+    /// has looked: probability 0, not yet stamped.
+    pub fn undecided(
+        state_seq: u64,
+        model_generation: u32,
+        detections: u64,
+        detector: &str,
+    ) -> Self {
+        Self {
+            state_seq,
+            model_generation,
+            detections,
+            detector: FixedStr::new(detector),
+            ..Self::default()
+        }
+    }
+}
+
 /// Percentiles of a duration distribution, in nanoseconds.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]

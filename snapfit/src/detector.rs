@@ -1,7 +1,7 @@
 //! Live detection: at every joint state, classify the window that ends at
 //! that state (past samples only), as the paper's real-time application did.
 
-use shared_types::{FixedStr, JointState, SnapDetection};
+use shared_types::{JointState, SnapDetection};
 
 use crate::model::{MAX_WINDOW, Model};
 use crate::rnn::{MAX_CH, Vector};
@@ -83,15 +83,7 @@ impl RnnDetector {
     /// (a window is always contiguous); an invalid state (NaN, wrong joint
     /// count) is rejected, counted, never decides, and starts it again too.
     pub fn step(&mut self, s: &JointState) -> SnapDetection {
-        let mut d = SnapDetection {
-            state_seq: s.seq,
-            stamp_ns: 0,
-            probability: 0.0,
-            decision: 0,
-            model_generation: self.generation,
-            detections: self.detections,
-            detector: FixedStr::new("rnn"),
-        };
+        let mut d = SnapDetection::undecided(s.seq, self.generation, self.detections, "rnn");
         if !s.is_valid() || s.n_joints as usize != self.model.channels() {
             self.rejected += 1;
             self.len = 0;

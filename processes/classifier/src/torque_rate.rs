@@ -1,6 +1,6 @@
 //! The classic torque-rate threshold detector.
 
-use shared_types::{FixedStr, JointState, Joints, SnapDetection};
+use shared_types::{JointState, Joints, SnapDetection};
 
 /// Detects a snap when |τ_k − τ_{k−1}| / dt exceeds `threshold` on any joint.
 #[derive(Debug, Clone)]
@@ -43,15 +43,7 @@ impl TorqueRateDetector {
     /// estimate instead of differencing across it; an invalid state is
     /// rejected (counted) and never decides.
     pub fn step(&mut self, s: &JointState) -> SnapDetection {
-        let mut d = SnapDetection {
-            state_seq: s.seq,
-            stamp_ns: 0,
-            probability: 0.0,
-            decision: 0,
-            model_generation: 0,
-            detections: self.detections,
-            detector: FixedStr::new("torque-rate"),
-        };
+        let mut d = SnapDetection::undecided(s.seq, 0, self.detections, "torque-rate");
         if !s.is_valid() {
             self.rejected += 1;
             self.prev = None;
