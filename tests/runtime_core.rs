@@ -74,7 +74,7 @@ fn headless_10s_run_is_exact_and_reports() {
     );
 }
 
-fn run_with_fault(tag: &str, fault: impl FnOnce(&Cell)) -> launch::report::RunReport {
+fn run_with_fault(tag: &str, fault: impl FnOnce(&Cell)) -> supervisor::report::RunReport {
     let inst = unique_instance(tag);
     let mut cell = Cell::start(&inst, DEFAULT_CONFIG, Some("8s"));
     cell.wait_running(Duration::from_secs(20));

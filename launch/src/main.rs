@@ -5,11 +5,11 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use launch::supervisor::{self, UpError, UpOptions};
-use launch::{bench, sim};
 use motion::paper2::PerturbationKind;
 use runtime::config::CellConfig;
 use runtime::ipc::IpcError;
+use supervisor::{UpError, UpOptions};
+use tools::{bench, sim};
 
 const EXIT_USAGE: u8 = 2;
 
@@ -364,7 +364,7 @@ fn main() -> ExitCode {
                     json.as_ref()
                         .map(|p| {
                             let text = serde_json::to_string_pretty(s).expect("summary serialises");
-                            launch::report::write_atomic(p, text.as_bytes())
+                            supervisor::report::write_atomic(p, text.as_bytes())
                                 .map_err(|e| format!("{}: {e}", p.display()))
                         })
                         .transpose()
@@ -372,9 +372,9 @@ fn main() -> ExitCode {
                 .and_then(|_| {
                     plot.as_ref()
                         .map(|p| {
-                            let rows: Vec<launch::plot::PlotRow> =
+                            let rows: Vec<tools::plot::PlotRow> =
                                 run.rows.iter().map(Into::into).collect();
-                            launch::plot::plot_run(&rows, &title, p).map_err(|e| e.to_string())
+                            tools::plot::plot_run(&rows, &title, p).map_err(|e| e.to_string())
                         })
                         .transpose()
                 });
@@ -416,7 +416,7 @@ fn main() -> ExitCode {
             print!("{}", bench::summary(&report));
             if let Some(p) = &json {
                 let text = serde_json::to_string_pretty(&report).expect("report serialises");
-                if let Err(e) = launch::report::write_atomic(p, text.as_bytes()) {
+                if let Err(e) = supervisor::report::write_atomic(p, text.as_bytes()) {
                     eprintln!("snapcell: error: cannot write {}: {e}", p.display());
                     return ExitCode::from(1);
                 }
@@ -429,7 +429,7 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Cmd::BenchPong { service, busy } => match launch::raw_hop::pong_main(&service, busy) {
+        Cmd::BenchPong { service, busy } => match tools::raw_hop::pong_main(&service, busy) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("snapcell bench-pong: {e}");
@@ -457,13 +457,13 @@ fn main() -> ExitCode {
             }
             let window = match window
                 .as_deref()
-                .map(launch::train::parse_window)
+                .map(tools::train::parse_window)
                 .transpose()
             {
                 Ok(w) => w,
                 Err(e) => return usage(&e),
             };
-            let args = launch::train::TrainArgs {
+            let args = tools::train::TrainArgs {
                 out,
                 data,
                 synth: snapfit::synth::SynthConfig {
@@ -479,12 +479,12 @@ fn main() -> ExitCode {
                 rate_hz,
                 export,
             };
-            match launch::train::run(&args) {
+            match tools::train::run(&args) {
                 Ok(r) => {
-                    print!("{}", launch::train::table(&r));
+                    print!("{}", tools::train::table(&r));
                     if let Some(p) = &report {
                         let text = serde_json::to_string_pretty(&r).expect("report serialises");
-                        if let Err(e) = launch::report::write_atomic(p, text.as_bytes()) {
+                        if let Err(e) = supervisor::report::write_atomic(p, text.as_bytes()) {
                             eprintln!("snapcell: error: cannot write {}: {e}", p.display());
                             return ExitCode::from(1);
                         }

@@ -367,12 +367,88 @@ pub enum RestartPolicy {
     Always,
 }
 
+/// What a process is to the cell. The launcher finds processes by role,
+/// never by their name in the config: `[processes.my-detector]` with
+/// `role = "classifier"` is the cell's classifier.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, Default,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Role {
+    /// The clock and the owner of the arm; the shutdown waits for its arm to rest.
+    RobotIo,
+    /// The motion generator; takes the running primitive and the queued DMP files on a restart.
+    Dmp,
+    /// The feedback controller.
+    Controller,
+    /// The snap-fit classifier; the target of `swap classifier MODEL`.
+    Classifier,
+    /// The recorder.
+    Logger,
+    /// Any other supervised process (a user's own, built with the SDK).
+    #[default]
+    Custom,
+}
+
+impl Role {
+    /// The role's name in the config.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::RobotIo => "robot-io",
+            Role::Dmp => "dmp",
+            Role::Controller => "controller",
+            Role::Classifier => "classifier",
+            Role::Logger => "logger",
+            Role::Custom => "custom",
+        }
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Data the launcher hands to a new instance of a process (a restart or a
+/// swap's successor), through the SDK's hand-over (`ProcessContext::handover`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HandoverKind {
+    /// The primitive of the task sequence that was running and the DMP
+    /// files queued by `ctl dmp run`: a restarted generator carries on.
+    Motion,
+    /// The model file swapped in by `ctl swap` and its generation: a
+    /// restart after a swap runs the swapped-in model.
+    Model,
+}
+
+/// How a process is hot-swapped (make before break).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwapConfig {
+    /// The successor takes over once it reports ready and has processed at
+    /// least this many inputs (a classifier: its longest window), so the
+    /// old instance decides until the new one can.
+    #[serde(default)]
+    pub ready_after_processed: u64,
+}
+
 /// How the launcher runs and supervises one process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessConfig {
+    /// What the process is to the cell.
+    #[serde(default)]
+    pub role: Role,
     /// Executable name (looked up beside `snapcell`) or path.
     pub binary: String,
+    /// Present when the process can be hot-swapped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub swap: Option<SwapConfig>,
+    /// What a new instance of it is handed.
+    #[serde(default)]
+    pub handover: Vec<HandoverKind>,
     /// Extra arguments.
     #[serde(default)]
     pub args: Vec<String>,

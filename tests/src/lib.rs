@@ -6,8 +6,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-use launch::report::RunReport;
 use shared_types::{CellMode, CellStatus, ProcessStatus, SupervisedState};
+use supervisor::report::RunReport;
 
 /// The default cell config, as shipped.
 pub const DEFAULT_CONFIG: &str = include_str!("../../config/cell.toml");

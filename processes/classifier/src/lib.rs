@@ -7,6 +7,7 @@
 //! [`GENERATION_ENV`] next to the running one.
 
 pub mod detector;
+pub mod program;
 pub mod torque_rate;
 
 /// A model file that overrides `classifier.model` (set on a hot swap).

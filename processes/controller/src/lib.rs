@@ -4,6 +4,8 @@
 //! [`Tracker`], maps wire samples to it and turns every rejected input into
 //! a command that asks robot-io for a safe stop, never a non-finite value.
 
+pub mod program;
+
 use motion::control::{ControlFault, Controller, ControllerConfig, Law};
 use motion::coupled::Reference;
 use motion::plant::Measurement;

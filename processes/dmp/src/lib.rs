@@ -7,6 +7,7 @@
 //! [`MotionReference`]: shared_types::MotionReference
 
 pub mod generator;
+pub mod program;
 pub mod resume;
 pub mod sequencer;
 

@@ -5,6 +5,7 @@
 //! ([`mcap_log`]).
 
 pub mod mcap_log;
+pub mod program;
 
 /// Counts samples of one topic and the gaps in its sequence numbers.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]

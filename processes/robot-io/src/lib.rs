@@ -9,3 +9,4 @@ pub mod arm;
 pub mod core;
 pub mod cycle_stats;
 pub mod gate;
+pub mod program;

@@ -109,7 +109,7 @@ pub fn run(args: &TrainArgs) -> Result<TrainReport, String> {
         ),
     };
     if let Some(p) = &args.export {
-        crate::report::write_atomic(p, dataset::to_csv(&eps).as_bytes())
+        supervisor::report::write_atomic(p, dataset::to_csv(&eps).as_bytes())
             .map_err(|e| format!("{}: cannot write: {e}", p.display()))?;
     }
     let n = eps[0].n;

@@ -35,7 +35,7 @@ use runtime::stats::Histogram;
 use serde::Serialize;
 use shared_types::JointState;
 
-use crate::report::PercentilesUs;
+use supervisor::report::PercentilesUs;
 
 type Svc = ipc::Service;
 

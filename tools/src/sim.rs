@@ -278,7 +278,7 @@ pub fn write_csv(rows: &[SimRow], path: &Path) -> std::io::Result<()> {
             r.t, r.y_a, r.y_c, r.y_u, r.ydd_r, r.ydd_c, r.ydd_u, r.e, r.tau_a, r.y_m
         )?;
     }
-    crate::report::write_atomic(path, &out)
+    supervisor::report::write_atomic(path, &out)
 }
 
 #[cfg(test)]

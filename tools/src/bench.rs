@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 use shared_types::CellMode;
 
 use crate::raw_hop;
-use crate::report::{PercentilesUs, RunReport};
-use crate::supervisor::{Supervisor, UpOptions};
+use supervisor::report::{PercentilesUs, RunReport};
+use supervisor::shell::{Supervisor, UpOptions};
 
 /// A load put on the machine while the path is measured.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -526,7 +526,7 @@ pub fn plot(report: &BenchReport, path: &Path) -> Result<(), String> {
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
-    crate::report::write_atomic(path, svg.as_bytes())
+    supervisor::report::write_atomic(path, svg.as_bytes())
         .map_err(|e| format!("{}: {e}", path.display()))
 }
 

@@ -128,7 +128,10 @@ mod tests {
 
     fn cfg(policy: RestartPolicy) -> ProcessConfig {
         ProcessConfig {
+            role: Default::default(),
             binary: "x".into(),
+            swap: None,
+            handover: vec![],
             args: vec![],
             enabled: true,
             depends_on: vec![],

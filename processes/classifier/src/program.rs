@@ -1,0 +1,86 @@
+//! classifier: wakes on joint states, publishes snap-fit decisions.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use crate::detector::Detector;
+use crate::{GENERATION_ENV, MODEL_ENV};
+use runtime::clock::monotonic_ns;
+use runtime::{Flow, ProcessContext, ProcessError, Wake};
+use shared_types::services::{JOINT_STATE, SNAP_DETECTION};
+
+/// The process's entry point (its own executable, or `snapcell` started by
+/// the launcher for this role).
+pub fn main() -> ExitCode {
+    runtime::process::main("classifier", run)
+}
+
+fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
+    let swapped = std::env::var_os(MODEL_ENV).map(PathBuf::from);
+    let generation = match std::env::var(GENERATION_ENV) {
+        Ok(g) => g.parse::<u32>().map_err(|_| {
+            ProcessError::Other(format!(
+                "${GENERATION_ENV} = '{g}' is not a generation number"
+            ))
+        })?,
+        Err(_) => 0,
+    };
+    let cfg = ctx.config();
+    // The model in use: a swapped-in one, or the config's for `rnn`.
+    let model_name = swapped
+        .clone()
+        .or_else(|| {
+            (cfg.classifier.detector == "rnn")
+                .then(|| cfg.classifier.model.clone())
+                .flatten()
+        })
+        .map(|p| {
+            p.file_name().map_or_else(
+                || p.display().to_string(),
+                |f| f.to_string_lossy().into_owned(),
+            )
+        });
+    let mut detector = Detector::from_config(
+        &cfg.classifier,
+        cfg.robot.joints as usize,
+        cfg.cell.rate_hz,
+        swapped,
+        generation,
+    )
+    .map_err(ProcessError::Other)?;
+    let describe = match &model_name {
+        Some(m) => format!("{} generation={generation} model={m}", detector.describe()),
+        None => detector.describe(),
+    };
+    tracing::info!("{describe}");
+    // Every state matters to a window: buffer a few cycles.
+    let states = ctx.node().subscriber_with_buffer(JOINT_STATE, 16)?;
+    let detections = ctx.node().publisher(SNAP_DETECTION)?;
+    ctx.ready();
+    ctx.run(&[&states], |ctx, wake| {
+        if wake == Wake::Input {
+            let mut n = 0;
+            states.for_each(|s| {
+                let mut d = detector.step(s);
+                d.stamp_ns = monotonic_ns();
+                if d.decision == 1 {
+                    tracing::info!(
+                        "snap detected at state {} (p = {:.3})",
+                        s.seq,
+                        d.probability
+                    );
+                }
+                detections.send(&d);
+                n += 1;
+            });
+            ctx.processed(n as u64);
+        } else {
+            ctx.set_detail(&format!(
+                "{describe} detections={} rejected={}",
+                detector.detections(),
+                detector.rejected()
+            ));
+        }
+        Flow::Continue
+    })
+}

@@ -1,0 +1,137 @@
+//! dmp: wakes on every joint state and answers it with a motion reference.
+
+use std::process::ExitCode;
+
+use crate::generator::{Generator, Mode};
+use crate::resume::{RESUME_ENV, Resume, initial_mode};
+use crate::sequencer::Primitive;
+use motion::coupled::CouplingParams;
+use runtime::clock::monotonic_ns;
+use runtime::{Flow, ProcessContext, ProcessError, Wake};
+use shared_types::CommandKind;
+use shared_types::services::{CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE};
+
+/// The process's entry point (its own executable, or `snapcell` started by
+/// the launcher for this role).
+pub fn main() -> ExitCode {
+    runtime::process::main("dmp", run)
+}
+
+fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
+    let resume = match std::env::var(RESUME_ENV) {
+        Ok(text) => Some(Resume::from_env(&text).map_err(ProcessError::BadInput)?),
+        Err(_) => None,
+    };
+    let (mode, warning) =
+        initial_mode(ctx.config(), resume.as_ref()).map_err(ProcessError::BadInput)?;
+    if let Some(w) = warning {
+        tracing::error!("{w}");
+    }
+    if let (Some(r), Mode::Tasks(seq)) = (&resume, &mode) {
+        tracing::info!(
+            "resuming the task sequence at primitive {} of {} (from where the arm is)",
+            (r.primitive as usize).min(seq.len() - 1) + 1,
+            seq.len()
+        );
+    }
+    let mut generator = Generator::new(mode);
+    let states = ctx.node().subscriber(JOINT_STATE)?;
+    let references = ctx.node().publisher(MOTION_REFERENCE)?;
+    let commands = ctx.node().subscriber(CELL_COMMAND)?;
+    let cell = ctx.config().clone();
+    let (to_loader, from_loader) = spawn_loader(cell.robot.joints as usize);
+    let coupling = CouplingParams {
+        alpha_e: cell.dmp.alpha_e,
+        k_c: cell.dmp.k_c,
+        k_t: cell.dmp.k_t,
+    };
+    ctx.ready();
+    ctx.run(&[&states], |ctx, wake| {
+        if wake == Wake::Input
+            && let Some(state) = states.latest()
+        {
+            let rx = monotonic_ns();
+            let faults = generator.faults();
+            let mut reference = generator.step(&state);
+            reference.trace.state_tx_ns = state.stamp_ns;
+            reference.trace.dmp_rx_ns = rx;
+            reference.trace.dmp_tx_ns = monotonic_ns();
+            references.send(&reference);
+            ctx.processed(1);
+            // A new subscriber (a restarted logger, say) is connected now,
+            // after the answer went out, not inside the next state's send.
+            references.update_connections();
+            // After the answer, rate-limited (see the controller).
+            if generator.faults() > faults {
+                ctx.fault();
+                let n = ctx.faults();
+                if n <= 10 || n.is_multiple_of(1000) {
+                    tracing::warn!(
+                        "state {} rejected: non-finite or bad joint count (fault #{n})",
+                        state.seq
+                    );
+                }
+            }
+        }
+        if wake == Wake::Tick {
+            commands.for_each(|c| {
+                if c.command_kind() == Some(CommandKind::DmpRun) {
+                    let _ = to_loader.send(c.text.as_str().to_string());
+                }
+            });
+            while let Ok(loaded) = from_loader.try_recv() {
+                match loaded {
+                    Ok(p) => {
+                        tracing::info!("queued the primitive '{}'", p.name);
+                        generator.run_primitive(p, coupling, cell.dt());
+                    }
+                    // The launcher checked the file; it changed since. The
+                    // running primitive goes on.
+                    Err(e) => tracing::error!("{e}; the current primitive goes on"),
+                }
+            }
+            let detail = match generator.progress() {
+                Some((i, name, n)) => format!(
+                    "primitive {}/{n} '{name}'{}",
+                    i + 1,
+                    if generator.is_done() { " done" } else { "" }
+                ),
+                None => format!("mode {}", cell.dmp.mode),
+            };
+            ctx.set_detail(&detail);
+        }
+        Flow::Continue
+    })
+}
+
+/// Reading and checking a DMP file takes milliseconds: a thread of its own,
+/// at normal priority, does it, so the 250 Hz thread only picks up the result.
+fn spawn_loader(
+    joints: usize,
+) -> (
+    crossbeam_channel::Sender<String>,
+    crossbeam_channel::Receiver<Result<Primitive, String>>,
+) {
+    let (to_loader, requests) = crossbeam_channel::unbounded::<String>();
+    let (results, from_loader) = crossbeam_channel::unbounded();
+    std::thread::Builder::new()
+        .name("dmp-loader".into())
+        .spawn(move || {
+            let param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: valid parameters for the calling thread.
+            unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+            for path in requests {
+                let r = motion::file::load_expecting(&path, joints)
+                    .map(|dmp| Primitive {
+                        name: crate::dmp_name(&path),
+                        dmp,
+                    })
+                    .map_err(|e| e.to_string());
+                if results.send(r).is_err() {
+                    break;
+                }
+            }
+        })
+        .expect("spawn the DMP loader thread");
+    (to_loader, from_loader)
+}

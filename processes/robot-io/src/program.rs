@@ -1,0 +1,252 @@
+//! robot-io: publishes the arm's state every period, waits (within the
+//! budget) for the command answering it, and applies it through the gate.
+
+use std::fmt::Write;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use crate::core::{RobotCore, classify};
+use crate::cycle_stats::CycleStatsCollector;
+use crate::gate::Outcome;
+use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
+use runtime::{ProcessContext, ProcessError, signals};
+use shared_types::services::{
+    CELL_COMMAND, CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM,
+};
+use shared_types::{CellMode, CommandKind, JointCommand, ProcessState};
+
+/// How often the cycle statistics are published (cycles).
+const STATS_EVERY: u64 = 50;
+/// After a stall of the clock, late ticks are run back to back (so the
+/// simulated time keeps up with the wall clock) up to this many; a longer
+/// stall gives up the ticks beyond it (counted as skipped), so the arm never
+/// sees a long burst of cycles.
+const MAX_CATCH_UP: u64 = 5;
+
+/// The process's entry point (its own executable, or `snapcell` started by
+/// the launcher for this role).
+pub fn main() -> ExitCode {
+    runtime::process::main("robot-io", run)
+}
+
+fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
+    let cfg = ctx.config().clone();
+    let n = cfg.robot.joints;
+    let period = cfg.period_ns();
+    let budget = u64::from(cfg.cell.command_budget_us) * 1_000;
+    let busy = cfg.cell.busy_poll;
+    let heartbeat_every = (u64::from(cfg.cell.heartbeat_ms) * 1_000_000 / period).max(1);
+
+    let states = ctx.node().publisher(JOINT_STATE)?;
+    let commands = ctx.node().subscriber(JOINT_COMMAND)?;
+    let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
+    let hist_pub = ctx.node().publisher(LATENCY_HISTOGRAM)?;
+    let cell_status = ctx.node().subscriber(CELL_STATUS)?;
+    let cell_commands = ctx.node().subscriber(CELL_COMMAND)?;
+
+    let mut robot = RobotCore::from_config(&cfg).map_err(ProcessError::Other)?;
+    let mut stats =
+        CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
+    let mut cell_mode = CellMode::Starting;
+    let mut late = LateLog::default();
+
+    ctx.ready();
+    let mut due = monotonic_ns() + period;
+    while !signals::stop_requested() {
+        if busy {
+            spin_until_ns(due);
+        } else {
+            sleep_until_ns(due);
+        }
+        let wake = monotonic_ns();
+        if wake < due {
+            continue; // interrupted by a signal: check the stop flag, sleep again
+        }
+        let behind = stats.on_wake(due, wake);
+        if behind > MAX_CATCH_UP {
+            let skipped = behind - MAX_CATCH_UP;
+            stats.on_skipped(skipped);
+            due += period * skipped;
+            tracing::warn!(
+                "clock woke {:.1} ms late: {skipped} tick(s) given up (overrun, not a miss)",
+                (wake - due) as f64 / 1e6
+            );
+        }
+        due += period;
+
+        if let Some(s) = cell_status.latest() {
+            cell_mode = s.cell_mode().unwrap_or(CellMode::SafeStop);
+        }
+
+        // New or departed subscribers (a restarted classifier, say) are
+        // connected here, before the state's stamp, not inside its send.
+        states.update_connections();
+        let mut state = robot.begin_cycle(cell_mode);
+        let seq = state.seq;
+        state.stamp_ns = monotonic_ns();
+        states.send(&state);
+
+        // Wait for the command answering this state, within the budget.
+        let expected = cell_mode == CellMode::Running;
+        let deadline = state.stamp_ns + budget;
+        let mut outcome = Outcome::Missing;
+        loop {
+            if let Some(cmd) = newest_answer(&commands, seq, &mut late) {
+                let rx = monotonic_ns();
+                stats.on_command(&cmd.trace, rx);
+                // Judged by when the controller sent it: robot-io reading it
+                // late (its own stall) is an overrun, not the path's miss.
+                let sent = if cmd.trace.ctl_tx_ns != 0 {
+                    cmd.trace.ctl_tx_ns
+                } else {
+                    rx
+                };
+                if sent <= deadline {
+                    outcome = classify(&cmd, n);
+                } else {
+                    late.report(&cmd);
+                }
+                break;
+            }
+            let now = monotonic_ns();
+            if now >= deadline {
+                break;
+            }
+            if busy {
+                commands.clear_wakeups();
+                std::thread::yield_now();
+            } else {
+                commands.wait_wakeup(Duration::from_nanos(deadline - now));
+            }
+        }
+        if expected {
+            stats.on_expected();
+            match outcome {
+                Outcome::Missing => stats.on_miss(),
+                Outcome::Rejected => {
+                    stats.on_rejected();
+                    ctx.fault();
+                }
+                _ => {}
+            }
+        }
+
+        let accel = robot.end_cycle(outcome, cell_mode);
+        let max_abs = accel[..n as usize]
+            .iter()
+            .fold(0.0f64, |m, a| m.max(a.abs()));
+        stats.on_applied(max_abs);
+        ctx.processed(1);
+
+        // Run-time perturbations, taken after this cycle's command.
+        cell_commands.for_each(|c| {
+            if let Some(p) = perturbation_command(c, n) {
+                tracing::info!("perturbation from the console: {} for {} s", p.kind, p.t1);
+                robot.perturb_from_now(&p);
+            }
+        });
+
+        if seq.is_multiple_of(STATS_EVERY) {
+            stats_pub.send(&stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops()));
+            hist_pub.send(stats.latency_histogram());
+        }
+        if seq.is_multiple_of(heartbeat_every) {
+            let s = *stats.counters();
+            let safe_stops = robot.gate().safe_stops();
+            let detail = ctx.detail_mut();
+            detail.clear();
+            // Formatted in place: no allocation in the 250 Hz loop.
+            let _ = write!(
+                detail,
+                "mode={} cycles={} misses={} overruns={} safe_stops={}",
+                robot.gate().mode(),
+                s.cycles,
+                s.misses,
+                s.overruns,
+                safe_stops
+            );
+            ctx.send_heartbeat();
+        }
+    }
+    ctx.set_state(ProcessState::Stopping);
+    let last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
+    stats_pub.send(&last);
+    hist_pub.send(stats.latency_histogram());
+    // Samples live in the publisher's memory: give the launcher (which reads
+    // every 10 ms) the time to take the final ones before the ports close.
+    std::thread::sleep(Duration::from_millis(40));
+    tracing::info!(
+        "robot-io stopping after {} cycles: {} misses, {} overruns (max {:.2} ms), state->command p99 {:.0} us",
+        last.cycles,
+        last.misses,
+        last.overruns,
+        last.overrun_max_ns as f64 / 1e6,
+        last.state_to_command.p99_ns as f64 / 1e3
+    );
+    Ok(())
+}
+
+/// The newest command answering state `seq`, if it has arrived. A command
+/// for an earlier state arrived after its deadline: it is dropped, and its
+/// stamps say which hop was late.
+fn newest_answer(
+    commands: &runtime::Sub<JointCommand>,
+    seq: u64,
+    late: &mut LateLog,
+) -> Option<JointCommand> {
+    let mut found = None;
+    commands.for_each(|c| {
+        if c.state_seq == seq {
+            found = Some(*c);
+        } else if c.state_seq < seq {
+            late.report(c);
+        }
+    });
+    found
+}
+
+/// Rate-limited reports of late commands.
+#[derive(Default)]
+struct LateLog {
+    count: u64,
+}
+
+impl LateLog {
+    fn report(&mut self, c: &JointCommand) {
+        self.count += 1;
+        if self.count <= 10 || self.count.is_multiple_of(100) {
+            let t = &c.trace;
+            let us = |a: u64, b: u64| a.saturating_sub(b) as f64 / 1e3;
+            tracing::warn!(
+                "late command #{} for state {}: robot-io->dmp {:.0} us, dmp {:.0} us, dmp->controller {:.0} us, controller {:.0} us",
+                self.count,
+                c.state_seq,
+                us(t.dmp_rx_ns, t.state_tx_ns),
+                us(t.dmp_tx_ns, t.dmp_rx_ns),
+                us(t.ctl_rx_ns, t.dmp_tx_ns),
+                us(t.ctl_tx_ns, t.ctl_rx_ns),
+            );
+        }
+    }
+}
+
+/// A console perturbation as a perturbation starting now.
+fn perturbation_command(
+    c: &shared_types::CellCommand,
+    n: u32,
+) -> Option<runtime::config::PerturbationConfig> {
+    let kind = match c.command_kind()? {
+        CommandKind::PerturbStop => "stop",
+        CommandKind::PerturbMove => "move",
+        _ => return None,
+    };
+    let joints = (0..n).filter(|j| c.joints & (1 << j) != 0).collect();
+    Some(runtime::config::PerturbationConfig {
+        kind: kind.into(),
+        t0: 0.0,
+        t1: c.args[0],
+        velocity: vec![c.args[1]],
+        joints,
+        knots: vec![],
+    })
+}

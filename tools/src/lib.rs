@@ -1,0 +1,10 @@
+//! The tools of the `snapcell` command beside the cell itself: the
+//! in-process simulator, the benchmark (and its raw iceoryx2 hop), plots,
+//! training the snap-fit detector, and the shipped DMP fixtures.
+
+pub mod bench;
+pub mod fixtures;
+pub mod plot;
+pub mod raw_hop;
+pub mod sim;
+pub mod train;
