@@ -497,22 +497,11 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Cmd::Check { config } => match CellConfig::load(&config)
-            .map_err(|e| e.to_string())
-            .and_then(|c| {
-                // The files the config names, as `up` checks them.
-                if c.dmp.mode == "tasks" {
-                    dmp_process::load_primitives(&c)
-                        .map_err(|m| format!("{}: dmp.tasks: {m}", config.display()))?;
-                }
-                if c.classifier.detector == "rnn"
-                    && let Some(m) = &c.classifier.model
-                {
-                    classifier::detector::load_model(m, c.robot.joints as usize, c.cell.rate_hz)
-                        .map_err(|e| format!("{}: classifier.model: {e}", config.display()))?;
-                }
-                Ok(c)
-            }) {
+        Cmd::Check { config } => match CellConfig::load(&config).and_then(|c| {
+            // The files the config names, as `up` checks them.
+            supervisor::files::check_file(&c, &config)?;
+            Ok(c)
+        }) {
             Ok(c) => {
                 println!(
                     "{}: ok; instance '{}', {} joints at {} Hz; start order: {}",
@@ -590,22 +579,13 @@ fn swap(instance: &str, model: &std::path::Path, timeout: Duration) -> ExitCode 
     };
     let line = format!("swap classifier {}", abs.display());
     let generation = match console.call(&line) {
-        Ok(r) if r.ok != 0 => {
+        Ok(r) if r.ok != 0 && r.generation > 0 => {
             println!("{}", r.message);
-            let generation = r
-                .message
-                .as_str()
-                .split("(generation ")
-                .nth(1)
-                .and_then(|s| s.split(')').next())
-                .and_then(|g| g.parse::<u32>().ok());
-            match generation {
-                Some(g) => g,
-                None => {
-                    eprintln!("snapcell: error: the cell's answer names no generation");
-                    return ExitCode::from(1);
-                }
-            }
+            r.generation
+        }
+        Ok(r) if r.ok != 0 => {
+            eprintln!("snapcell: error: the cell's answer names no generation");
+            return ExitCode::from(1);
         }
         Ok(r) => {
             eprintln!("snapcell: the cell refused the swap: {}", r.message);
@@ -616,30 +596,37 @@ fn swap(instance: &str, model: &std::path::Path, timeout: Duration) -> ExitCode 
             return ExitCode::from(1);
         }
     };
-    // The cell's status answer tells how the last swap ended.
-    let took_over = format!("last swap: generation {generation} took over");
-    let failed = format!("last swap: generation {generation} failed");
+    // The cell's status says how the last swap stands.
     let t = std::time::Instant::now();
     while t.elapsed() < timeout {
         std::thread::sleep(Duration::from_millis(50));
         let Ok(r) = console.call("status") else {
             continue;
         };
-        let message = r.message.as_str();
-        if message.contains(&took_over) {
-            let cell = &r.cell;
-            let detail = cell.processes[..cell.n_processes as usize]
-                .iter()
-                .find(|p| p.name.as_str() == "classifier")
-                .map(|p| format!("pid {}: {}", p.pid, p.detail.as_str()))
-                .unwrap_or_default();
-            println!("generation {generation} runs ({detail})");
-            return ExitCode::SUCCESS;
+        let cell = &r.cell;
+        let swap = &cell.last_swap;
+        if swap.generation != generation {
+            continue;
         }
-        if message.contains(&failed) {
-            let why = message.split("last swap: ").nth(1).unwrap_or(message);
-            eprintln!("snapcell: error: the swap failed: {why}; the old generation runs on");
-            return ExitCode::from(1);
+        match swap.swap_outcome() {
+            Some(shared_types::SwapOutcome::TookOver) => {
+                let detail = cell
+                    .processes()
+                    .iter()
+                    .find(|p| p.name.as_str() == swap.process.as_str())
+                    .map(|p| format!("pid {}: {}", p.pid, p.detail.as_str()))
+                    .unwrap_or_default();
+                println!("generation {generation} runs ({detail})");
+                return ExitCode::SUCCESS;
+            }
+            Some(shared_types::SwapOutcome::Failed) => {
+                eprintln!(
+                    "snapcell: error: the swap failed: generation {generation} failed: {}; the old generation runs on",
+                    swap.reason.as_str()
+                );
+                return ExitCode::from(1);
+            }
+            _ => {}
         }
     }
     eprintln!(

@@ -355,7 +355,18 @@ pub fn load_file(
         action: "cannot read",
         source,
     })?;
-    let doc: DmpFile = match serde_json::from_str::<serde_json::Value>(&text) {
+    parse_file(&text, path, expected_joints)
+}
+
+/// Parses and validates the text of a DMP file read from `path` (named in
+/// errors). With `expected_joints`, a file with another joint count is refused.
+pub fn parse_file(
+    text: &str,
+    path: impl AsRef<Path>,
+    expected_joints: Option<usize>,
+) -> Result<DmpFile, DmpFileError> {
+    let path = path.as_ref();
+    let doc: DmpFile = match serde_json::from_str::<serde_json::Value>(text) {
         Ok(v) => {
             // The version first, so a future schema is named as such rather
             // than as a puzzling field error.
@@ -392,7 +403,7 @@ pub fn load_file(
         Err(_) => {
             // Syntax error (truncated, bad literal): locate it with a
             // path-tracking pass over the text.
-            let mut de = serde_json::Deserializer::from_str(&text);
+            let mut de = serde_json::Deserializer::from_str(text);
             match serde_path_to_error::deserialize::<_, DmpFile>(&mut de) {
                 Err(e) => {
                     let field = path_field(e.path());
@@ -424,6 +435,19 @@ pub fn load_expecting(path: impl AsRef<Path>, expected_joints: usize) -> Result<
 
 fn load_expecting_opt(path: &Path, expected: Option<usize>) -> Result<Dmp, DmpFileError> {
     let doc = load_file(path, expected)?;
+    doc.to_dmp()
+        .map_err(|e| field_err(path, "(document)", Problem::Invalid(e.to_string())))
+}
+
+/// Parses the text of a DMP file read from `path` into a DMP that must have
+/// `expected_joints` joints (as [`load_expecting`], for text already read).
+pub fn parse_expecting(
+    text: &str,
+    path: impl AsRef<Path>,
+    expected_joints: usize,
+) -> Result<Dmp, DmpFileError> {
+    let path = path.as_ref();
+    let doc = parse_file(text, path, Some(expected_joints))?;
     doc.to_dmp()
         .map_err(|e| field_err(path, "(document)", Problem::Invalid(e.to_string())))
 }

@@ -441,8 +441,10 @@ pub struct ProcessConfig {
     /// What the process is to the cell.
     #[serde(default)]
     pub role: Role,
-    /// Executable name (looked up beside `snapcell`) or path.
-    pub binary: String,
+    /// Executable name (looked up beside `snapcell`) or path; absent: the
+    /// program built into `snapcell` for the role.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub binary: Option<String>,
     /// Present when the process can be hot-swapped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub swap: Option<SwapConfig>,
@@ -1023,8 +1025,17 @@ impl CellConfig {
                     "a process name has 1 to 31 characters and no spaces".into(),
                 ));
             }
-            if p.binary.trim().is_empty() {
-                return Err(bad(&key("binary"), "must not be empty".into()));
+            match &p.binary {
+                Some(b) if b.trim().is_empty() => {
+                    return Err(bad(&key("binary"), "must not be empty".into()));
+                }
+                None if p.role == Role::Custom => {
+                    return Err(bad(
+                        &key("binary"),
+                        "a process without a built-in role (robot-io, dmp, controller, classifier, logger) needs a binary".into(),
+                    ));
+                }
+                _ => {}
             }
             for d in &p.depends_on {
                 if !self.processes.contains_key(d) {

@@ -9,6 +9,7 @@
 pub mod cleanup;
 pub mod clock;
 pub mod config;
+pub mod handover;
 pub mod ipc;
 pub mod process;
 pub mod rt;

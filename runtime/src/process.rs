@@ -34,6 +34,7 @@ use shared_types::{FixedStr, Heartbeat, ProcessState};
 
 use crate::clock::monotonic_ns;
 use crate::config::{CellConfig, ConfigError, ProcessConfig};
+use crate::handover::Handover;
 use crate::ipc::{CellNode, IpcError, Pub, Svc, Trigger};
 use crate::rt::{self, RealtimeGrant};
 use crate::signals;
@@ -117,7 +118,23 @@ pub struct ProcessArgs {
     pub rest: Vec<String>,
 }
 
+/// The hidden subcommand of `snapcell` that runs a built-in program:
+/// `snapcell process ROLE ARGS...` (the launcher starts a process whose
+/// config section names no `binary` so).
+pub const BUILTIN_SUBCOMMAND: &str = "process";
+
 impl ProcessArgs {
+    /// The process's own arguments from a command line without its
+    /// program name: a leading `process ROLE` (a built-in program started
+    /// through `snapcell`) is not the process's.
+    pub fn own(args: Vec<String>) -> Vec<String> {
+        if args.first().map(String::as_str) == Some(BUILTIN_SUBCOMMAND) {
+            args.into_iter().skip(2).collect()
+        } else {
+            args
+        }
+    }
+
     /// Parses `--name N`, `--instance I`, `--config F` (and `--x=v` forms);
     /// positional arguments are kept in `rest`; any other option is a usage error.
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Self, ProcessError> {
@@ -170,6 +187,7 @@ pub struct ProcessContext {
     grant: RealtimeGrant,
     rest: Vec<String>,
     tick: Option<Duration>,
+    handover: Handover,
 }
 
 impl core::fmt::Debug for ProcessContext {
@@ -215,7 +233,7 @@ pub fn main(
 impl ProcessContext {
     /// Builds the context from the command line and the environment.
     pub fn from_env(default_name: &str) -> Result<Self, ProcessError> {
-        let args = ProcessArgs::parse(std::env::args().skip(1))?;
+        let args = ProcessArgs::parse(ProcessArgs::own(std::env::args().skip(1).collect()))?;
         let config = match (&args.config, std::env::var(CONFIG_ENV)) {
             (Some(path), _) => CellConfig::load(path)?,
             (None, Ok(text)) => CellConfig::parse(&text, &format!("${CONFIG_ENV}"))?,
@@ -229,7 +247,10 @@ impl ProcessContext {
             .name
             .clone()
             .unwrap_or_else(|| default_name.to_string());
-        Self::new(&name, config, args.instance.as_deref(), args.rest)
+        let handover = Handover::from_process_env().map_err(ProcessError::BadInput)?;
+        let mut ctx = Self::new(&name, config, args.instance.as_deref(), args.rest)?;
+        ctx.handover = handover;
+        Ok(ctx)
     }
 
     /// Builds the context for `name` with an explicit config.
@@ -264,6 +285,7 @@ impl ProcessContext {
             grant,
             rest,
             tick: None,
+            handover: Handover::default(),
         };
         ctx.send_heartbeat();
         tracing::info!(
@@ -288,6 +310,12 @@ impl ProcessContext {
     /// This process's entry in the config, if it has one.
     pub fn process_config(&self) -> Option<&ProcessConfig> {
         self.config.processes.get(&self.name)
+    }
+
+    /// What the launcher handed this instance (a restart or a swap's
+    /// successor): its generation, a swapped-in model, the motion to resume.
+    pub fn handover(&self) -> &Handover {
+        &self.handover
     }
 
     /// The node, to create ports.

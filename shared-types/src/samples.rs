@@ -400,7 +400,7 @@ impl Heartbeat {
 /// The launcher's record of one supervised process.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.ProcessStatus.v1")]
+#[type_name("snapcell.ProcessStatus.v2")]
 pub struct ProcessStatus {
     /// Name in the cell config.
     pub name: FixedStr<32>,
@@ -414,6 +414,8 @@ pub struct ProcessStatus {
     pub critical: u32,
     /// Milliseconds since the last heartbeat (u32::MAX: none yet).
     pub heartbeat_age_ms: u32,
+    /// Model generation of the running instance (0 at start, +1 per hot swap).
+    pub generation: u32,
     /// Work items the process reported.
     pub processed: u64,
     /// Faults the process reported.
@@ -431,10 +433,56 @@ impl ProcessStatus {
     }
 }
 
+code_enum! {
+    /// How a hot swap stands, in [`SwapStatus::outcome`].
+    SwapOutcome {
+        /// No swap was asked for.
+        None = 0 => "none",
+        /// The successor runs beside the old instance, not ready yet.
+        InProgress = 1 => "in-progress",
+        /// The successor took over; the old instance is stopping.
+        TookOver = 2 => "took-over",
+        /// The successor failed; the old instance runs on.
+        Failed = 3 => "failed",
+    }
+}
+
+/// The last hot swap of the cell.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+pub struct SwapStatus {
+    /// The generation the swap started.
+    pub generation: u32,
+    /// [`SwapOutcome`] code.
+    pub outcome: u32,
+    /// The swapped process.
+    pub process: FixedStr<32>,
+    /// Why it failed (empty otherwise).
+    pub reason: FixedStr<160>,
+}
+
+impl Default for SwapStatus {
+    fn default() -> Self {
+        Self {
+            generation: 0,
+            outcome: SwapOutcome::None.code(),
+            process: FixedStr::empty(),
+            reason: FixedStr::empty(),
+        }
+    }
+}
+
+impl SwapStatus {
+    /// The decoded outcome.
+    pub fn swap_outcome(&self) -> Option<SwapOutcome> {
+        SwapOutcome::from_code(self.outcome)
+    }
+}
+
 /// The state of the whole cell, published by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellStatus.v1")]
+#[type_name("snapcell.CellStatus.v2")]
 pub struct CellStatus {
     /// Publication counter.
     pub seq: u64,
@@ -448,6 +496,8 @@ pub struct CellStatus {
     pub launcher_pid: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// How the last hot swap stands.
+    pub last_swap: SwapStatus,
     /// One entry per configured process, in start order.
     pub processes: [ProcessStatus; MAX_PROCESSES],
 }
@@ -461,6 +511,7 @@ impl Default for CellStatus {
             n_processes: 0,
             launcher_pid: 0,
             reserved: 0,
+            last_swap: SwapStatus::default(),
             processes: [ProcessStatus::default(); MAX_PROCESSES],
         }
     }
@@ -490,12 +541,12 @@ pub struct CommandRequest {
 /// The cell's answer to a [`CommandRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CommandResponse.v1")]
+#[type_name("snapcell.CommandResponse.v2")]
 pub struct CommandResponse {
     /// 1 when the command was understood and carried out.
     pub ok: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The model generation a `swap` started (0 for every other command).
+    pub generation: u32,
     /// A human-readable answer or error.
     pub message: FixedStr<1024>,
     /// The cell's state when answering.

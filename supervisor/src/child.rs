@@ -5,6 +5,8 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+use runtime::config::{ProcessConfig, Role};
+
 use crate::policy::ExitKind;
 
 /// A running child.
@@ -21,6 +23,67 @@ pub struct Reaped {
     pub exit: ExitKind,
     /// User + system CPU time (s).
     pub cpu_s: f64,
+}
+
+/// What the launcher executes for a process: a path and the arguments
+/// before the process's own.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Program {
+    /// The executable.
+    pub path: PathBuf,
+    /// Leading arguments (`process ROLE` for a built-in program).
+    pub args: Vec<String>,
+}
+
+/// The program of a process section: its `binary` (see [`locate`]), or
+/// without one the program built into this `snapcell` for its role, run as
+/// `snapcell process ROLE ...` (each still its own OS process).
+pub fn program(cfg: &ProcessConfig, config_dir: &Path) -> Result<Program, String> {
+    match &cfg.binary {
+        Some(b) => locate(b, config_dir).map(|path| Program {
+            path,
+            args: Vec::new(),
+        }),
+        None if cfg.role == Role::Custom => {
+            Err("a process without a built-in role needs a binary".to_string())
+        }
+        None => {
+            let path = std::env::current_exe()
+                .map_err(|e| format!("cannot find the running snapcell: {e}"))?;
+            Ok(Program {
+                path: builtin_host(path),
+                args: vec![
+                    runtime::process::BUILTIN_SUBCOMMAND.to_string(),
+                    cfg.role.as_str().to_string(),
+                ],
+            })
+        }
+    }
+}
+
+/// The executable that hosts the built-in programs: the running `snapcell`,
+/// or, when a test or a tool runs the supervisor in-process, the `snapcell`
+/// beside it (`$SNAPCELL_BIN_DIR`, the executable's folder, one up from
+/// `deps/`).
+fn builtin_host(exe: PathBuf) -> PathBuf {
+    if exe.file_name().is_some_and(|n| n == "snapcell") {
+        return exe;
+    }
+    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut dirs: Vec<PathBuf> = std::env::var_os("SNAPCELL_BIN_DIR")
+        .map(PathBuf::from)
+        .into_iter()
+        .collect();
+    dirs.push(dir.clone());
+    if dir.ends_with("deps")
+        && let Some(up) = dir.parent()
+    {
+        dirs.push(up.to_path_buf());
+    }
+    dirs.iter()
+        .map(|d| d.join("snapcell"))
+        .find(|p| p.is_file())
+        .unwrap_or(exe)
 }
 
 /// Finds `binary`: a path (relative to the config file's folder) if it
@@ -68,12 +131,7 @@ pub fn locate(binary: &str, config_dir: &Path) -> Result<PathBuf, String> {
 /// and at `nice` and on the CPUs of `affinity` (if given) from its first
 /// instruction on.
 /// Variables the launcher sets for a child when it means to.
-const HANDED_ON: [&str; 4] = [
-    classifier::MODEL_ENV,
-    classifier::MODEL_TEXT_ENV,
-    classifier::GENERATION_ENV,
-    dmp_process::resume::RESUME_ENV,
-];
+const HANDED_ON: [&str; 1] = [runtime::handover::HANDOVER_ENV];
 
 /// Starts `path` in its own process group, dying with the launcher.
 pub fn spawn(

@@ -47,44 +47,40 @@ pub fn check_fits(m: &Model, path: &Path, joints: usize, rate_hz: u32) -> Result
     Ok(())
 }
 
-/// Whether the handed-on model text belongs to `path` (the swapped-in
-/// model named by [`crate::MODEL_ENV`]).
-fn swapped_text_applies(path: &Path) -> bool {
-    std::env::var_os(crate::MODEL_ENV).is_some_and(|p| Path::new(&p) == path)
-}
-
 impl Detector {
     /// The detector of `cfg` for `joints` joints at `rate_hz`. A
-    /// swapped-in `model` (from the launcher) replaces whatever the config
-    /// names; `generation` is published with every decision.
+    /// swapped-in model (its file and the text the launcher checked, handed
+    /// over) replaces whatever the config names; `generation` is published
+    /// with every decision.
     pub fn from_config(
         cfg: &ClassifierSection,
         joints: usize,
         rate_hz: u32,
-        swapped: Option<PathBuf>,
+        swapped: Option<(PathBuf, String)>,
         generation: u32,
     ) -> Result<Self, String> {
         let model = match (swapped, cfg.detector.as_str()) {
-            (Some(path), _) => Some(path),
-            (None, "rnn") => Some(
+            (Some((path, text)), _) => Some((path, Some(text))),
+            (None, "rnn") => Some((
                 cfg.model
                     .clone()
                     .ok_or("classifier.model: the rnn detector needs a model file")?,
-            ),
+                None,
+            )),
             (None, _) => None,
         };
         Ok(match model {
-            Some(path) => {
+            Some((path, text)) => {
                 // A swapped-in model comes as the text the launcher checked.
-                let m = match std::env::var(crate::MODEL_TEXT_ENV) {
-                    Ok(text) if swapped_text_applies(&path) => {
+                let m = match text {
+                    Some(text) => {
                         let m = Model::parse(&text).map_err(|e| {
                             format!("model file {} (as handed on): {e}", path.display())
                         })?;
                         check_fits(&m, &path, joints, rate_hz)?;
                         m
                     }
-                    _ => load_model(&path, joints, rate_hz)?,
+                    None => load_model(&path, joints, rate_hz)?,
                 };
                 Self::Rnn(Box::new(RnnDetector::new(
                     m,

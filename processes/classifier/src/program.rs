@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use crate::detector::Detector;
-use crate::{GENERATION_ENV, MODEL_ENV};
 use runtime::clock::monotonic_ns;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::services::{JOINT_STATE, SNAP_DETECTION};
@@ -16,19 +15,15 @@ pub fn main() -> ExitCode {
 }
 
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
-    let swapped = std::env::var_os(MODEL_ENV).map(PathBuf::from);
-    let generation = match std::env::var(GENERATION_ENV) {
-        Ok(g) => g.parse::<u32>().map_err(|_| {
-            ProcessError::Other(format!(
-                "${GENERATION_ENV} = '{g}' is not a generation number"
-            ))
-        })?,
-        Err(_) => 0,
-    };
+    // A swapped-in model (and its generation), handed over by the launcher.
+    let handover = ctx.handover().clone();
+    let generation = handover.generation;
+    let swapped = handover.model.map(|m| (PathBuf::from(m.path), m.text));
     let cfg = ctx.config();
     // The model in use: a swapped-in one, or the config's for `rnn`.
     let model_name = swapped
-        .clone()
+        .as_ref()
+        .map(|(p, _)| p.clone())
         .or_else(|| {
             (cfg.classifier.detector == "rnn")
                 .then(|| cfg.classifier.model.clone())

@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use crate::generator::{Generator, Mode};
-use crate::resume::{RESUME_ENV, Resume, initial_mode};
+use crate::resume::initial_mode;
 use crate::sequencer::Primitive;
 use motion::coupled::CouplingParams;
 use runtime::clock::monotonic_ns;
@@ -18,10 +18,7 @@ pub fn main() -> ExitCode {
 }
 
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
-    let resume = match std::env::var(RESUME_ENV) {
-        Ok(text) => Some(Resume::from_env(&text).map_err(ProcessError::BadInput)?),
-        Err(_) => None,
-    };
+    let resume = ctx.handover().motion.clone();
     let (mode, warning) =
         initial_mode(ctx.config(), resume.as_ref()).map_err(ProcessError::BadInput)?;
     if let Some(w) = warning {

@@ -3,41 +3,18 @@
 //! dmp is critical: when it dies the arm goes into safe stop and the
 //! launcher restarts it. The launcher watches `MotionReference` (which
 //! primitive runs) and remembers the primitives queued by `snapcell ctl dmp
-//! run`; it hands both to the new dmp in [`RESUME_ENV`]. The new dmp then
+//! run`; it hands both to the new dmp ([`Resume`], the motion part of the
+//! SDK's hand-over). The new dmp then
 //! carries on with the primitive that was running, from where the arm is,
 //! instead of starting the sequence anew (which would drive a finished arm
 //! back to the first goal).
 
-use serde::{Deserialize, Serialize};
-
 use crate::generator::Mode;
 use crate::sequencer::{Primitive, Sequencer};
 
-/// The environment variable that carries a [`Resume`] (TOML) to a restarted dmp.
-pub const RESUME_ENV: &str = "SNAPCELL_DMP_RESUME";
-
-/// Where a task sequence stood when its dmp died.
-#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Resume {
-    /// Index of the running primitive (config tasks first, then the queued).
-    pub primitive: u32,
-    /// Absolute paths of the DMP files queued at run time, in order.
-    #[serde(default)]
-    pub queued: Vec<String>,
-}
-
-impl Resume {
-    /// The text for [`RESUME_ENV`].
-    pub fn to_env(&self) -> String {
-        toml::to_string(self).expect("a Resume always serialises")
-    }
-
-    /// Parses the text of [`RESUME_ENV`].
-    pub fn from_env(text: &str) -> Result<Self, String> {
-        toml::from_str(text).map_err(|e| format!("{RESUME_ENV}: {}", e.message()))
-    }
-}
+/// Where a task sequence stood when its dmp died: the launcher's
+/// hand-over (`handover = ["motion"]` in the dmp's config section).
+pub use runtime::handover::MotionHandover as Resume;
 
 /// The generator's mode at start: hold, the sine jog, or the task
 /// sequence of the config, and with `resume` the sequence its predecessor
@@ -146,18 +123,6 @@ mod tests {
 
     const HOME: [f64; 7] = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3, 0.7];
     const GOAL: [f64; 7] = [0.4, -0.2, -0.3, -1.4, 0.25, 1.0, 0.9];
-
-    #[test]
-    fn the_env_text_round_trips_and_bad_text_names_the_variable() {
-        let r = Resume {
-            primitive: 2,
-            queued: vec!["/a b/c.json".into(), "/d\"e.json".into()],
-        };
-        assert_eq!(Resume::from_env(&r.to_env()).unwrap(), r);
-        let e = Resume::from_env("primitive = -1").unwrap_err();
-        assert!(e.starts_with(RESUME_ENV), "{e}");
-        assert!(Resume::from_env("primitve = 1").is_err());
-    }
 
     #[test]
     fn a_resumed_sequence_starts_at_its_primitive_from_where_the_arm_is() {

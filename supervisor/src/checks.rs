@@ -1,0 +1,123 @@
+//! The shell's half of a command: parse the line and read and check the
+//! files it names, so the core gets a [`Request`] it can decide on.
+//!
+//! Files are read through one handle (regular files only, with a size
+//! limit), so a FIFO or a huge file cannot stall the launcher.
+
+use std::path::Path;
+
+use runtime::config::{CellConfig, Role};
+use shared_types::CommandKind;
+
+use crate::commands::{self, CellCommand};
+use crate::core::{Core, Request, SwappedModel};
+
+/// The largest model file `ctl swap` reads (a 7-channel model is about 3 KiB).
+const MAX_MODEL_FILE: u64 = 1 << 20;
+
+/// The largest DMP file `ctl dmp run` reads (a 7-joint DMP with 50 basis
+/// functions is about 10 KiB).
+const MAX_DMP_FILE: u64 = 1 << 20;
+
+/// Reads a regular file of at most `limit` bytes through one handle (so it
+/// cannot be swapped for a FIFO or a huge file between check and read).
+pub fn read_small_file(path: &Path, limit: u64, what: &str) -> Result<String, String> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    // Non-blocking, so that opening a FIFO cannot hang the launcher.
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|e| e.to_string())?;
+    let m = f.metadata().map_err(|e| e.to_string())?;
+    if !m.is_file() {
+        return Err("not a regular file".into());
+    }
+    if m.len() > limit {
+        return Err(format!(
+            "{} bytes, more than {what} has ({limit} at most)",
+            m.len()
+        ));
+    }
+    let mut text = String::new();
+    f.take(limit)
+        .read_to_string(&mut text)
+        .map_err(|e| e.to_string())?;
+    Ok(text)
+}
+
+fn absolute(file: &str) -> String {
+    std::path::absolute(file)
+        .map(|p| p.display().to_string())
+        .unwrap_or(file.to_string())
+}
+
+/// The request of command `line` in the cell `cfg` as `core` stands.
+pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
+    let r = match commands::parse(line) {
+        Err(e) => Err(e),
+        Ok(CellCommand::Status) => Ok(Request::Status),
+        Ok(CellCommand::Stop) => Ok(Request::Stop),
+        Ok(CellCommand::PerturbStop { seconds, joints }) => Ok(Request::Perturb {
+            kind: CommandKind::PerturbStop,
+            seconds,
+            velocity: 0.0,
+            joints,
+        }),
+        Ok(CellCommand::PerturbMove {
+            velocity,
+            seconds,
+            joints,
+        }) => Ok(Request::Perturb {
+            kind: CommandKind::PerturbMove,
+            seconds,
+            velocity,
+            joints,
+        }),
+        Ok(CellCommand::DmpRun { file }) => {
+            dmp_file(&file, cfg).map(|file| Request::DmpRun { file })
+        }
+        Ok(CellCommand::Swap { process, file }) => core
+            .swap_target(&process)
+            .and_then(|(i, _)| model_file(&file, cfg, core.procs()[i].cfg.role))
+            .map(|model| Request::Swap {
+                target: process,
+                model,
+            }),
+    };
+    r.unwrap_or_else(Request::Refused)
+}
+
+/// Checks a DMP file for `dmp run`: its field named if it is bad, so the
+/// running primitive is never touched.
+fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
+    let abs = absolute(file);
+    if abs.len() > 256 {
+        return Err(format!("path '{abs}' is longer than 256 bytes"));
+    }
+    let text = read_small_file(Path::new(&abs), MAX_DMP_FILE, "a DMP file")
+        .map_err(|e| format!("dmp file '{abs}': {e}"))?;
+    motion::file::parse_expecting(&text, &abs, cfg.robot.joints as usize)
+        .map_err(|e| e.to_string())?;
+    Ok(abs)
+}
+
+/// Reads and checks the model file of a swap: a classifier's must load for
+/// this arm and rate; another role's is handed on as it is.
+fn model_file(file: &str, cfg: &CellConfig, role: Role) -> Result<SwappedModel, String> {
+    let abs = absolute(file);
+    let text = read_small_file(Path::new(&abs), MAX_MODEL_FILE, "a model")
+        .map_err(|e| format!("model file '{abs}': {e}"))?;
+    if role == Role::Classifier {
+        let model =
+            snapfit::model::Model::parse(&text).map_err(|e| format!("model file {abs}: {e}"))?;
+        classifier::detector::check_fits(
+            &model,
+            Path::new(&abs),
+            cfg.robot.joints as usize,
+            cfg.cell.rate_hz,
+        )?;
+    }
+    Ok(SwappedModel { path: abs, text })
+}

@@ -1,0 +1,646 @@
+//! The supervision core: every rule of the launcher as a pure state
+//! machine, `on(now, event) -> actions`.
+//!
+//! The core owns no process, port, clock or file. The shell
+//! ([`crate::shell`]) turns the world into [`Event`]s (a child exited, a
+//! heartbeat arrived, a tick of the clock, a command) and performs the
+//! [`Action`]s the core answers with (spawn, signal, publish the status,
+//! send a command to a process, answer a client, log). Time is the
+//! milliseconds since the launcher started, handed in with every event, so
+//! the unit tests drive the core with a fake clock.
+//!
+//! Where each rule lives:
+//! - start order, readiness, start-up failure: [`lifecycle`] (`start_*`);
+//! - restart policy and back-off, the restart budget: [`crate::policy`],
+//!   applied in [`restart`];
+//! - criticality and safe stop, stall detection, the cell mode: [`restart`];
+//! - hand-over of resume data to a new instance: [`Core::handover_for`];
+//! - make-before-break swap: [`swap`];
+//! - commands: [`requests`];
+//! - shutdown order and abort: [`lifecycle`] (`shutdown_*`, `abort`).
+
+mod lifecycle;
+mod proc;
+mod requests;
+mod restart;
+mod swap;
+#[cfg(test)]
+mod tests;
+
+use runtime::config::{CellConfig, HandoverKind, Role};
+use runtime::handover::{Handover, MotionHandover};
+use shared_types::{
+    CellMode, CellStatus, CommandKind, CommandResponse, FixedStr, MotionStatus, ProcessState,
+    RobotMode, SupervisedState, SwapStatus,
+};
+
+use crate::policy::ExitKind;
+use crate::report::Event as LogEvent;
+
+pub use proc::{Proc, SwappedModel};
+pub use requests::Request;
+
+/// Timeouts of the supervision, in milliseconds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Timing {
+    /// No heartbeat for this long: unresponsive (twice as long and critical: killed).
+    pub stall_ms: u64,
+    /// Spawned and not ready for this long: killed (a successor: given up).
+    pub ready_ms: u64,
+    /// The ordered shutdown waits this long for each process before SIGKILL.
+    pub shutdown_ms: u64,
+    /// The shutdown waits at most this long for the arm to come to rest.
+    pub rest_ms: u64,
+    /// A replaced instance may take this long to exit after SIGTERM.
+    pub retire_ms: u64,
+    /// How long to wait for a process to die after SIGKILL.
+    pub kill_wait_ms: u64,
+}
+
+impl Timing {
+    /// The timing of a cell config (and the launcher's fixed waits).
+    pub fn of(cfg: &CellConfig) -> Self {
+        Self {
+            stall_ms: u64::from(cfg.cell.stall_timeout_ms),
+            ready_ms: u64::from(cfg.cell.ready_timeout_ms),
+            shutdown_ms: u64::from(cfg.cell.shutdown_timeout_ms),
+            rest_ms: 2000,
+            retire_ms: 3000,
+            kill_wait_ms: 5000,
+        }
+    }
+}
+
+/// Which instance of a process an event or action is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Slot {
+    /// The process's running instance (start, restart).
+    Main(usize),
+    /// The successor of a hot swap.
+    Successor(usize),
+}
+
+impl Slot {
+    /// The process index.
+    pub fn index(self) -> usize {
+        match self {
+            Slot::Main(i) | Slot::Successor(i) => i,
+        }
+    }
+}
+
+/// A heartbeat, as the core needs it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Beat<'a> {
+    /// The process name it carries.
+    pub name: &'a str,
+    /// The sender's pid.
+    pub pid: u32,
+    /// Its state.
+    pub state: Option<ProcessState>,
+    /// Work items processed.
+    pub processed: u64,
+    /// Faults counted.
+    pub faults: u64,
+    /// Its status line.
+    pub detail: FixedStr<160>,
+}
+
+/// What happened in the world.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event<'a> {
+    /// Begin the start-up (the first process is spawned).
+    Start,
+    /// The supervision clock ticked (every 10 ms in the shell).
+    Tick,
+    /// A spawn asked for by [`Action::Spawn`] worked.
+    Spawned {
+        /// The instance.
+        slot: Slot,
+        /// Its pid.
+        pid: i32,
+    },
+    /// A spawn asked for by [`Action::Spawn`] failed.
+    SpawnFailed {
+        /// The instance.
+        slot: Slot,
+        /// Why.
+        error: String,
+    },
+    /// A child was reaped.
+    Exited {
+        /// Its pid.
+        pid: i32,
+        /// How it ended.
+        exit: ExitKind,
+        /// CPU time it used (s).
+        cpu_s: f64,
+    },
+    /// A heartbeat arrived.
+    Heartbeat(Beat<'a>),
+    /// The CPU time a running child has used so far (s).
+    Cpu {
+        /// Its pid.
+        pid: i32,
+        /// CPU time (s).
+        cpu_s: f64,
+    },
+    /// The robot's mode from its newest joint state.
+    RobotMode(RobotMode),
+    /// The motion generator's newest reference: which primitive, doing what.
+    Reference {
+        /// Primitive index.
+        primitive: u32,
+        /// Its status.
+        status: Option<MotionStatus>,
+    },
+    /// A client's command, parsed and its files read by the shell.
+    Request {
+        /// The command line as received.
+        line: &'a str,
+        /// What it asks.
+        request: Request,
+    },
+    /// Whether the command of the last [`Action::SendCommand`] reached a receiver.
+    CommandSent {
+        /// Taken by at least one receiver.
+        taken: bool,
+    },
+    /// A stop is asked for (signal, duration elapsed).
+    StopRequested(String),
+    /// Begin the ordered shutdown.
+    Shutdown,
+    /// A second Ctrl-C: stop waiting during the shutdown.
+    Force,
+    /// Kill everything now (start-up failed).
+    Abort,
+}
+
+/// What the shell must do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Start an instance of process `slot.index()`, handing it `handover`;
+    /// answer with [`Event::Spawned`] or [`Event::SpawnFailed`].
+    Spawn {
+        /// The instance.
+        slot: Slot,
+        /// What it is handed.
+        handover: Handover,
+    },
+    /// Send `signal` to the process group of `pid`.
+    Signal {
+        /// The child.
+        pid: i32,
+        /// The signal (`libc::SIGTERM`, ...).
+        signal: i32,
+    },
+    /// Publish the cell status (the shell stamps it).
+    PublishStatus(Box<CellStatus>),
+    /// Send a command to the cell's processes; answer with
+    /// [`Event::CommandSent`].
+    SendCommand {
+        /// What.
+        kind: CommandKind,
+        /// Joint mask.
+        joints: u32,
+        /// Arguments.
+        args: [f64; 4],
+        /// Text argument (a file).
+        text: String,
+    },
+    /// Answer the client's command.
+    Answer(Box<CommandResponse>),
+    /// Log (and record in the report).
+    Log(LogEvent),
+    /// Remove what dead nodes of the instance left (after an exit of the
+    /// named process).
+    RemoveStale(String),
+}
+
+/// Where the launcher is in the cell's life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Nothing started yet.
+    Idle,
+    /// Starting process `index` (spawned at `since`).
+    Starting {
+        /// The process being started.
+        index: usize,
+        /// When it was spawned.
+        since: u64,
+    },
+    /// The cell runs.
+    Running,
+    /// Waiting for the arm to rest before the processes are stopped.
+    Resting {
+        /// Since when.
+        since: u64,
+    },
+    /// Waiting for instances a swap replaced.
+    Retiring {
+        /// Since when.
+        since: u64,
+    },
+    /// Stopping process `index` (SIGTERM at `since`, SIGKILL at `killed`).
+    Stopping {
+        /// The process.
+        index: usize,
+        /// SIGTERM sent at.
+        since: u64,
+        /// SIGKILL sent at.
+        killed: Option<u64>,
+    },
+    /// Killing everything (start-up failed).
+    Aborting {
+        /// Since when.
+        since: u64,
+    },
+    /// Every process has ended (or was given up).
+    Done,
+}
+
+/// Why the start-up failed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StartFailure {
+    /// The process (or `cell`).
+    pub process: String,
+    /// Why.
+    pub reason: String,
+}
+
+/// A command whose answer waits for [`Event::CommandSent`].
+#[derive(Debug, Clone, PartialEq)]
+struct PendingSend {
+    line: String,
+    ok: String,
+    not_taken: String,
+    /// A DMP file queued once the command is taken.
+    queue: Option<String>,
+}
+
+/// The supervision state of a whole cell.
+#[derive(Debug, Clone)]
+pub struct Core {
+    timing: Timing,
+    joints: u32,
+    /// The config runs a task sequence (a restarted generator resumes it).
+    task_sequence: bool,
+    launcher_pid: u32,
+    procs: Vec<Proc>,
+    phase: Phase,
+    mode: CellMode,
+    status_seq: u64,
+    robot_mode: Option<RobotMode>,
+    /// The running primitive (once a sequence ran) and the queued DMP files.
+    primitive: Option<u32>,
+    queued: Vec<String>,
+    last_swap: SwapStatus,
+    stop_asked: Option<String>,
+    fatal: Option<String>,
+    start_failure: Option<StartFailure>,
+    forced: bool,
+    running_since: Option<u64>,
+    pending: Option<PendingSend>,
+    out: Vec<Action>,
+    now: u64,
+}
+
+impl Core {
+    /// The core of the cell `cfg`: its enabled processes in start order.
+    pub fn new(cfg: &CellConfig, launcher_pid: u32) -> Self {
+        let procs = cfg
+            .start_order()
+            .into_iter()
+            .map(|name| {
+                let pc = cfg.processes[&name].clone();
+                Proc::new(name, pc)
+            })
+            .collect();
+        Self::with_procs(cfg, procs, launcher_pid)
+    }
+
+    fn with_procs(cfg: &CellConfig, procs: Vec<Proc>, launcher_pid: u32) -> Self {
+        Self {
+            timing: Timing::of(cfg),
+            joints: cfg.robot.joints,
+            task_sequence: cfg.dmp.mode == "tasks",
+            launcher_pid,
+            procs,
+            phase: Phase::Idle,
+            mode: CellMode::Starting,
+            status_seq: 0,
+            robot_mode: None,
+            primitive: None,
+            queued: Vec::new(),
+            last_swap: SwapStatus::default(),
+            stop_asked: None,
+            fatal: None,
+            start_failure: None,
+            forced: false,
+            running_since: None,
+            pending: None,
+            out: Vec::new(),
+            now: 0,
+        }
+    }
+
+    /// Overrides the timing (tests, benchmarks).
+    pub fn set_timing(&mut self, timing: Timing) {
+        self.timing = timing;
+    }
+
+    /// Handles `event` at `now` (ms since the launcher started) and returns
+    /// what the shell must do, in order.
+    pub fn on(&mut self, now: u64, event: Event<'_>) -> Vec<Action> {
+        self.now = self.now.max(now);
+        match event {
+            Event::Start => self.start_begin(),
+            Event::Tick => self.tick(),
+            Event::Spawned { slot, pid } => self.spawned(slot, pid),
+            Event::SpawnFailed { slot, error } => self.spawn_failed(slot, error),
+            Event::Exited { pid, exit, cpu_s } => self.exited(pid, exit, cpu_s),
+            Event::Heartbeat(b) => self.heartbeat(&b),
+            Event::Cpu { pid, cpu_s } => {
+                if let Some(p) = self.procs.iter_mut().find(|p| p.pid == Some(pid)) {
+                    p.cpu_live_s = cpu_s;
+                }
+            }
+            Event::RobotMode(m) => self.robot_mode = Some(m),
+            Event::Reference { primitive, status } => {
+                if matches!(status, Some(MotionStatus::Executing | MotionStatus::Done)) {
+                    self.primitive = Some(primitive);
+                }
+            }
+            Event::Request { line, request } => self.request(line, request),
+            Event::CommandSent { taken } => self.command_sent(taken),
+            Event::StopRequested(why) => self.ask_stop(why),
+            Event::Shutdown => self.shutdown_begin(),
+            Event::Force => self.forced = true,
+            Event::Abort => self.abort(),
+        }
+        std::mem::take(&mut self.out)
+    }
+
+    /// One pass of the clock: restarts due, swaps, stalls, the mode, the
+    /// phase's progress, and the status.
+    fn tick(&mut self) {
+        self.restart_due();
+        self.advance_swaps();
+        self.check_stalls();
+        self.update_mode();
+        match self.phase {
+            Phase::Starting { .. } => self.start_progress(),
+            Phase::Resting { .. } | Phase::Retiring { .. } | Phase::Stopping { .. } => {
+                self.shutdown_progress()
+            }
+            Phase::Aborting { since } => self.abort_progress(since),
+            Phase::Idle | Phase::Running | Phase::Done => {}
+        }
+        self.publish_status();
+    }
+
+    fn log(&mut self, process: &str, what: impl Into<String>) {
+        self.out.push(Action::Log(LogEvent {
+            t_ms: self.now,
+            process: process.into(),
+            what: what.into(),
+        }));
+    }
+
+    fn set_mode(&mut self, mode: CellMode) {
+        if self.mode != mode {
+            self.mode = mode;
+            self.log("cell", format!("mode {mode}"));
+            self.publish_status();
+        }
+    }
+
+    fn publish_status(&mut self) {
+        self.status_seq += 1;
+        let s = self.status();
+        self.out.push(Action::PublishStatus(Box::new(s)));
+    }
+
+    fn signal(&mut self, pid: i32, signal: i32) {
+        self.out.push(Action::Signal { pid, signal });
+    }
+
+    /// What a new instance of process `i` is handed: its generation, the
+    /// swapped-in model, and (for a restarted generator of a sequence) the
+    /// running primitive and the queued files.
+    fn handover_for(&mut self, i: usize) -> Handover {
+        let p = &self.procs[i];
+        let mut h = Handover {
+            generation: p.generation,
+            ..Handover::default()
+        };
+        if p.cfg.handover.contains(&HandoverKind::Model) {
+            h.model = p.model.as_ref().map(SwappedModel::handover);
+        }
+        // Where there is a sequence: the config's tasks or queued files (a
+        // file queued but not started yet counts as index 0 of a sequence
+        // of queued files when the generator was holding).
+        let sequence = self.task_sequence || !self.queued.is_empty();
+        if p.cfg.handover.contains(&HandoverKind::Motion) && !p.exits.is_empty() && sequence {
+            let m = MotionHandover {
+                primitive: self.primitive.unwrap_or(0),
+                queued: self.queued.clone(),
+            };
+            let name = p.name.clone();
+            self.log(&name, format!("resuming at primitive {}", m.primitive + 1));
+            h.motion = Some(m);
+        }
+        h
+    }
+
+    fn spawn(&mut self, slot: Slot) {
+        let handover = match slot {
+            Slot::Main(i) => self.handover_for(i),
+            Slot::Successor(i) => {
+                let s = self.procs[i]
+                    .successor
+                    .as_ref()
+                    .expect("a successor is set before it is spawned");
+                Handover {
+                    generation: s.generation,
+                    model: Some(s.model.handover()),
+                    motion: None,
+                }
+            }
+        };
+        self.out.push(Action::Spawn { slot, handover });
+    }
+
+    fn spawned(&mut self, slot: Slot, pid: i32) {
+        let now = self.now;
+        match slot {
+            Slot::Main(i) => {
+                let p = &mut self.procs[i];
+                p.pid = Some(pid);
+                p.state = SupervisedState::Starting;
+                p.spawned_at = Some(now);
+                p.last_hb = None;
+                p.cpu_live_s = 0.0;
+                p.kill_sent = false;
+                let name = p.name.clone();
+                self.log(&name, format!("started, pid {pid}"));
+            }
+            Slot::Successor(i) => self.successor_spawned(i, pid),
+        }
+    }
+
+    fn spawn_failed(&mut self, slot: Slot, error: String) {
+        match slot {
+            Slot::Main(i) => {
+                let name = self.procs[i].name.clone();
+                if matches!(self.phase, Phase::Starting { index, .. } if index == i) {
+                    self.start_failed(&name, error);
+                    return;
+                }
+                self.procs[i].state = SupervisedState::Failed;
+                self.log(&name, format!("restart failed: {error}"));
+                if self.procs[i].cfg.critical && self.fatal.is_none() {
+                    self.fatal = Some(format!("critical process '{name}' cannot restart: {error}"));
+                }
+            }
+            Slot::Successor(i) => self.successor_spawn_failed(i, error),
+        }
+    }
+
+    fn heartbeat(&mut self, b: &Beat<'_>) {
+        let now = self.now;
+        let Some(i) = self.procs.iter().position(|p| p.name == b.name) else {
+            return;
+        };
+        let p = &mut self.procs[i];
+        if let Some(succ) = &mut p.successor
+            && succ.pid.is_some_and(|pid| pid as u32 == b.pid)
+        {
+            // Ready once it has processed what the config asks (a
+            // classifier: its window is full): the old generation decides
+            // until the new one can.
+            let need = p.cfg.swap.as_ref().map_or(0, |s| s.ready_after_processed);
+            succ.ready |= matches!(b.state, Some(ProcessState::Ready | ProcessState::Running))
+                && b.processed >= need;
+            succ.detail = b.detail;
+            succ.processed = b.processed;
+            return;
+        }
+        if p.pid.map(|pid| pid as u32) != Some(b.pid) {
+            return; // from a previous instance of the process
+        }
+        p.last_hb = Some(now);
+        p.processed = b.processed;
+        p.faults = b.faults;
+        p.detail = b.detail;
+        let ready = matches!(
+            b.state,
+            Some(ProcessState::Ready | ProcessState::Running | ProcessState::Faulted)
+        );
+        let what = match p.state {
+            SupervisedState::Starting if ready => {
+                p.state = SupervisedState::Running;
+                let ms = now.saturating_sub(p.spawned_at.unwrap_or(now));
+                Some(format!("ready after {ms} ms"))
+            }
+            SupervisedState::Unresponsive => {
+                p.state = SupervisedState::Running;
+                Some("responsive again".to_string())
+            }
+            _ => None,
+        };
+        if let Some(w) = what {
+            let name = p.name.clone();
+            self.log(&name, w);
+        }
+    }
+
+    fn ask_stop(&mut self, why: String) {
+        if self.stop_asked.is_none() {
+            self.log("cell", format!("stop requested ({why})"));
+            self.stop_asked = Some(why);
+        }
+    }
+
+    /// The cell status now.
+    pub fn status(&self) -> CellStatus {
+        let mut s = CellStatus {
+            seq: self.status_seq,
+            mode: self.mode.code(),
+            n_processes: self.procs.len() as u32,
+            launcher_pid: self.launcher_pid,
+            last_swap: self.last_swap,
+            ..CellStatus::default()
+        };
+        for (slot, p) in s.processes.iter_mut().zip(&self.procs) {
+            *slot = p.status(self.now);
+        }
+        s
+    }
+
+    /// The processes, in start order.
+    pub fn procs(&self) -> &[Proc] {
+        &self.procs
+    }
+
+    /// The index of the process named `name`.
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.procs.iter().position(|p| p.name == name)
+    }
+
+    /// The process that has `role`.
+    pub fn with_role(&self, role: Role) -> Option<&Proc> {
+        self.procs.iter().find(|p| p.cfg.role == role)
+    }
+
+    /// Every pid the shell must reap: running instances, successors, and
+    /// instances a swap replaced.
+    pub fn live_pids(&self) -> Vec<i32> {
+        self.procs.iter().flat_map(Proc::pids).collect()
+    }
+
+    /// The cell mode.
+    pub fn mode(&self) -> CellMode {
+        self.mode
+    }
+
+    /// Where the cell is in its life.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Why a stop was asked for, if it was.
+    pub fn stop_asked(&self) -> Option<&str> {
+        self.stop_asked.as_deref()
+    }
+
+    /// Why the cell cannot go on (a critical process failed for good).
+    pub fn fatal(&self) -> Option<&str> {
+        self.fatal.as_deref()
+    }
+
+    /// Why the start-up failed, once it has.
+    pub fn start_failure(&self) -> Option<&StartFailure> {
+        self.start_failure.as_ref()
+    }
+
+    /// When the start-up ended and the cell began to run (ms).
+    pub fn running_since(&self) -> Option<u64> {
+        self.running_since
+    }
+
+    /// The DMP files queued by `dmp run`.
+    pub fn queued(&self) -> &[String] {
+        &self.queued
+    }
+
+    /// The newest primitive of the sequence that ran.
+    pub fn primitive(&self) -> Option<u32> {
+        self.primitive
+    }
+
+    /// How the last swap stands.
+    pub fn last_swap(&self) -> &SwapStatus {
+        &self.last_swap
+    }
+}

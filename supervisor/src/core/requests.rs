@@ -1,0 +1,179 @@
+//! Commands from clients (`snapcell ctl`), as the core decides them.
+//!
+//! The shell parses the line and reads the files it names (a DMP file, a
+//! model) — effects — and hands the core a [`Request`]. The core checks
+//! what depends on the cell's state, sends commands to the processes, and
+//! answers; every command but `status` is logged.
+
+use shared_types::{CommandKind, CommandResponse, FixedStr};
+
+use super::{Action, Core, PendingSend, SwappedModel};
+
+/// A client's command, with the files it names already read and checked.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    /// Report the processes.
+    Status,
+    /// Safe stop, then ordered shutdown.
+    Stop,
+    /// Perturb the simulated arm (robot-io carries it out).
+    Perturb {
+        /// Stop or move.
+        kind: CommandKind,
+        /// Duration (s).
+        seconds: f64,
+        /// Imposed velocity (move).
+        velocity: f64,
+        /// Joints (empty: all).
+        joints: Vec<u32>,
+    },
+    /// Queue the primitive of a checked DMP file (its absolute path).
+    DmpRun {
+        /// The file.
+        file: String,
+    },
+    /// Hot-swap process (or role) `target` onto a checked model.
+    Swap {
+        /// Process name or role.
+        target: String,
+        /// The model.
+        model: SwappedModel,
+    },
+    /// Refused before it reached the core (bad syntax, a bad file).
+    Refused(String),
+}
+
+impl Core {
+    pub(super) fn request(&mut self, line: &str, request: Request) {
+        let result = match request {
+            Request::Status => Ok(match self.last_swap_text() {
+                Some(w) => format!("ok; last swap: {w}"),
+                None => "ok".into(),
+            }),
+            Request::Stop => {
+                self.ask_stop("ctl stop".into());
+                Ok("stopping: safe stop, then ordered shutdown".into())
+            }
+            Request::Perturb {
+                kind,
+                seconds,
+                velocity,
+                joints,
+            } => match joints.iter().find(|&&j| j >= self.joints) {
+                Some(j) => Err(format!(
+                    "joint {j} does not exist (the arm has {} joints)",
+                    self.joints
+                )),
+                None => {
+                    let ok = if kind == CommandKind::PerturbMove {
+                        format!("pushing the arm at {velocity} for {seconds} s")
+                    } else {
+                        format!("holding the arm for {seconds} s")
+                    };
+                    let mask = joints.iter().fold(0u32, |m, j| m | (1 << j));
+                    self.send(
+                        line,
+                        kind,
+                        mask,
+                        [seconds, velocity, 0.0, 0.0],
+                        String::new(),
+                        ok,
+                        "robot-io did not take the command",
+                        None,
+                    );
+                    return;
+                }
+            },
+            Request::DmpRun { file } => {
+                let ok = format!("queued the primitive of '{file}'");
+                self.send(
+                    line,
+                    CommandKind::DmpRun,
+                    0,
+                    [0.0; 4],
+                    file.clone(),
+                    ok,
+                    "dmp did not take the command",
+                    Some(file),
+                );
+                return;
+            }
+            Request::Swap { target, model } => match self.swap_target(&target) {
+                Ok((i, generation)) => {
+                    let what = format!(
+                        "swapping the {} to '{}' (generation {generation}); it takes over when ready",
+                        self.procs[i].name, model.path
+                    );
+                    self.swap_begin(i, generation, model);
+                    self.answer(line, Ok(what), generation);
+                    return;
+                }
+                Err(e) => Err(e),
+            },
+            Request::Refused(why) => Err(why),
+        };
+        self.answer(line, result, 0);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn send(
+        &mut self,
+        line: &str,
+        kind: CommandKind,
+        joints: u32,
+        args: [f64; 4],
+        text: String,
+        ok: String,
+        not_taken: &str,
+        queue: Option<String>,
+    ) {
+        self.pending = Some(PendingSend {
+            line: line.into(),
+            ok,
+            not_taken: not_taken.into(),
+            queue,
+        });
+        self.out.push(Action::SendCommand {
+            kind,
+            joints,
+            args,
+            text,
+        });
+    }
+
+    pub(super) fn command_sent(&mut self, taken: bool) {
+        let Some(p) = self.pending.take() else {
+            return;
+        };
+        let result = if taken {
+            if let Some(f) = p.queue {
+                self.queued.push(f);
+            }
+            Ok(p.ok)
+        } else {
+            Err(p.not_taken)
+        };
+        self.answer(&p.line, result, 0);
+    }
+
+    fn answer(&mut self, line: &str, result: Result<String, String>, generation: u32) {
+        let (ok, message) = match result {
+            Ok(m) => (true, m),
+            Err(m) => (false, m),
+        };
+        if line.split_whitespace().next() != Some("status") {
+            let what = format!(
+                "command '{line}': {}{message}",
+                if ok { "" } else { "refused: " }
+            );
+            self.log("cell", what);
+        }
+        let cell = self.status();
+        self.out.push(Action::Answer(Box::new(CommandResponse {
+            ok: u32::from(ok),
+            generation,
+            message: FixedStr::new(&message),
+            cell,
+        })));
+    }
+}
