@@ -1,0 +1,464 @@
+//! `[robot]`: the arm, its limits, the simulated measurement conditions and
+//! the scripted perturbations.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Invalid, bad, check_finite, check_non_negative, check_per_joint};
+use crate::{CellConfig, MAX_JOINTS};
+
+/// Where the joint states come from and the commands go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// The built-in simulated arm.
+    #[default]
+    Sim,
+}
+
+impl Backend {
+    /// The backend's name in the config.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Sim => "sim",
+        }
+    }
+}
+
+/// The robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// Backend: `sim` (the built-in simulated arm).
+    #[serde(default)]
+    pub backend: Backend,
+    /// Robot model name (informational; selects the default limits).
+    #[serde(default = "default_model")]
+    pub model: String,
+    /// Number of joints (1..=7; 6 and 7 are the real arms).
+    pub joints: u32,
+    /// Initial joint positions (rad); missing joints start at 0.
+    #[serde(default)]
+    pub initial_position: Vec<f64>,
+    /// Velocity limit per joint (rad/s); one value applies to all.
+    pub max_velocity: Vec<f64>,
+    /// Acceleration limit per joint (rad/s²); one value applies to all.
+    pub max_acceleration: Vec<f64>,
+    /// Simulated link inertia per joint for the torque model (kg m²); one
+    /// value applies to all.
+    #[serde(default = "default_inertia")]
+    pub inertia: Vec<f64>,
+    /// Simulated viscous friction per joint (Nm s/rad); one value applies to all.
+    #[serde(default = "default_friction")]
+    pub viscous_friction: Vec<f64>,
+    /// Standard deviation of the simulated torque sensor noise (Nm).
+    #[serde(default)]
+    pub torque_noise: f64,
+    /// Seed of every random number of the simulated arm.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Measurement conditions of the simulated arm (Paper II's realistic mode).
+    #[serde(default)]
+    pub conditions: ConditionsConfig,
+    /// Scripted perturbations, like a human co-worker holding or pushing the
+    /// arm; times are seconds since the cell started running.
+    #[serde(default)]
+    pub perturbations: Vec<PerturbationConfig>,
+}
+
+/// Noise and delay of the simulated arm's measurements.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConditionsConfig {
+    /// Samples between the arm and what the controller sees (3 = 12 ms).
+    #[serde(default)]
+    pub delay_samples: u32,
+    /// σ of white position measurement noise (m or rad).
+    #[serde(default)]
+    pub position_noise: f64,
+    /// σ of a slowly varying position error (kinematics error).
+    #[serde(default)]
+    pub slow_error: f64,
+    /// Correlation time of the slowly varying error (s).
+    #[serde(default = "default_slow_tau")]
+    pub slow_error_tau_s: f64,
+    /// σ of white velocity process noise per sample.
+    #[serde(default)]
+    pub velocity_noise: f64,
+}
+
+impl Default for ConditionsConfig {
+    fn default() -> Self {
+        Self {
+            delay_samples: 0,
+            position_noise: 0.0,
+            slow_error: 0.0,
+            slow_error_tau_s: default_slow_tau(),
+            velocity_noise: 0.0,
+        }
+    }
+}
+
+/// What a scripted perturbation does to the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PerturbationKind {
+    /// The arm is held still during `[t0, t1)`.
+    Stop,
+    /// The arm is pushed at `velocity` during `[t0, t1)`.
+    Move,
+    /// The arm's velocity follows the piecewise linear `knots`.
+    VelocityProfile,
+    /// The arm's acceleration follows the piecewise linear `knots`.
+    AccelProfile,
+}
+
+impl PerturbationKind {
+    /// The kind's name in the config.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PerturbationKind::Stop => "stop",
+            PerturbationKind::Move => "move",
+            PerturbationKind::VelocityProfile => "velocity-profile",
+            PerturbationKind::AccelProfile => "accel-profile",
+        }
+    }
+}
+
+/// One scripted perturbation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbationConfig {
+    /// `stop` (the arm is held), `move` (pushed at `velocity`),
+    /// `velocity-profile` or `accel-profile` (piecewise linear `knots`).
+    pub kind: PerturbationKind,
+    /// Start (s) of `stop` and `move`.
+    #[serde(default)]
+    pub t0: f64,
+    /// End (s) of `stop` and `move`.
+    #[serde(default)]
+    pub t1: f64,
+    /// Imposed velocity of `move`, per joint (one value applies to all).
+    #[serde(default)]
+    pub velocity: Vec<f64>,
+    /// Joints affected (empty: all).
+    #[serde(default)]
+    pub joints: Vec<u32>,
+    /// Knots `[t, v_0, v_1, ...]` of the profiles.
+    #[serde(default)]
+    pub knots: Vec<Vec<f64>>,
+}
+
+impl RobotSection {
+    /// `values` expanded to one entry per joint (a single value applies to all).
+    pub fn per_joint(values: &[f64], joints: u32) -> [f64; MAX_JOINTS] {
+        let mut out = [0.0; MAX_JOINTS];
+        for (j, o) in out.iter_mut().enumerate().take(joints as usize) {
+            *o = if values.len() == 1 {
+                values[0]
+            } else {
+                values.get(j).copied().unwrap_or(0.0)
+            };
+        }
+        out
+    }
+}
+
+fn default_model() -> String {
+    "sim-7dof".into()
+}
+fn default_inertia() -> Vec<f64> {
+    vec![0.5]
+}
+fn default_friction() -> Vec<f64> {
+    vec![0.2]
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_slow_tau() -> f64 {
+    1.0
+}
+
+/// The rules of `[robot]` but its conditions and perturbations.
+pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
+    // `robot.backend` is a closed set: serde refuses an unknown one.
+    let r = &cfg.robot;
+    if !(1..=MAX_JOINTS as u32).contains(&r.joints) {
+        return bad(
+            "robot.joints",
+            format!("{} is out of range 1..={MAX_JOINTS}", r.joints),
+        );
+    }
+    let n = r.joints as usize;
+    if r.initial_position.len() > n {
+        return bad(
+            "robot.initial_position",
+            format!("has {} values for {n} joints", r.initial_position.len()),
+        );
+    }
+    check_finite(&r.initial_position, "robot.initial_position", None)?;
+    for (key, values) in [
+        ("robot.max_velocity", &r.max_velocity),
+        ("robot.max_acceleration", &r.max_acceleration),
+        ("robot.inertia", &r.inertia),
+    ] {
+        check_per_joint(values, key, n, Some(|v: f64| v > 0.0))?;
+    }
+    check_per_joint(
+        &r.viscous_friction,
+        "robot.viscous_friction",
+        n,
+        Some(|v: f64| v >= 0.0),
+    )?;
+    check_non_negative("robot.torque_noise", r.torque_noise)
+}
+
+/// The rules of `[robot.conditions]` and `[[robot.perturbations]]`.
+pub(crate) fn validate_conditions(cfg: &CellConfig) -> Result<(), Invalid> {
+    let r = &cfg.robot;
+    let n = r.joints as usize;
+    let cond = &r.conditions;
+    if cond.delay_samples > 250 {
+        return bad(
+            "robot.conditions.delay_samples",
+            format!("{} is out of range 0..=250", cond.delay_samples),
+        );
+    }
+    for (key, v) in [
+        ("robot.conditions.position_noise", cond.position_noise),
+        ("robot.conditions.slow_error", cond.slow_error),
+        ("robot.conditions.velocity_noise", cond.velocity_noise),
+    ] {
+        check_non_negative(key, v)?;
+    }
+    if !(cond.slow_error_tau_s.is_finite() && cond.slow_error_tau_s > 0.0) {
+        return bad(
+            "robot.conditions.slow_error_tau_s",
+            format!("{} must be a finite value > 0", cond.slow_error_tau_s),
+        );
+    }
+    for (i, p) in r.perturbations.iter().enumerate() {
+        let key = |k: &str| format!("robot.perturbations[{i}].{k}");
+        match p.kind {
+            PerturbationKind::Stop | PerturbationKind::Move => {
+                if !(p.t0.is_finite() && p.t1.is_finite() && p.t0 >= 0.0 && p.t1 > p.t0) {
+                    return bad(
+                        key("t1"),
+                        format!("window [{}, {}) must have 0 <= t0 < t1", p.t0, p.t1),
+                    );
+                }
+                if p.kind == PerturbationKind::Move {
+                    check_per_joint(&p.velocity, &key("velocity"), n, None)?;
+                }
+            }
+            PerturbationKind::VelocityProfile | PerturbationKind::AccelProfile => {
+                if p.knots.len() < 2 {
+                    return bad(key("knots"), "needs at least 2 knots");
+                }
+                let mut last = f64::NEG_INFINITY;
+                for (k, knot) in p.knots.iter().enumerate() {
+                    let kkey = format!("robot.perturbations[{i}].knots[{k}]");
+                    if knot.len() != n + 1 {
+                        return bad(
+                            kkey,
+                            format!("needs [t, then {n} values], has {} values", knot.len()),
+                        );
+                    }
+                    check_finite(knot, &kkey, None)?;
+                    if knot[0] <= last {
+                        return bad(kkey, "knot times must increase");
+                    }
+                    last = knot[0];
+                }
+            }
+        }
+        if let Some(j) = p.joints.iter().find(|&&j| j >= r.joints) {
+            return bad(
+                key("joints"),
+                format!("joint {j} does not exist ({n} joints)"),
+            );
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{accepted, assert_rules, with};
+
+    fn perturbation(body: &str) -> String {
+        // `with` merges tables, not arrays: the base has no perturbations.
+        format!(
+            "{}\n[[robot.perturbations]]\n{body}\n",
+            crate::testing::BASE
+        )
+    }
+
+    #[test]
+    fn every_rule_names_its_key() {
+        assert_rules(&[
+            (
+                with("[robot]\nbackend = \"real\""),
+                "robot.backend",
+                "unknown variant `real`",
+            ),
+            (
+                with("[robot]\njoints = 0"),
+                "robot.joints",
+                "out of range 1..=7",
+            ),
+            (
+                with("[robot]\njoints = 8"),
+                "robot.joints",
+                "out of range 1..=7",
+            ),
+            (
+                with("[robot]\ninitial_position = [0.0, 0.0, 0.0]"),
+                "robot.initial_position",
+                "has 3 values for 2 joints",
+            ),
+            (
+                with("[robot]\ninitial_position = [0.0, nan]"),
+                "robot.initial_position[1]",
+                "not finite",
+            ),
+            (
+                with("[robot]\nmax_velocity = [1.0, 2.0, 3.0]"),
+                "robot.max_velocity",
+                "needs 1 value or 2",
+            ),
+            (
+                with("[robot]\nmax_velocity = [0.0]"),
+                "robot.max_velocity[0]",
+                "out of range",
+            ),
+            (
+                with("[robot]\nmax_acceleration = [-1.0]"),
+                "robot.max_acceleration[0]",
+                "out of range",
+            ),
+            (
+                with("[robot]\ninertia = [1.0, 0.0]"),
+                "robot.inertia[1]",
+                "out of range",
+            ),
+            (
+                with("[robot]\nviscous_friction = [-0.1]"),
+                "robot.viscous_friction[0]",
+                "out of range",
+            ),
+            (
+                with("[robot]\ntorque_noise = -1.0"),
+                "robot.torque_noise",
+                "finite value >= 0",
+            ),
+            (
+                with("[robot.conditions]\ndelay_samples = 251"),
+                "robot.conditions.delay_samples",
+                "0..=250",
+            ),
+            (
+                with("[robot.conditions]\nposition_noise = -1.0"),
+                "robot.conditions.position_noise",
+                ">= 0",
+            ),
+            (
+                with("[robot.conditions]\nslow_error = inf"),
+                "robot.conditions.slow_error",
+                ">= 0",
+            ),
+            (
+                with("[robot.conditions]\nvelocity_noise = -1e-3"),
+                "robot.conditions.velocity_noise",
+                ">= 0",
+            ),
+            (
+                with("[robot.conditions]\nslow_error_tau_s = 0.0"),
+                "robot.conditions.slow_error_tau_s",
+                "> 0",
+            ),
+            (
+                perturbation("kind = \"shove\""),
+                "robot.perturbations[0].kind",
+                "unknown variant `shove`",
+            ),
+            (
+                perturbation("kind = \"stop\"\nt0 = 2.0\nt1 = 1.0"),
+                "robot.perturbations[0].t1",
+                "0 <= t0 < t1",
+            ),
+            (
+                perturbation("kind = \"move\"\nt0 = -1.0\nt1 = 1.0\nvelocity = [0.1]"),
+                "robot.perturbations[0].t1",
+                "0 <= t0 < t1",
+            ),
+            (
+                perturbation("kind = \"move\"\nt1 = 1.0\nvelocity = [0.1, 0.1, 0.1]"),
+                "robot.perturbations[0].velocity",
+                "needs 1 value or 2",
+            ),
+            (
+                perturbation("kind = \"velocity-profile\"\nknots = [[0.0, 1.0, 1.0]]"),
+                "robot.perturbations[0].knots",
+                "at least 2 knots",
+            ),
+            (
+                perturbation("kind = \"accel-profile\"\nknots = [[0.0, 1.0, 1.0], [1.0, 1.0]]"),
+                "robot.perturbations[0].knots[1]",
+                "needs [t, then 2 values], has 2",
+            ),
+            (
+                perturbation(
+                    "kind = \"accel-profile\"\nknots = [[0.0, 1.0, 1.0], [1.0, nan, 1.0]]",
+                ),
+                "robot.perturbations[0].knots[1][1]",
+                "not finite",
+            ),
+            (
+                perturbation(
+                    "kind = \"velocity-profile\"\nknots = [[1.0, 1.0, 1.0], [1.0, 0.0, 0.0]]",
+                ),
+                "robot.perturbations[0].knots[1]",
+                "times must increase",
+            ),
+            (
+                perturbation("kind = \"stop\"\nt1 = 1.0\njoints = [2]"),
+                "robot.perturbations[0].joints",
+                "joint 2 does not exist",
+            ),
+        ]);
+    }
+
+    #[test]
+    fn perturbation_kinds_keep_their_spellings() {
+        for (text, kind) in [
+            ("kind = \"stop\"\nt1 = 1.0", PerturbationKind::Stop),
+            (
+                "kind = \"move\"\nt1 = 1.0\nvelocity = [0.1]",
+                PerturbationKind::Move,
+            ),
+            (
+                "kind = \"velocity-profile\"\nknots = [[0.0, 1.0, 1.0], [1.0, 0.0, 0.0]]",
+                PerturbationKind::VelocityProfile,
+            ),
+            (
+                "kind = \"accel-profile\"\nknots = [[0.0, 1.0, 1.0], [1.0, 0.0, 0.0]]",
+                PerturbationKind::AccelProfile,
+            ),
+        ] {
+            let c = accepted(&perturbation(text));
+            assert_eq!(c.robot.perturbations[0].kind, kind);
+            assert!(text.contains(kind.as_str()));
+        }
+        assert_eq!(accepted(crate::testing::BASE).robot.backend, Backend::Sim);
+    }
+
+    #[test]
+    fn per_joint_expands_one_value() {
+        let v = RobotSection::per_joint(&[2.0], 3);
+        assert_eq!(&v[..4], &[2.0, 2.0, 2.0, 0.0]);
+        let v = RobotSection::per_joint(&[1.0, 2.0], 3);
+        assert_eq!(&v[..3], &[1.0, 2.0, 0.0]);
+    }
+}
