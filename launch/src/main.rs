@@ -501,11 +501,11 @@ fn main() -> ExitCode {
             .map_err(|e| e.to_string())
             .and_then(|c| {
                 // The files the config names, as `up` checks them.
-                if c.dmp.mode == "tasks" {
+                if c.dmp.mode == runtime::config::DmpMode::Tasks {
                     dmp_process::load_primitives(&c)
                         .map_err(|m| format!("{}: dmp.tasks: {m}", config.display()))?;
                 }
-                if c.classifier.detector == "rnn"
+                if c.classifier.detector == runtime::config::DetectorKind::Rnn
                     && let Some(m) = &c.classifier.model
                 {
                     classifier::detector::load_model(m, c.robot.joints as usize, c.cell.rate_hz)

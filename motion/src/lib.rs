@@ -16,12 +16,17 @@
 //! - [`mod@file`]: DMP files (JSON) with validation and atomic save.
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
+//! - [`mod@config`]: the coupling and the controller built from a cell config.
 
 // Numerical loops index several parallel fixed-size per-joint arrays by the
 // joint index; iterator chains would obscure the equations.
 #![allow(clippy::needless_range_loop)]
 #![warn(missing_docs)]
 
+// The cell config bounds joint counts by its own copy of the bound.
+const _: () = assert!(MAX_JOINTS == cell_config::MAX_JOINTS);
+
+pub mod config;
 pub mod control;
 pub mod coupled;
 pub mod dmp;

@@ -8,7 +8,9 @@
 
 pub mod cleanup;
 pub mod clock;
-pub mod config;
+/// The cell config: the `cell-config` crate (no IPC), re-exported so that
+/// `runtime::config::X` paths keep working.
+pub use cell_config as config;
 pub mod ipc;
 pub mod process;
 pub mod rt;

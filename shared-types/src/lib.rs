@@ -18,5 +18,10 @@ pub use services::{Qos, ServiceKind, Topic};
 /// (or fewer for tests); the joint count travels in every sample.
 pub const MAX_JOINTS: usize = 7;
 
+// The config crate (which has no IPC) checks joint and process counts
+// against its own copies of these bounds: they must agree.
+const _: () = assert!(MAX_JOINTS == cell_config::MAX_JOINTS);
+const _: () = assert!(MAX_PROCESSES == cell_config::MAX_PROCESSES);
+
 /// The largest number of supervised processes a [`CellStatus`] can describe.
 pub const MAX_PROCESSES: usize = 16;

@@ -167,23 +167,9 @@ pub const COMMAND_SERVICE: &str = "command";
 /// Clients of the command service at once.
 pub const COMMAND_MAX_CLIENTS: usize = 16;
 
-/// Checks an instance name: 1 to 32 characters of `a-z`, `0-9`, `-`, `_`.
-pub fn validate_instance(name: &str) -> Result<(), String> {
-    if name.is_empty() || name.len() > 32 {
-        return Err(format!(
-            "instance name '{name}' must have 1 to 32 characters"
-        ));
-    }
-    if let Some(c) = name
-        .chars()
-        .find(|c| !(c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '-' || *c == '_'))
-    {
-        return Err(format!(
-            "instance name '{name}' contains '{c}'; use a-z, 0-9, '-' and '_'"
-        ));
-    }
-    Ok(())
-}
+/// Checks an instance name: 1 to 32 characters of `a-z`, `0-9`, `-`, `_`
+/// (the config's rule, one definition for both).
+pub use cell_config::validate_instance;
 
 /// The prefix of every file iceoryx2 creates for `instance` (in `/dev/shm`
 /// and below its root path), so that one instance's leftovers can be found

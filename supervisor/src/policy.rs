@@ -129,7 +129,7 @@ mod tests {
     fn cfg(policy: RestartPolicy) -> ProcessConfig {
         ProcessConfig {
             role: Default::default(),
-            binary: "x".into(),
+            binary: Some("x".into()),
             swap: None,
             handover: vec![],
             args: vec![],

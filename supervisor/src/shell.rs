@@ -216,7 +216,7 @@ impl Supervisor {
                 .map_err(|m| UpError::Usage(format!("--instance: {m}")))?;
             cfg.cell.instance = i.clone();
         }
-        if cfg.dmp.mode == "tasks" {
+        if cfg.dmp.mode == runtime::config::DmpMode::Tasks {
             // A bad DMP file is refused before anything starts.
             dmp_process::load_primitives(&cfg).map_err(|message| {
                 UpError::Config(ConfigError::Invalid {
@@ -226,7 +226,7 @@ impl Supervisor {
                 })
             })?;
         }
-        if cfg.classifier.detector == "rnn"
+        if cfg.classifier.detector == runtime::config::DetectorKind::Rnn
             && let Some(model) = &cfg.classifier.model
         {
             // A bad model file is refused before anything starts.
@@ -247,7 +247,13 @@ impl Supervisor {
         let mut procs = Vec::new();
         for name in cfg.start_order() {
             let pc = cfg.processes[&name].clone();
-            let path = child::locate(&pc.binary, &config_dir).map_err(|reason| {
+            // Until the launcher runs the programs built into `snapcell`, a
+            // role without a binary runs the role's own executable.
+            let binary = pc
+                .binary
+                .clone()
+                .unwrap_or_else(|| format!("snapcell-{}", pc.role));
+            let path = child::locate(&binary, &config_dir).map_err(|reason| {
                 UpError::Config(ConfigError::Invalid {
                     file: opts.config.display().to_string(),
                     key: format!("processes.{name}.binary"),
@@ -414,7 +420,8 @@ impl Supervisor {
         // (Where there is a sequence: the config's tasks or queued files.
         // A file queued but not started yet still counts, as index 0 of a
         // sequence of queued files when the dmp was holding.)
-        let sequence = self.cfg.dmp.mode == "tasks" || !self.queued.is_empty();
+        let sequence =
+            self.cfg.dmp.mode == runtime::config::DmpMode::Tasks || !self.queued.is_empty();
         if self.procs[i].name == "dmp" && !self.procs[i].exits.is_empty() && sequence {
             let r = dmp_process::resume::Resume {
                 primitive: self.dmp_primitive.unwrap_or(0),

@@ -9,9 +9,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use controller::Tracker;
+use dmp_process::generator::{Generator, Mode};
 use robot_io::core::{RobotCore, classify};
 use runtime::clock::{monotonic_ns, sleep_until_ns};
-use runtime::config::CellConfig;
+use runtime::config::{CellConfig, Role};
 use runtime::stats::Histogram;
 use serde::{Deserialize, Serialize};
 use shared_types::CellMode;
@@ -197,13 +198,13 @@ fn machine() -> Machine {
 /// The three cores called in one process, paced like the cell: the time
 /// from a state to its command (robot-io core → dmp core → controller core).
 pub fn in_process(cfg: &CellConfig, cycles: usize) -> Result<Histogram, String> {
-    let prims = if cfg.dmp.mode == "tasks" {
+    let prims = if cfg.dmp.mode == runtime::config::DmpMode::Tasks {
         dmp_process::load_primitives(cfg)?
     } else {
         Vec::new()
     };
     let mut robot = RobotCore::from_config(cfg)?;
-    let mut generator = crate::sim::generator(cfg, prims);
+    let mut generator = Generator::new(Mode::from_config(cfg, prims));
     let mut tracker = Tracker::new(cfg)?;
     let n = cfg.robot.joints;
     let mut h = Histogram::new();
@@ -233,13 +234,14 @@ fn configure(cfg: &mut CellConfig, opts: &BenchOptions, load: Load, dir: &Path) 
     }
     if opts.pin {
         let last = cpus_online().saturating_sub(1);
-        for (name, p) in cfg.processes.iter_mut() {
-            p.realtime.cpu_affinity = if matches!(name.as_str(), "robot-io" | "dmp" | "controller")
-            {
-                vec![last]
-            } else {
-                (0..last.max(1)).collect()
-            };
+        for p in cfg.processes.values_mut() {
+            // The 250 Hz path, found by role (not by the processes' names).
+            p.realtime.cpu_affinity =
+                if matches!(p.role, Role::RobotIo | Role::Dmp | Role::Controller) {
+                    vec![last]
+                } else {
+                    (0..last.max(1)).collect()
+                };
         }
     }
     cfg.logger.directory = (load == Load::LoggerHeavy).then(|| dir.join("log"));

@@ -8,11 +8,10 @@ use std::path::Path;
 
 use controller::Tracker;
 use dmp_process::generator::{Generator, Mode};
-use dmp_process::sequencer::{Primitive, Sequencer};
-use motion::coupled::CouplingParams;
+use dmp_process::sequencer::Primitive;
 use motion::paper2::{self, PerturbationKind};
 use robot_io::core::{RobotCore, classify};
-use runtime::config::{CellConfig, RobotSection};
+use runtime::config::{CellConfig, ControlLaw};
 use serde::Serialize;
 use shared_types::CellMode;
 
@@ -85,25 +84,10 @@ pub struct SimRun {
     pub summary: SimSummary,
 }
 
-/// The generator the config asks for, with `primitives` for mode `tasks`.
+/// The generator the config asks for, with `primitives` for mode `tasks`
+/// ([`Mode::from_config`], as the live dmp starts).
 pub fn generator(cfg: &CellConfig, primitives: Vec<Primitive>) -> Generator {
-    let d = &cfg.dmp;
-    match d.mode.as_str() {
-        "sine" => Generator::new(Mode::Sine {
-            amplitude: RobotSection::per_joint(&d.sine_amplitude, cfg.robot.joints),
-            period: d.sine_period_s,
-        }),
-        "tasks" => Generator::new(Mode::Tasks(Box::new(Sequencer::new(
-            primitives,
-            CouplingParams {
-                alpha_e: d.alpha_e,
-                k_c: d.k_c,
-                k_t: d.k_t,
-            },
-            cfg.dt(),
-        )))),
-        _ => Generator::new(Mode::Hold),
-    }
+    Generator::new(Mode::from_config(cfg, primitives))
 }
 
 /// Runs `steps` cycles of the cell `cfg` (with the task `primitives`, for
@@ -193,8 +177,10 @@ pub fn paper2_config(
 ) -> CellConfig {
     let mut cfg = CellConfig::parse(PAPER2_TOML, "paper2 (built in)")
         .expect("the built-in scenario is valid");
-    cfg.controller.law = law.into();
-    cfg.dmp.k_t = if law == "baseline" {
+    // The command line checked the name; anything but `baseline` is 2DOF.
+    let law = law.parse().unwrap_or(ControlLaw::TwoDof);
+    cfg.controller.law = law;
+    cfg.dmp.k_t = if law == ControlLaw::Baseline {
         paper2::BASELINE_K_T
     } else {
         0.0
@@ -216,14 +202,14 @@ pub fn paper2_config(
     cfg.robot.perturbations.clear();
     let kind = match perturbation {
         PerturbationKind::None => None,
-        PerturbationKind::Stop => Some("stop"),
-        PerturbationKind::Move => Some("move"),
+        PerturbationKind::Stop => Some(runtime::config::PerturbationKind::Stop),
+        PerturbationKind::Move => Some(runtime::config::PerturbationKind::Move),
     };
     if let Some(kind) = kind {
         cfg.robot
             .perturbations
             .push(runtime::config::PerturbationConfig {
-                kind: kind.into(),
+                kind,
                 t0: 2.0,
                 t1: 3.0,
                 velocity: vec![0.15],

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use runtime::config::ClassifierSection;
+use runtime::config::{ClassifierSection, DetectorKind};
 use shared_types::{JointState, SnapDetection};
 use snapfit::detector::RnnDetector;
 use snapfit::model::Model;
@@ -64,9 +64,9 @@ impl Detector {
         swapped: Option<PathBuf>,
         generation: u32,
     ) -> Result<Self, String> {
-        let model = match (swapped, cfg.detector.as_str()) {
+        let model = match (swapped, cfg.detector) {
             (Some(path), _) => Some(path),
-            (None, "rnn") => Some(
+            (None, DetectorKind::Rnn) => Some(
                 cfg.model
                     .clone()
                     .ok_or("classifier.model: the rnn detector needs a model file")?,

@@ -30,7 +30,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let model_name = swapped
         .clone()
         .or_else(|| {
-            (cfg.classifier.detector == "rnn")
+            (cfg.classifier.detector == runtime::config::DetectorKind::Rnn)
                 .then(|| cfg.classifier.model.clone())
                 .flatten()
         })

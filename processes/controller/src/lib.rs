@@ -6,10 +6,10 @@
 
 pub mod program;
 
-use motion::control::{ControlFault, Controller, ControllerConfig, Law};
+use motion::control::{ControlFault, Controller, ControllerConfig};
 use motion::coupled::Reference;
 use motion::plant::Measurement;
-use runtime::config::{CellConfig, RobotSection};
+use runtime::config::CellConfig;
 use shared_types::{JointCommand, JointState, MAX_JOINTS, MotionReference};
 
 /// The controller core: wire samples in, a command out.
@@ -20,31 +20,9 @@ pub struct Tracker {
     last_fault: Option<ControlFault>,
 }
 
-/// The law and gains the config asks for.
+/// The law and gains the config asks for ([`ControllerConfig::from_config`]).
 pub fn controller_config(cfg: &CellConfig) -> ControllerConfig {
-    let c = &cfg.controller;
-    let law = if c.law == "baseline" {
-        Law::Baseline
-    } else {
-        Law::TwoDof
-    };
-    let mut k = ControllerConfig::for_law(law);
-    if let Some(kp) = c.kp {
-        k.kp = kp;
-    }
-    if let Some(kv) = c.kv {
-        k.kv = kv;
-    }
-    k.velocity_filter_hz = (c.velocity_filter_hz > 0.0).then_some(c.velocity_filter_hz);
-    let n = cfg.robot.joints;
-    let min = |v: &[f64]| {
-        RobotSection::per_joint(v, n)[..n as usize]
-            .iter()
-            .fold(f64::INFINITY, |m, x| m.min(*x))
-    };
-    k.accel_limit = min(&cfg.robot.max_acceleration);
-    k.velocity_limit = min(&cfg.robot.max_velocity);
-    k
+    ControllerConfig::from_config(cfg)
 }
 
 impl Tracker {

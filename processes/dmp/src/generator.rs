@@ -3,7 +3,10 @@
 
 use shared_types::{JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus, RobotMode};
 
-use crate::sequencer::Sequencer;
+use motion::coupled::CouplingParams;
+use runtime::config::{CellConfig, DmpMode, RobotSection};
+
+use crate::sequencer::{Primitive, Sequencer};
 
 /// What the generator produces.
 #[derive(Debug, Clone)]
@@ -19,6 +22,31 @@ pub enum Mode {
     },
     /// Run the task sequence, starting when the arm first follows.
     Tasks(Box<Sequencer>),
+}
+
+impl Mode {
+    /// The mode `[dmp]` asks for: the `sine` jog, the task sequence of
+    /// `primitives` for mode `tasks` (see [`Mode::sequence`]), or hold (also
+    /// for mode `tasks` without primitives). The live process, the
+    /// simulator and the bench all start from this.
+    pub fn from_config(cfg: &CellConfig, primitives: Vec<Primitive>) -> Self {
+        match cfg.dmp.mode {
+            DmpMode::Sine => Mode::Sine {
+                amplitude: RobotSection::per_joint(&cfg.dmp.sine_amplitude, cfg.robot.joints),
+                period: cfg.dmp.sine_period_s,
+            },
+            DmpMode::Tasks if !primitives.is_empty() => {
+                Mode::Tasks(Box::new(sequencer(cfg, primitives)))
+            }
+            DmpMode::Tasks | DmpMode::Hold => Mode::Hold,
+        }
+    }
+}
+
+/// The sequence of `primitives` (at least one) with the config's coupling
+/// ([`CouplingParams::from_config`]) at the config's rate.
+pub fn sequencer(cfg: &CellConfig, primitives: Vec<Primitive>) -> Sequencer {
+    Sequencer::new(primitives, CouplingParams::from_config(&cfg.dmp), cfg.dt())
 }
 
 /// The generator state.

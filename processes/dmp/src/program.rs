@@ -40,11 +40,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let commands = ctx.node().subscriber(CELL_COMMAND)?;
     let cell = ctx.config().clone();
     let (to_loader, from_loader) = spawn_loader(cell.robot.joints as usize);
-    let coupling = CouplingParams {
-        alpha_e: cell.dmp.alpha_e,
-        k_c: cell.dmp.k_c,
-        k_t: cell.dmp.k_t,
-    };
+    let coupling = CouplingParams::from_config(&cell.dmp);
     ctx.ready();
     ctx.run(&[&states], |ctx, wake| {
         if wake == Wake::Input

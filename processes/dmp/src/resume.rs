@@ -10,8 +10,10 @@
 
 use serde::{Deserialize, Serialize};
 
+use runtime::config::DmpMode;
+
 use crate::generator::Mode;
-use crate::sequencer::{Primitive, Sequencer};
+use crate::sequencer::Primitive;
 
 /// The environment variable that carries a [`Resume`] (TOML) to a restarted dmp.
 pub const RESUME_ENV: &str = "SNAPCELL_DMP_RESUME";
@@ -51,25 +53,10 @@ pub fn initial_mode(
     cfg: &runtime::CellConfig,
     resume: Option<&Resume>,
 ) -> Result<(Mode, Option<String>), String> {
-    let tasks = if cfg.dmp.mode == "tasks" {
+    let tasks = if cfg.dmp.mode == DmpMode::Tasks {
         crate::load_primitives(cfg)?
     } else {
         Vec::new()
-    };
-    let base = || match cfg.dmp.mode.as_str() {
-        "sine" => Mode::Sine {
-            amplitude: runtime::config::RobotSection::per_joint(
-                &cfg.dmp.sine_amplitude,
-                cfg.robot.joints,
-            ),
-            period: cfg.dmp.sine_period_s,
-        },
-        _ => Mode::Hold,
-    };
-    let coupling = motion::coupled::CouplingParams {
-        alpha_e: cfg.dmp.alpha_e,
-        k_c: cfg.dmp.k_c,
-        k_t: cfg.dmp.k_t,
     };
     let mut primitives = tasks;
     let mut warning = None;
@@ -106,9 +93,9 @@ pub fn initial_mode(
         ));
     }
     if primitives.is_empty() {
-        return Ok((base(), warning));
+        return Ok((Mode::from_config(cfg, Vec::new()), warning));
     }
-    let mut seq = Sequencer::new(primitives, coupling, cfg.dt());
+    let mut seq = crate::generator::sequencer(cfg, primitives);
     if let Some(r) = resume {
         seq.resume_at(r.primitive as usize);
     }

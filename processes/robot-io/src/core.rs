@@ -2,7 +2,7 @@
 //! process and the in-process simulator both run.
 
 use motion::plant::{ALL_JOINTS, Conditions, Knot, Perturbation};
-use runtime::config::{CellConfig, PerturbationConfig, RobotSection};
+use runtime::config::{CellConfig, PerturbationConfig, PerturbationKind, RobotSection};
 use shared_types::{CellMode, JointCommand, JointState, Joints, MAX_JOINTS};
 
 use crate::arm::{ArmParams, SimArm};
@@ -37,23 +37,23 @@ pub fn perturbation(p: &PerturbationConfig, n: u32) -> Perturbation {
             })
             .collect()
     };
-    match p.kind.as_str() {
-        "stop" => Perturbation::Stop {
+    match p.kind {
+        PerturbationKind::Stop => Perturbation::Stop {
             t0: p.t0,
             t1: p.t1,
             joints,
         },
-        "move" => Perturbation::Move {
+        PerturbationKind::Move => Perturbation::Move {
             t0: p.t0,
             t1: p.t1,
             velocity: RobotSection::per_joint(&p.velocity, n),
             joints,
         },
-        "velocity-profile" => Perturbation::VelocityProfile {
+        PerturbationKind::VelocityProfile => Perturbation::VelocityProfile {
             knots: knots(),
             joints,
         },
-        _ => Perturbation::AccelProfile { knots: knots() },
+        PerturbationKind::AccelProfile => Perturbation::AccelProfile { knots: knots() },
     }
 }
 

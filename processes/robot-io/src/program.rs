@@ -141,7 +141,11 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         // Run-time perturbations, taken after this cycle's command.
         cell_commands.for_each(|c| {
             if let Some(p) = perturbation_command(c, n) {
-                tracing::info!("perturbation from the console: {} for {} s", p.kind, p.t1);
+                tracing::info!(
+                    "perturbation from the console: {} for {} s",
+                    p.kind.as_str(),
+                    p.t1
+                );
                 robot.perturb_from_now(&p);
             }
         });
@@ -236,13 +240,13 @@ fn perturbation_command(
     n: u32,
 ) -> Option<runtime::config::PerturbationConfig> {
     let kind = match c.command_kind()? {
-        CommandKind::PerturbStop => "stop",
-        CommandKind::PerturbMove => "move",
+        CommandKind::PerturbStop => runtime::config::PerturbationKind::Stop,
+        CommandKind::PerturbMove => runtime::config::PerturbationKind::Move,
         _ => return None,
     };
     let joints = (0..n).filter(|j| c.joints & (1 << j) != 0).collect();
     Some(runtime::config::PerturbationConfig {
-        kind: kind.into(),
+        kind,
         t0: 0.0,
         t1: c.args[0],
         velocity: vec![c.args[1]],
