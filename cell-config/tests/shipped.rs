@@ -96,7 +96,9 @@ fn the_end_to_end_table_of_bad_configs_names_the_same_keys() {
     ] {
         assert!(base.contains(old), "{old}");
         let text = base.replacen(old, new, 1);
-        let e = CellConfig::parse(&text, "bad.toml").unwrap_err().to_string();
+        let e = CellConfig::parse(&text, "bad.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("bad.toml") && e.contains(names), "{names}: {e}");
     }
 }

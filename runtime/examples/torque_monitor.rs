@@ -6,6 +6,18 @@
 //! [processes.torque-monitor]
 //! binary = "../target/debug/examples/torque_monitor"
 //! ```
+//!
+//! A process of your own takes its settings from a section of its own,
+//! `[ext.NAME]`: the launcher hands the whole config to every process
+//! without looking inside the ext sections, and the process reads its
+//! section as a type it defines with `CellConfig::ext`. An error names the
+//! key (`ext.torque-monitor.limit_nm`) and stops the process with exit 2;
+//! without the section the defaults apply. Here, the limit:
+//!
+//! ```toml
+//! [ext.torque-monitor]
+//! limit_nm = 8.0      # RMS torque above which a snap is reported (Nm)
+//! ```
 
 use std::process::ExitCode;
 
@@ -14,10 +26,24 @@ use shared_types::services::{JOINT_STATE, SNAP_DETECTION};
 use shared_types::{FixedStr, SnapDetection};
 
 const WINDOW: usize = 25;
-const LIMIT_NM: f64 = 5.0;
+
+/// The section `[ext.torque-monitor]`.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Settings {
+    /// RMS torque above which a snap is reported (Nm).
+    #[serde(default = "default_limit")]
+    limit_nm: f64,
+}
+
+fn default_limit() -> f64 {
+    5.0
+}
 
 fn main() -> ExitCode {
     runtime::process::main("torque-monitor", |ctx| {
+        let settings: Option<Settings> = ctx.config().ext("torque-monitor")?;
+        let limit_nm = settings.map_or_else(default_limit, |s| s.limit_nm);
         let states = ctx.node().subscriber_with_buffer(JOINT_STATE, 16)?;
         let out = ctx.node().publisher(SNAP_DETECTION)?;
         let mut window = [0.0f64; WINDOW];
@@ -33,8 +59,8 @@ fn main() -> ExitCode {
                     out.send(&SnapDetection {
                         state_seq: s.seq,
                         stamp_ns: runtime::clock::monotonic_ns(),
-                        probability: (rms / LIMIT_NM).min(1.0),
-                        decision: u32::from(rms > LIMIT_NM),
+                        probability: (rms / limit_nm).min(1.0),
+                        decision: u32::from(rms > limit_nm),
                         model_generation: 0,
                         detections: 0,
                         detector: FixedStr::new("torque-rms"),
