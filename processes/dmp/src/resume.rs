@@ -135,6 +135,33 @@ mod tests {
     const GOAL: [f64; 7] = [0.4, -0.2, -0.3, -1.4, 0.25, 1.0, 0.9];
 
     #[test]
+    fn the_mode_is_the_configs() {
+        let sine = config("sine", "");
+        match Mode::from_config(&sine, Vec::new()) {
+            Mode::Sine { amplitude, period } => {
+                assert_eq!(period, sine.dmp.sine_period_s);
+                assert_eq!(amplitude[..7], [sine.dmp.sine_amplitude[0]; 7]);
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(matches!(
+            Mode::from_config(&config("hold", ""), Vec::new()),
+            Mode::Hold
+        ));
+        let tasks = config(
+            "tasks",
+            &format!("{{ name = \"there\", file = \"{REACH7}\" }}"),
+        );
+        // Without primitives (none loaded) a task sequence holds.
+        assert!(matches!(Mode::from_config(&tasks, Vec::new()), Mode::Hold));
+        let prims = crate::load_primitives(&tasks).unwrap();
+        match Mode::from_config(&tasks, prims) {
+            Mode::Tasks(seq) => assert_eq!(seq.len(), 1),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
     fn the_env_text_round_trips_and_bad_text_names_the_variable() {
         let r = Resume {
             primitive: 2,
