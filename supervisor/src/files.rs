@@ -13,10 +13,10 @@ pub fn check(cfg: &CellConfig, file: &str) -> Result<(), ConfigError> {
         key: key.into(),
         message,
     };
-    if cfg.dmp.mode == "tasks" {
+    if cfg.dmp.mode == runtime::config::DmpMode::Tasks {
         dmp_process::load_primitives(cfg).map_err(|m| bad("dmp.tasks", m))?;
     }
-    if cfg.classifier.detector == "rnn"
+    if cfg.classifier.detector == runtime::config::DetectorKind::Rnn
         && let Some(model) = &cfg.classifier.model
     {
         classifier::detector::load_model(model, cfg.robot.joints as usize, cfg.cell.rate_hz)

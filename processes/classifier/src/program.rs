@@ -25,7 +25,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         .as_ref()
         .map(|(p, _)| p.clone())
         .or_else(|| {
-            (cfg.classifier.detector == "rnn")
+            (cfg.classifier.detector == runtime::config::DetectorKind::Rnn)
                 .then(|| cfg.classifier.model.clone())
                 .flatten()
         })

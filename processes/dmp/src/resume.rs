@@ -9,8 +9,10 @@
 //! instead of starting the sequence anew (which would drive a finished arm
 //! back to the first goal).
 
+use runtime::config::DmpMode;
+
 use crate::generator::Mode;
-use crate::sequencer::{Primitive, Sequencer};
+use crate::sequencer::Primitive;
 
 /// Where a task sequence stood when its dmp died: the launcher's
 /// hand-over (`handover = ["motion"]` in the dmp's config section).
@@ -28,25 +30,10 @@ pub fn initial_mode(
     cfg: &runtime::CellConfig,
     resume: Option<&Resume>,
 ) -> Result<(Mode, Option<String>), String> {
-    let tasks = if cfg.dmp.mode == "tasks" {
+    let tasks = if cfg.dmp.mode == DmpMode::Tasks {
         crate::load_primitives(cfg)?
     } else {
         Vec::new()
-    };
-    let base = || match cfg.dmp.mode.as_str() {
-        "sine" => Mode::Sine {
-            amplitude: runtime::config::RobotSection::per_joint(
-                &cfg.dmp.sine_amplitude,
-                cfg.robot.joints,
-            ),
-            period: cfg.dmp.sine_period_s,
-        },
-        _ => Mode::Hold,
-    };
-    let coupling = motion::coupled::CouplingParams {
-        alpha_e: cfg.dmp.alpha_e,
-        k_c: cfg.dmp.k_c,
-        k_t: cfg.dmp.k_t,
     };
     let mut primitives = tasks;
     let mut warning = None;
@@ -83,9 +70,9 @@ pub fn initial_mode(
         ));
     }
     if primitives.is_empty() {
-        return Ok((base(), warning));
+        return Ok((Mode::from_config(cfg, Vec::new()), warning));
     }
-    let mut seq = Sequencer::new(primitives, coupling, cfg.dt());
+    let mut seq = crate::generator::sequencer(cfg, primitives);
     if let Some(r) = resume {
         seq.resume_at(r.primitive as usize);
     }
@@ -123,6 +110,33 @@ mod tests {
 
     const HOME: [f64; 7] = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3, 0.7];
     const GOAL: [f64; 7] = [0.4, -0.2, -0.3, -1.4, 0.25, 1.0, 0.9];
+
+    #[test]
+    fn the_mode_is_the_configs() {
+        let sine = config("sine", "");
+        match Mode::from_config(&sine, Vec::new()) {
+            Mode::Sine { amplitude, period } => {
+                assert_eq!(period, sine.dmp.sine_period_s);
+                assert_eq!(amplitude[..7], [sine.dmp.sine_amplitude[0]; 7]);
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(matches!(
+            Mode::from_config(&config("hold", ""), Vec::new()),
+            Mode::Hold
+        ));
+        let tasks = config(
+            "tasks",
+            &format!("{{ name = \"there\", file = \"{REACH7}\" }}"),
+        );
+        // Without primitives (none loaded) a task sequence holds.
+        assert!(matches!(Mode::from_config(&tasks, Vec::new()), Mode::Hold));
+        let prims = crate::load_primitives(&tasks).unwrap();
+        match Mode::from_config(&tasks, prims) {
+            Mode::Tasks(seq) => assert_eq!(seq.len(), 1),
+            other => panic!("{other:?}"),
+        }
+    }
 
     #[test]
     fn a_resumed_sequence_starts_at_its_primitive_from_where_the_arm_is() {

@@ -323,7 +323,7 @@ impl Core {
         Self {
             timing: Timing::of(cfg),
             joints: cfg.robot.joints,
-            task_sequence: cfg.dmp.mode == "tasks",
+            task_sequence: cfg.dmp.mode == runtime::config::DmpMode::Tasks,
             launcher_pid,
             procs,
             phase: Phase::Idle,
