@@ -121,11 +121,6 @@ impl CellNode {
         &self.instance
     }
 
-    /// The underlying iceoryx2 node.
-    pub fn raw(&self) -> &Node<Svc> {
-        &self.node
-    }
-
     fn service_name(&self, name: &str) -> Result<(String, ServiceName), IpcError> {
         let full = services::service_name(&self.instance, name);
         let sn = ServiceName::new(&full).map_err(|e| IpcError::Service {

@@ -33,7 +33,7 @@ use shared_types::services::HEARTBEAT;
 use shared_types::{FixedStr, Heartbeat, ProcessState};
 
 use crate::clock::monotonic_ns;
-use crate::config::{CellConfig, ConfigError, ProcessConfig};
+use crate::config::{CellConfig, ConfigError};
 use crate::ipc::{CellNode, IpcError, Pub, Svc, Trigger};
 use crate::rt::{self, RealtimeGrant};
 use crate::signals;
@@ -45,6 +45,14 @@ pub const CONFIG_ENV: &str = "SNAPCELL_CONFIG_TOML";
 
 /// Exit status for usage and config errors.
 pub const EXIT_USAGE: u8 = 2;
+
+/// The subcommand by which one executable runs a built-in process:
+/// `snapcell process ROLE [ARGS...]` runs ROLE's program in that process,
+/// with `ARGS` as its own arguments. [`ProcessArgs::from_argv`] skips a
+/// leading `process ROLE` pair, so a program reads the same arguments
+/// whether it runs as its own executable (`snapcell-dmp --name dmp`) or
+/// inside `snapcell` (`snapcell process dmp --name dmp`).
+pub const BUILTIN_SUBCOMMAND: &str = "process";
 
 /// Errors of a process's start-up or loop.
 #[derive(Debug, thiserror::Error)]
@@ -118,6 +126,18 @@ pub struct ProcessArgs {
 }
 
 impl ProcessArgs {
+    /// Parses a whole command line, `argv[0]` included: skips the program
+    /// name and a leading [`BUILTIN_SUBCOMMAND`] pair (`process ROLE`),
+    /// then [`ProcessArgs::parse`]s the rest.
+    pub fn from_argv(argv: impl IntoIterator<Item = String>) -> Result<Self, ProcessError> {
+        let mut it = argv.into_iter().skip(1).peekable();
+        if it.peek().map(String::as_str) == Some(BUILTIN_SUBCOMMAND) {
+            it.next();
+            it.next();
+        }
+        Self::parse(it)
+    }
+
     /// Parses `--name N`, `--instance I`, `--config F` (and `--x=v` forms);
     /// positional arguments are kept in `rest`; any other option is a usage error.
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Self, ProcessError> {
@@ -168,7 +188,6 @@ pub struct ProcessContext {
     faults: u64,
     detail: FixedStr<160>,
     grant: RealtimeGrant,
-    rest: Vec<String>,
     tick: Option<Duration>,
 }
 
@@ -215,7 +234,7 @@ pub fn main(
 impl ProcessContext {
     /// Builds the context from the command line and the environment.
     pub fn from_env(default_name: &str) -> Result<Self, ProcessError> {
-        let args = ProcessArgs::parse(std::env::args().skip(1))?;
+        let args = ProcessArgs::from_argv(std::env::args())?;
         let config = match (&args.config, std::env::var(CONFIG_ENV)) {
             (Some(path), _) => CellConfig::load(path)?,
             (None, Ok(text)) => CellConfig::parse(&text, &format!("${CONFIG_ENV}"))?,
@@ -229,7 +248,7 @@ impl ProcessContext {
             .name
             .clone()
             .unwrap_or_else(|| default_name.to_string());
-        Self::new(&name, config, args.instance.as_deref(), args.rest)
+        Self::new(&name, config, args.instance.as_deref())
     }
 
     /// Builds the context for `name` with an explicit config.
@@ -237,7 +256,6 @@ impl ProcessContext {
         name: &str,
         mut config: CellConfig,
         instance: Option<&str>,
-        rest: Vec<String>,
     ) -> Result<Self, ProcessError> {
         if let Some(i) = instance {
             shared_types::services::validate_instance(i).map_err(ProcessError::Usage)?;
@@ -262,7 +280,6 @@ impl ProcessContext {
             faults: 0,
             detail: FixedStr::empty(),
             grant,
-            rest,
             tick: None,
         };
         ctx.send_heartbeat();
@@ -285,24 +302,9 @@ impl ProcessContext {
         &self.config
     }
 
-    /// This process's entry in the config, if it has one.
-    pub fn process_config(&self) -> Option<&ProcessConfig> {
-        self.config.processes.get(&self.name)
-    }
-
     /// The node, to create ports.
     pub fn node(&self) -> &CellNode {
         &self.node
-    }
-
-    /// Arguments not understood by the SDK.
-    pub fn rest_args(&self) -> &[String] {
-        &self.rest
-    }
-
-    /// What the OS granted of the real-time options.
-    pub fn realtime_grant(&self) -> &RealtimeGrant {
-        &self.grant
     }
 
     /// Reports readiness (ports created) to the launcher at once.
@@ -490,5 +492,41 @@ impl ProcessContext {
             std::thread::yield_now();
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn argv(words: &[&str]) -> Vec<String> {
+        words.iter().map(|w| w.to_string()).collect()
+    }
+
+    #[test]
+    fn a_leading_process_role_pair_is_skipped() {
+        let own = ProcessArgs::from_argv(argv(&["snapcell-dmp", "--name", "dmp2"])).unwrap();
+        let inside = ProcessArgs::from_argv(argv(&[
+            "/usr/bin/snapcell",
+            "process",
+            "dmp",
+            "--name",
+            "dmp2",
+            "--instance=x",
+        ]))
+        .unwrap();
+        assert_eq!(own.name.as_deref(), Some("dmp2"));
+        assert_eq!(inside.name.as_deref(), Some("dmp2"));
+        assert_eq!(inside.instance.as_deref(), Some("x"));
+        assert!(inside.rest.is_empty(), "{:?}", inside.rest);
+        // Only a leading pair: a later `process` is a positional argument.
+        let later =
+            ProcessArgs::from_argv(argv(&["snapcell-dmp", "--name", "d", "process", "dmp"]))
+                .unwrap();
+        assert_eq!(later.rest, ["process", "dmp"]);
+        // The arguments after the pair are parsed as ever: unknown options are refused.
+        let bad = ProcessArgs::from_argv(argv(&["snapcell", "process", "dmp", "--frobnicate"]));
+        assert!(matches!(bad, Err(ProcessError::Usage(m)) if m.contains("--frobnicate")));
+        assert!(ProcessArgs::from_argv(argv(&["snapcell", "process"])).is_ok());
     }
 }
