@@ -371,11 +371,7 @@ fn main() -> ExitCode {
                 })
                 .and_then(|_| {
                     plot.as_ref()
-                        .map(|p| {
-                            let rows: Vec<tools::plot::PlotRow> =
-                                run.rows.iter().map(Into::into).collect();
-                            tools::plot::plot_run(&rows, &title, p).map_err(|e| e.to_string())
-                        })
+                        .map(|p| tools::plot::plot_run(&run.rows, &title, p).map_err(|e| e.to_string()))
                         .transpose()
                 });
             match written {

@@ -149,13 +149,18 @@ impl ScenarioConfig {
     }
 }
 
-/// One logged sample.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+/// One logged sample of one joint: a row of this reference model's run,
+/// of the in-process simulator of the cell's cores (`tools::sim`), and of
+/// the two-panel figure drawn from either (`tools::plot`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Row {
     /// Time, s (k·dt).
     pub t: f64,
     /// True arm position.
     pub y_a: f64,
+    /// Measured position: what the controller saw (with noise, slow error
+    /// and delay; `JointState.q` in the live cell).
+    pub y_m: f64,
     /// Coupled reference position.
     pub y_c: f64,
     /// Uncoupled DMP position.
@@ -271,6 +276,7 @@ pub fn run(cfg: &ScenarioConfig) -> Run {
         let row = Row {
             t,
             y_a: plant.true_state().y[0],
+            y_m: meas.y[0],
             y_c: reference.y_c[0],
             y_u: u.y[0],
             ydd_r: cmd[0],

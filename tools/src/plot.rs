@@ -13,27 +13,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use motion::paper2::Row;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-
-/// One sample of a plotted run (one joint).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlotRow {
-    /// Time [s].
-    pub t: f64,
-    /// Measured (actual) arm position.
-    pub y_a: f64,
-    /// Coupled DMP reference position.
-    pub y_c: f64,
-    /// Unperturbed DMP position.
-    pub y_u: f64,
-    /// Commanded acceleration.
-    pub ydd_r: f64,
-    /// Coupled reference acceleration.
-    pub ydd_c: f64,
-    /// Unperturbed DMP acceleration.
-    pub ydd_u: f64,
-}
 
 /// Why a figure could not be drawn.
 #[derive(Debug, thiserror::Error)]
@@ -44,7 +26,7 @@ pub enum PlotError {
     /// A value was NaN or infinite.
     #[error("non-finite value {value} in column {column} at row {row}")]
     NonFinite {
-        /// The column's name, as in [`PlotRow`] (`t`, `y_a`, ..., `ydd_u`).
+        /// The column's name, as in [`Row`] (`t`, `y_a`, ..., `ydd_u`).
         column: &'static str,
         /// The index of the row in the slice given.
         row: usize,
@@ -93,13 +75,13 @@ const COLOURS: [RGBColor; 3] = [
 
 /// Draws the figure as SVG at `path` (written atomically: temp file in the
 /// same directory, then rename), with `title` on top.
-pub fn plot_run(rows: &[PlotRow], title: &str, path: &Path) -> Result<(), PlotError> {
+pub fn plot_run(rows: &[Row], title: &str, path: &Path) -> Result<(), PlotError> {
     validate(rows)?;
     let svg = render(rows, title)?;
     write_atomically(path, svg.as_bytes())
 }
 
-fn columns(r: &PlotRow) -> [(&'static str, f64); 7] {
+fn columns(r: &Row) -> [(&'static str, f64); 7] {
     [
         ("t", r.t),
         ("y_a", r.y_a),
@@ -111,7 +93,7 @@ fn columns(r: &PlotRow) -> [(&'static str, f64); 7] {
     ]
 }
 
-fn validate(rows: &[PlotRow]) -> Result<(), PlotError> {
+fn validate(rows: &[Row]) -> Result<(), PlotError> {
     if rows.is_empty() {
         return Err(PlotError::NoRows);
     }
@@ -143,8 +125,8 @@ fn padded_range(values: impl Iterator<Item = f64>, margin: f64) -> (f64, f64) {
 /// legend box is taken as the outer 40 % of the time axis and 30 % of the
 /// value axis. Ties go to upper right, upper left, lower right, lower left.
 fn legend_corner(
-    rows: &[PlotRow],
-    series: &[fn(&PlotRow) -> f64; 3],
+    rows: &[Row],
+    series: &[fn(&Row) -> f64; 3],
     t_range: (f64, f64),
     y_range: (f64, f64),
 ) -> SeriesLabelPosition {
@@ -195,7 +177,7 @@ fn draw_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> P
     PlotError::Draw(e.to_string())
 }
 
-fn render(rows: &[PlotRow], title: &str) -> Result<String, PlotError> {
+fn render(rows: &[Row], title: &str) -> Result<String, PlotError> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
@@ -206,8 +188,8 @@ fn render(rows: &[PlotRow], title: &str) -> Result<String, PlotError> {
         let panels = body.split_evenly((2, 1));
 
         let t_range = padded_range(rows.iter().map(|r| r.t), 0.0);
-        let pos: [fn(&PlotRow) -> f64; 3] = [|r| r.y_a, |r| r.y_c, |r| r.y_u];
-        let acc: [fn(&PlotRow) -> f64; 3] = [|r| r.ydd_r, |r| r.ydd_c, |r| r.ydd_u];
+        let pos: [fn(&Row) -> f64; 3] = [|r| r.y_a, |r| r.y_c, |r| r.y_u];
+        let acc: [fn(&Row) -> f64; 3] = [|r| r.ydd_r, |r| r.ydd_c, |r| r.ydd_u];
 
         panel(
             &panels[0],
@@ -232,10 +214,10 @@ fn render(rows: &[PlotRow], title: &str) -> Result<String, PlotError> {
 
 fn panel(
     area: &DrawingArea<SVGBackend<'_>, Shift>,
-    rows: &[PlotRow],
+    rows: &[Row],
     t_range: (f64, f64),
     y_label: &str,
-    series: &[fn(&PlotRow) -> f64; 3],
+    series: &[fn(&Row) -> f64; 3],
     labels: &[&str; 3],
 ) -> Result<(), PlotError> {
     let y_range = padded_range(
@@ -333,7 +315,7 @@ mod tests {
     }
 
     /// A synthetic run: sines, with a commanded-acceleration spike.
-    fn synthetic(n: usize) -> Vec<PlotRow> {
+    fn synthetic(n: usize) -> Vec<Row> {
         (0..n)
             .map(|i| {
                 let t = i as f64 * 0.01;
@@ -345,7 +327,7 @@ mod tests {
                 let ydd_u = -w * w * y_u;
                 let ydd_c = -0.5 * w * w * (w * (t - lag)).sin();
                 let ydd_r = ydd_c + if i == n / 3 { 250.0 } else { 0.0 };
-                PlotRow {
+                Row {
                     t,
                     y_a,
                     y_c,
@@ -353,6 +335,7 @@ mod tests {
                     ydd_r,
                     ydd_c,
                     ydd_u,
+                    ..Row::default()
                 }
             })
             .collect()
@@ -438,7 +421,7 @@ mod tests {
     #[test]
     fn a_single_constant_row_still_draws() {
         let path = temp_path("one");
-        let row = PlotRow {
+        let row = Row {
             t: 1.0,
             y_a: 0.2,
             y_c: 0.2,
@@ -446,6 +429,7 @@ mod tests {
             ydd_r: 0.0,
             ydd_c: 0.0,
             ydd_u: 0.0,
+            ..Row::default()
         };
         plot_run(&[row], "one row", &path).unwrap();
         assert!(fs::read_to_string(&path).unwrap().starts_with("<svg"));
@@ -472,10 +456,10 @@ mod tests {
     #[test]
     fn the_legend_goes_where_the_data_is_not() {
         // A rising ramp leaves the upper left and lower right free.
-        let rows: Vec<PlotRow> = (0..100)
+        let rows: Vec<Row> = (0..100)
             .map(|i| {
                 let v = i as f64 / 99.0;
-                PlotRow {
+                Row {
                     t: v,
                     y_a: v,
                     y_c: v,
@@ -483,10 +467,11 @@ mod tests {
                     ydd_r: 0.0,
                     ydd_c: 0.0,
                     ydd_u: 0.0,
+                    ..Row::default()
                 }
             })
             .collect();
-        let pos: [fn(&PlotRow) -> f64; 3] = [|r| r.y_a, |r| r.y_c, |r| r.y_u];
+        let pos: [fn(&Row) -> f64; 3] = [|r| r.y_a, |r| r.y_c, |r| r.y_u];
         assert!(matches!(
             legend_corner(&rows, &pos, (0.0, 1.0), (0.0, 1.0)),
             SeriesLabelPosition::UpperLeft

@@ -10,50 +10,11 @@ use controller::Tracker;
 use dmp_process::generator::{Generator, Mode};
 use dmp_process::sequencer::{Primitive, Sequencer};
 use motion::coupled::CouplingParams;
-use motion::paper2::{self, PerturbationKind};
+use motion::paper2::{self, PerturbationKind, Row};
 use robot_io::core::{RobotCore, classify};
 use runtime::config::{CellConfig, RobotSection};
 use serde::Serialize;
 use shared_types::CellMode;
-
-/// One cycle of one joint.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct SimRow {
-    /// Arm time (s).
-    pub t: f64,
-    /// True arm position y_a.
-    pub y_a: f64,
-    /// Measured position (what the controller saw; `JointState.q` live).
-    pub y_m: f64,
-    /// Coupled reference y_c.
-    pub y_c: f64,
-    /// Unperturbed DMP y_u (the first primitive's rollout).
-    pub y_u: f64,
-    /// Commanded acceleration ÿ_r.
-    pub ydd_r: f64,
-    /// Reference acceleration ÿ_c.
-    pub ydd_c: f64,
-    /// Unperturbed acceleration ÿ_u.
-    pub ydd_u: f64,
-    /// Coupling error e.
-    pub e: f64,
-    /// Adapted time constant τ_a (s).
-    pub tau_a: f64,
-}
-
-impl From<&SimRow> for crate::plot::PlotRow {
-    fn from(r: &SimRow) -> Self {
-        Self {
-            t: r.t,
-            y_a: r.y_a,
-            y_c: r.y_c,
-            y_u: r.y_u,
-            ydd_r: r.ydd_r,
-            ydd_c: r.ydd_c,
-            ydd_u: r.ydd_u,
-        }
-    }
-}
 
 /// The figures of a run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -79,8 +40,9 @@ pub struct SimSummary {
 /// A simulated run.
 #[derive(Debug, Clone)]
 pub struct SimRun {
-    /// One row per cycle for the chosen joint.
-    pub rows: Vec<SimRow>,
+    /// One row per cycle for the chosen joint (y_u and ÿ_u: the first
+    /// primitive's rollout, or the reference itself without primitives).
+    pub rows: Vec<Row>,
     /// Summary.
     pub summary: SimSummary,
 }
@@ -142,7 +104,7 @@ pub fn run(
             Some(u) => (u[k].y[joint], u[k].ydd[joint]),
             None => (reference.y[joint], reference.ydd[joint]),
         };
-        let row = SimRow {
+        let row = Row {
             t: state.sim_time,
             y_a,
             y_m: state.q[joint],
@@ -268,7 +230,7 @@ binary = "snapcell-robot-io"
 
 /// Writes the rows as CSV (t, y_a, y_c, y_u, ydd_r, ydd_c, ydd_u, e, tau_a,
 /// y_m), every number in its shortest exact form, atomically.
-pub fn write_csv(rows: &[SimRow], path: &Path) -> std::io::Result<()> {
+pub fn write_csv(rows: &[Row], path: &Path) -> std::io::Result<()> {
     let mut out = Vec::with_capacity(rows.len() * 160);
     writeln!(out, "t,y_a,y_c,y_u,ydd_r,ydd_c,ydd_u,e,tau_a,y_m")?;
     for r in rows {
