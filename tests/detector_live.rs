@@ -379,8 +379,8 @@ fn a_successor_that_dies_leaves_the_old_generation_running() {
     .unwrap();
     std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
     let cfg = config_with(&[(
-        "binary = \"snapcell-classifier\"",
-        &format!("binary = \"{}\"", script.display()),
+        "role = \"classifier\"",
+        &format!("role = \"classifier\"\nbinary = \"{}\"", script.display()),
     )]);
     let inst = unique_instance("badswap");
     let mut cell = Cell::start(&inst, &cfg, Some("5s"));

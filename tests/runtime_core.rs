@@ -313,8 +313,8 @@ fn bad_configs_exit_2_naming_file_and_key_and_start_nothing() {
             "processes.classifier.restart",
         ),
         (
-            "binary = \"snapcell-logger\"",
-            "binary = \"no-such-binary\"",
+            "role = \"logger\"",
+            "role = \"logger\"\nbinary = \"no-such-binary\"",
             "binary.toml",
             "processes.logger.binary",
         ),

@@ -441,7 +441,11 @@ pub struct ProcessConfig {
     /// What the process is to the cell.
     #[serde(default)]
     pub role: Role,
-    /// Executable name (looked up beside `snapcell`) or path.
+    /// Executable name (looked up beside `snapcell`) or path; empty (no
+    /// `binary` key) for a built-in role, which runs inside `snapcell`
+    /// (`snapcell process ROLE`). Interim: the launcher side makes this an
+    /// `Option<String>`.
+    #[serde(default)]
     pub binary: String,
     /// Present when the process can be hot-swapped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -1023,8 +1027,11 @@ impl CellConfig {
                     "a process name has 1 to 31 characters and no spaces".into(),
                 ));
             }
-            if p.binary.trim().is_empty() {
-                return Err(bad(&key("binary"), "must not be empty".into()));
+            if p.role == Role::Custom && p.binary.trim().is_empty() {
+                return Err(bad(
+                    &key("binary"),
+                    "a process of role custom needs a binary (the built-in roles run inside snapcell without one)".into(),
+                ));
             }
             for d in &p.depends_on {
                 if !self.processes.contains_key(d) {
