@@ -72,8 +72,11 @@ impl Load {
 /// Options of a benchmark.
 #[derive(Debug, Clone)]
 pub struct BenchOptions {
-    /// The cell config to measure.
-    pub config: PathBuf,
+    /// The cell config to measure, loaded (from a file or the built-in default).
+    pub config: CellConfig,
+    /// What names the config in messages (a file, or the built-in default's
+    /// name); its folder locates binaries given as relative paths.
+    pub config_name: PathBuf,
     /// Duration of each load's run.
     pub duration: Duration,
     /// Loads, one run each, in order.
@@ -246,11 +249,11 @@ fn configure(cfg: &mut CellConfig, opts: &BenchOptions, load: Load, dir: &Path) 
 }
 
 fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, String> {
-    let mut cfg = CellConfig::load(&opts.config).map_err(|e| e.to_string())?;
+    let mut cfg = opts.config.clone();
     let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
     configure(&mut cfg, opts, load, dir.path());
     let up = UpOptions {
-        config: opts.config.clone(),
+        config: opts.config_name.clone(),
         instance: Some(format!("bench-{}-{index}", std::process::id())),
         duration: Some(opts.duration),
         report: None,
@@ -338,7 +341,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
     let started_unix_s = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let cfg = CellConfig::load(&opts.config).map_err(|e| e.to_string())?;
+    let cfg = &opts.config;
     let cycle_us = cfg.period_ns() as f64 / 1e3;
     // Baselines first, on a quiet machine, with the scheduling the path
     // processes ask for (robot-io's), which the pong process inherits.
@@ -360,7 +363,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
     });
     restore_normal_scheduling();
     let raw = raw?;
-    let inproc: PercentilesUs = in_process(&cfg, samples.min(1000))?.percentiles().into();
+    let inproc: PercentilesUs = in_process(cfg, samples.min(1000))?.percentiles().into();
     let mut runs = Vec::new();
     for (i, load) in opts.loads.iter().enumerate() {
         tracing::info!("bench: load '{}' for {:?}", load.name(), opts.duration);

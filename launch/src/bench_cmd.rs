@@ -1,0 +1,58 @@
+//! `snapcell bench` and its internal echo side, `snapcell bench-pong`.
+
+use std::process::ExitCode;
+
+use tools::bench;
+
+use crate::cli::BenchArgs;
+use crate::config_cmd::Source;
+
+/// Measures the cell of `a.config` (or the built-in default) once per
+/// load, prints the summary and writes the report and plot asked for.
+pub fn run(a: BenchArgs) -> ExitCode {
+    let loads = match bench::Load::parse(&a.load) {
+        Ok(l) => l,
+        Err(e) => return crate::usage(&e),
+    };
+    let source = Source::from_arg(a.config);
+    let config = match source.load() {
+        Ok(c) => c,
+        Err(e) => return crate::fail(&e.to_string()),
+    };
+    let opts = bench::BenchOptions {
+        config,
+        config_name: source.name(),
+        duration: a.duration,
+        loads,
+        busy_poll: a.busy_poll,
+        pin: a.pin,
+    };
+    let report = match bench::run(&opts) {
+        Ok(r) => r,
+        Err(e) => return crate::fail(&e),
+    };
+    print!("{}", bench::summary(&report));
+    if let Some(p) = &a.json {
+        let text = serde_json::to_string_pretty(&report).expect("report serialises");
+        if let Err(e) = supervisor::report::write_atomic(p, text.as_bytes()) {
+            return crate::fail(&format!("cannot write {}: {e}", p.display()));
+        }
+    }
+    if let Some(p) = &a.plot
+        && let Err(e) = bench::plot(&report, p)
+    {
+        return crate::fail(&format!("cannot draw {}: {e}", p.display()));
+    }
+    ExitCode::SUCCESS
+}
+
+/// The echo side of the raw-hop baseline, started by `bench` itself.
+pub fn pong(service: &str, busy: bool) -> ExitCode {
+    match tools::raw_hop::pong_main(service, busy) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("snapcell bench-pong: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

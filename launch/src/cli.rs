@@ -1,0 +1,279 @@
+//! The command line: clap's definitions of every `snapcell` command.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// `snapcell`: run, inspect and command a cell.
+#[derive(Parser)]
+#[command(
+    name = "snapcell",
+    version,
+    about = "A runtime for robot assembly cells"
+)]
+pub struct Cli {
+    /// The command.
+    #[command(subcommand)]
+    pub command: Cmd,
+}
+
+/// The commands.
+#[derive(Subcommand)]
+pub enum Cmd {
+    /// Start the cell and supervise it until Ctrl-C, `snapcell ctl stop` or --duration.
+    Up(UpArgs),
+    /// Run the cell's cores in one process, faster than real time, deterministic for a seed.
+    ///
+    /// `snapcell sim paper2 ...` runs Paper II's scenario; `snapcell sim --config cell.toml`
+    /// runs any cell config (its dmp tasks, conditions and perturbations).
+    Sim(SimArgs),
+    /// Measure the 250 Hz path on this machine against the raw iceoryx2 hop
+    /// and the same cores in one process; report JSON and a latency plot.
+    Bench(BenchArgs),
+    /// (internal) The echo side of the raw-hop baseline.
+    #[command(hide = true)]
+    BenchPong {
+        /// Service name prefix.
+        #[arg(long)]
+        service: String,
+        /// Busy-poll instead of waiting on events.
+        #[arg(long)]
+        busy: bool,
+    },
+    /// Train a snap-fit detector (Paper III's RNN) and write its model file.
+    ///
+    /// Trains on recorded presses (--data, CSV) or on synthetic ones. Without
+    /// --window, the paper's search chooses n_pre and n_post.
+    Train(TrainArgs),
+    /// Validate a config and print the start order (without CONFIG: the built-in default cell).
+    Check {
+        /// The cell config; without it, the built-in default cell.
+        config: Option<PathBuf>,
+    },
+    /// The built-in configs.
+    Config {
+        /// What to print.
+        #[command(subcommand)]
+        what: ConfigCmd,
+    },
+    /// The terminal console of a running cell: processes, the 250 Hz path,
+    /// the snap-fit detector, and a command line (q quits).
+    Console {
+        /// Instance name.
+        #[arg(long, default_value = "default")]
+        instance: String,
+    },
+    /// Show the processes of a running cell.
+    Status {
+        /// Instance name.
+        #[arg(long, default_value = "default")]
+        instance: String,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Hot-swap the classifier of a running cell onto a new model file;
+    /// returns when the new generation has taken over (or the swap failed).
+    Swap {
+        /// Instance name.
+        #[arg(long, default_value = "default")]
+        instance: String,
+        /// The model file (from `snapcell train`).
+        model: PathBuf,
+        /// How long to wait for the new generation to take over (the cell
+        /// itself gives up after its `ready_timeout_ms` and says so sooner).
+        #[arg(long, default_value = "60s", value_parser = parse_duration)]
+        timeout: Duration,
+    },
+    /// Send a command to a running cell (`status`, `stop`).
+    Ctl {
+        /// Instance name.
+        #[arg(long, default_value = "default")]
+        instance: String,
+        /// The command and its arguments.
+        #[arg(required = true, num_args = 1..)]
+        words: Vec<String>,
+    },
+    /// (internal) Run the built-in program of ROLE in this process; the
+    /// launcher starts a process whose config section names no `binary` so.
+    /// Every argument after ROLE is the program's, `--help` too.
+    #[command(hide = true, disable_help_flag = true)]
+    Process {
+        /// The role whose program runs.
+        role: BuiltinRole,
+        /// The program's own arguments (`--name NAME`, `--config FILE`, `--instance NAME`).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+}
+
+/// `snapcell up`.
+#[derive(Args)]
+pub struct UpArgs {
+    /// The cell config; without it, the built-in default cell (`snapcell config default`).
+    pub config: Option<PathBuf>,
+    /// Instance name (overrides cell.instance): separates cells on one machine.
+    #[arg(long)]
+    pub instance: Option<String>,
+    /// Accepted for scripts and ignored: the launcher never opens a terminal
+    /// UI, with or without it; it logs to stderr. The UI is `snapcell console`,
+    /// run beside a running cell.
+    #[arg(long)]
+    pub headless: bool,
+    /// Stop after this long, e.g. 10s, 500ms, 2m.
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: Option<Duration>,
+    /// Write a JSON report of the run here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// `snapcell sim`.
+#[derive(Args)]
+pub struct SimArgs {
+    /// Built-in scenario: `paper2`.
+    pub scenario: Option<String>,
+    /// A cell config to simulate instead of a built-in scenario.
+    #[arg(long, conflicts_with = "scenario")]
+    pub config: Option<PathBuf>,
+    /// paper2: control law, `twodof` or `baseline`.
+    #[arg(long, default_value = "twodof")]
+    pub controller: String,
+    /// paper2: `none`, `stop` (the arm is held 2–3 s) or `move` (pushed at 0.15 m/s).
+    #[arg(long, default_value = "none")]
+    pub perturbation: String,
+    /// paper2: realistic conditions (1 mm noise, 1 mm slow error, 1 mm/s velocity noise, 12 ms delay).
+    #[arg(long)]
+    pub noise: bool,
+    /// paper2: measurement delay in samples of 4 ms (overrides the default of the conditions).
+    #[arg(long)]
+    pub delay_samples: Option<u32>,
+    /// paper2: seed of the arm's noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Cycles to simulate (paper2: 2N = 2100).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Joint to record.
+    #[arg(long, default_value_t = 0)]
+    pub joint: usize,
+    /// CSV of every cycle: t, y_a, y_c, y_u, ydd_r, ydd_c, ydd_u, e, tau_a, y_m.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// JSON summary: peak |ydd_r|, final |y_a - g|, diverged, max tau_a/tau.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// SVG of the paper's two-panel figure (positions; accelerations).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// `snapcell bench`.
+#[derive(Args)]
+pub struct BenchArgs {
+    /// The cell config to measure; without it, the built-in default cell.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Duration of each load's run, e.g. 30s.
+    #[arg(long, default_value = "30s", value_parser = parse_duration)]
+    pub duration: Duration,
+    /// Load(s), comma-separated: none, cpu, classifier-stall, logger-heavy, or all.
+    #[arg(long, default_value = "none")]
+    pub load: String,
+    /// Busy-poll instead of sleeping on events (a whole core per process).
+    #[arg(long)]
+    pub busy_poll: bool,
+    /// Pin the path processes to the last CPU, the others to the rest.
+    #[arg(long)]
+    pub pin: bool,
+    /// Write the report here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the latency histogram (SVG) here.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// `snapcell train`.
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Write the model file here (atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Recorded presses: CSV '# snapcell presses v1', header episode,snap,tau0,...
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Synthetic presses that snap (without --data).
+    #[arg(long, default_value_t = 200)]
+    pub snaps: usize,
+    /// Synthetic presses that touch and never snap (hard negatives).
+    #[arg(long, default_value_t = 40)]
+    pub touches: usize,
+    /// Joints of the synthetic arm (6 or 7).
+    #[arg(long, default_value_t = 7)]
+    pub joints: usize,
+    /// Seed of the synthetic presses and of the initial weights.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The window as N_PRE,N_POST (e.g. 5,3); without it, the paper's search.
+    #[arg(long)]
+    pub window: Option<String>,
+    /// Epochs of Adam per model.
+    #[arg(long, default_value_t = 250)]
+    pub epochs: usize,
+    /// Sample rate of the --data presses (Hz); the model fits only a cell at this rate.
+    #[arg(long, default_value_t = 250)]
+    pub rate_hz: u32,
+    /// Write the presses trained on as CSV (the --data format) here.
+    #[arg(long)]
+    pub export: Option<PathBuf>,
+    /// Write a JSON report (every model tried, live result) here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// `snapcell config ...`.
+#[derive(Subcommand)]
+pub enum ConfigCmd {
+    /// Print the built-in default cell's config (config/cell.toml), to start one's own from.
+    Default,
+}
+
+/// A role whose program is built into `snapcell`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BuiltinRole {
+    /// The clock and the arm.
+    RobotIo,
+    /// The motion generator.
+    Dmp,
+    /// The feedback controller.
+    Controller,
+    /// The snap-fit classifier.
+    Classifier,
+    /// The recorder.
+    Logger,
+}
+
+/// Parses a duration: a number and a unit (ms, s, m or min, h; none is s).
+pub fn parse_duration(s: &str) -> Result<Duration, String> {
+    let s = s.trim();
+    let split = s
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(s.len());
+    let (num, unit) = s.split_at(split);
+    let v: f64 = num
+        .parse()
+        .map_err(|_| format!("'{s}' is not a duration (e.g. 10s, 500ms, 2m)"))?;
+    let secs = match unit {
+        "ms" => v / 1000.0,
+        "s" | "" => v,
+        "m" | "min" => v * 60.0,
+        "h" => v * 3600.0,
+        _ => return Err(format!("'{s}': unknown unit '{unit}' (use ms, s, m or h)")),
+    };
+    if !(secs.is_finite() && secs > 0.0) {
+        return Err(format!("'{s}' must be a positive duration"));
+    }
+    Ok(Duration::from_secs_f64(secs))
+}

@@ -1,0 +1,145 @@
+//! The commands that talk to a running cell: `console`, `status`, `ctl`,
+//! `swap`.
+
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use crate::EXIT_USAGE;
+
+/// `snapcell console`: the terminal UI of a running cell.
+pub fn console(instance: &str) -> ExitCode {
+    if let Err(m) = shared_types::services::validate_instance(instance) {
+        return crate::usage(&format!("--instance: {m}"));
+    }
+    match console::tui::run(instance) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("snapcell console: error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// `snapcell status`: the processes of a running cell, as a table or JSON.
+pub fn status(instance: &str, json: bool) -> ExitCode {
+    ctl(instance, "status", |resp| {
+        if json {
+            println!("{}", console::render_json(&resp.cell));
+        } else {
+            print!("{}", console::render_table(&resp.cell));
+        }
+    })
+}
+
+/// `snapcell ctl WORDS...`: one command on the command channel; a file it
+/// names is sent as an absolute path (it names a place on the client's side).
+pub fn ctl_words(instance: &str, mut words: Vec<String>) -> ExitCode {
+    if words.len() == 3
+        && matches!(
+            (words[0].as_str(), words[1].as_str()),
+            ("dmp", "run") | ("swap", _)
+        )
+        && let Ok(abs) = std::path::absolute(&words[2])
+    {
+        words[2] = abs.display().to_string();
+    }
+    ctl(instance, &words.join(" "), |resp| {
+        println!("{}", resp.message);
+    })
+}
+
+/// `snapcell swap`: asks for the swap, then watches the classifier until
+/// the new generation runs (its heartbeat says so) or the swap failed.
+pub fn swap(instance: &str, model: &Path, timeout: Duration) -> ExitCode {
+    if let Err(m) = shared_types::services::validate_instance(instance) {
+        return crate::usage(&format!("--instance: {m}"));
+    }
+    let abs = std::path::absolute(model).unwrap_or_else(|_| model.to_path_buf());
+    let console = match console::Console::connect(instance) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("snapcell: error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let line = format!("swap classifier {}", abs.display());
+    let generation = match console.call(&line) {
+        Ok(r) if r.ok != 0 => {
+            println!("{}", r.message);
+            let generation = r
+                .message
+                .as_str()
+                .split("(generation ")
+                .nth(1)
+                .and_then(|s| s.split(')').next())
+                .and_then(|g| g.parse::<u32>().ok());
+            match generation {
+                Some(g) => g,
+                None => {
+                    eprintln!("snapcell: error: the cell's answer names no generation");
+                    return ExitCode::from(1);
+                }
+            }
+        }
+        Ok(r) => {
+            eprintln!("snapcell: the cell refused the swap: {}", r.message);
+            return ExitCode::from(EXIT_USAGE);
+        }
+        Err(e) => {
+            eprintln!("snapcell: error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    // The cell's status answer tells how the last swap ended.
+    let took_over = format!("last swap: generation {generation} took over");
+    let failed = format!("last swap: generation {generation} failed");
+    let t = std::time::Instant::now();
+    while t.elapsed() < timeout {
+        std::thread::sleep(Duration::from_millis(50));
+        let Ok(r) = console.call("status") else {
+            continue;
+        };
+        let message = r.message.as_str();
+        if message.contains(&took_over) {
+            let cell = &r.cell;
+            let detail = cell.processes[..cell.n_processes as usize]
+                .iter()
+                .find(|p| p.name.as_str() == "classifier")
+                .map(|p| format!("pid {}: {}", p.pid, p.detail.as_str()))
+                .unwrap_or_default();
+            println!("generation {generation} runs ({detail})");
+            return ExitCode::SUCCESS;
+        }
+        if message.contains(&failed) {
+            let why = message.split("last swap: ").nth(1).unwrap_or(message);
+            eprintln!("snapcell: error: the swap failed: {why}; the old generation runs on");
+            return ExitCode::from(1);
+        }
+    }
+    eprintln!(
+        "snapcell: error: generation {generation} did not take over within {:.0} s (see `snapcell status` and the launcher's log)",
+        timeout.as_secs_f64()
+    );
+    ExitCode::from(1)
+}
+
+/// Sends `line` to the cell `instance` and `show`s an accepted answer; a
+/// refusal exits 2, a cell that cannot be reached 1.
+fn ctl(instance: &str, line: &str, show: impl FnOnce(&shared_types::CommandResponse)) -> ExitCode {
+    if let Err(m) = shared_types::services::validate_instance(instance) {
+        return crate::usage(&format!("--instance: {m}"));
+    }
+    let result = console::Console::connect(instance).and_then(|c| c.call(line));
+    match result {
+        Ok(resp) if resp.ok != 0 => {
+            show(&resp);
+            ExitCode::SUCCESS
+        }
+        Ok(resp) => {
+            eprintln!("snapcell: the cell refused '{line}': {}", resp.message);
+            ExitCode::from(EXIT_USAGE)
+        }
+        Err(e) => crate::fail(&e.to_string()),
+    }
+}
