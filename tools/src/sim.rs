@@ -225,7 +225,7 @@ tasks = [{ name = "paper2", file = "dmp/paper2.json" }]
 law = "twodof"
 
 [processes.robot-io]
-binary = "snapcell-robot-io"
+role = "robot-io"
 "#;
 
 /// Writes the rows as CSV (t, y_a, y_c, y_u, ydd_r, ydd_c, ydd_u, e, tau_a,
