@@ -22,3 +22,45 @@ pub fn run(role: BuiltinRole) -> ExitCode {
         BuiltinRole::Logger => logger::program::main(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+    use runtime::config::Role;
+
+    use crate::cli::{Cli, Cmd};
+
+    /// The launcher names a role as the config does (`Role::as_str`): every
+    /// built-in role is accepted so, with the program's arguments after it.
+    #[test]
+    fn every_built_in_role_is_accepted_by_its_config_name() {
+        for role in [
+            Role::RobotIo,
+            Role::Dmp,
+            Role::Controller,
+            Role::Classifier,
+            Role::Logger,
+        ] {
+            let argv = [
+                "snapcell",
+                "process",
+                role.as_str(),
+                "--name",
+                "x",
+                "--help",
+            ];
+            let cli = Cli::try_parse_from(argv).unwrap();
+            let Cmd::Process { role: parsed, args } = cli.command else {
+                panic!("not the process subcommand");
+            };
+            assert_eq!(
+                clap::ValueEnum::to_possible_value(&parsed)
+                    .unwrap()
+                    .get_name(),
+                role.as_str()
+            );
+            assert_eq!(args, ["--name", "x", "--help"]);
+        }
+        assert!(Cli::try_parse_from(["snapcell", "process", Role::Custom.as_str()]).is_err());
+    }
+}
