@@ -33,7 +33,7 @@ use shared_types::services::HEARTBEAT;
 use shared_types::{FixedStr, Heartbeat, ProcessState};
 
 use crate::clock::monotonic_ns;
-use crate::config::{CellConfig, ConfigError, ProcessConfig};
+use crate::config::{CellConfig, ConfigError};
 use crate::handover::Handover;
 use crate::ipc::{CellNode, IpcError, Pub, Svc, Trigger};
 use crate::rt::{self, RealtimeGrant};
@@ -46,6 +46,14 @@ pub const CONFIG_ENV: &str = "SNAPCELL_CONFIG_TOML";
 
 /// Exit status for usage and config errors.
 pub const EXIT_USAGE: u8 = 2;
+
+/// The subcommand by which one executable runs a built-in process:
+/// `snapcell process ROLE [ARGS...]` runs ROLE's program in that process,
+/// with `ARGS` as its own arguments. [`ProcessArgs::from_argv`] skips a
+/// leading `process ROLE` pair, so a program reads the same arguments
+/// whether it runs as its own executable (`snapcell-dmp --name dmp`) or
+/// inside `snapcell` (`snapcell process dmp --name dmp`).
+pub const BUILTIN_SUBCOMMAND: &str = "process";
 
 /// Errors of a process's start-up or loop.
 #[derive(Debug, thiserror::Error)]
@@ -118,21 +126,17 @@ pub struct ProcessArgs {
     pub rest: Vec<String>,
 }
 
-/// The hidden subcommand of `snapcell` that runs a built-in program:
-/// `snapcell process ROLE ARGS...` (the launcher starts a process whose
-/// config section names no `binary` so).
-pub const BUILTIN_SUBCOMMAND: &str = "process";
-
 impl ProcessArgs {
-    /// The process's own arguments from a command line without its
-    /// program name: a leading `process ROLE` (a built-in program started
-    /// through `snapcell`) is not the process's.
-    pub fn own(args: Vec<String>) -> Vec<String> {
-        if args.first().map(String::as_str) == Some(BUILTIN_SUBCOMMAND) {
-            args.into_iter().skip(2).collect()
-        } else {
-            args
+    /// Parses a whole command line, `argv[0]` included: skips the program
+    /// name and a leading [`BUILTIN_SUBCOMMAND`] pair (`process ROLE`),
+    /// then [`ProcessArgs::parse`]s the rest.
+    pub fn from_argv(argv: impl IntoIterator<Item = String>) -> Result<Self, ProcessError> {
+        let mut it = argv.into_iter().skip(1).peekable();
+        if it.peek().map(String::as_str) == Some(BUILTIN_SUBCOMMAND) {
+            it.next();
+            it.next();
         }
+        Self::parse(it)
     }
 
     /// Parses `--name N`, `--instance I`, `--config F` (and `--x=v` forms);
@@ -185,7 +189,6 @@ pub struct ProcessContext {
     faults: u64,
     detail: FixedStr<160>,
     grant: RealtimeGrant,
-    rest: Vec<String>,
     tick: Option<Duration>,
     handover: Handover,
 }
@@ -233,7 +236,7 @@ pub fn main(
 impl ProcessContext {
     /// Builds the context from the command line and the environment.
     pub fn from_env(default_name: &str) -> Result<Self, ProcessError> {
-        let args = ProcessArgs::parse(ProcessArgs::own(std::env::args().skip(1).collect()))?;
+        let args = ProcessArgs::from_argv(std::env::args())?;
         let config = match (&args.config, std::env::var(CONFIG_ENV)) {
             (Some(path), _) => CellConfig::load(path)?,
             (None, Ok(text)) => CellConfig::parse(&text, &format!("${CONFIG_ENV}"))?,
@@ -248,7 +251,7 @@ impl ProcessContext {
             .clone()
             .unwrap_or_else(|| default_name.to_string());
         let handover = Handover::from_process_env().map_err(ProcessError::BadInput)?;
-        let mut ctx = Self::new(&name, config, args.instance.as_deref(), args.rest)?;
+        let mut ctx = Self::new(&name, config, args.instance.as_deref())?;
         ctx.handover = handover;
         Ok(ctx)
     }
@@ -258,7 +261,6 @@ impl ProcessContext {
         name: &str,
         mut config: CellConfig,
         instance: Option<&str>,
-        rest: Vec<String>,
     ) -> Result<Self, ProcessError> {
         if let Some(i) = instance {
             shared_types::services::validate_instance(i).map_err(ProcessError::Usage)?;
@@ -283,7 +285,6 @@ impl ProcessContext {
             faults: 0,
             detail: FixedStr::empty(),
             grant,
-            rest,
             tick: None,
             handover: Handover::default(),
         };
@@ -307,11 +308,6 @@ impl ProcessContext {
         &self.config
     }
 
-    /// This process's entry in the config, if it has one.
-    pub fn process_config(&self) -> Option<&ProcessConfig> {
-        self.config.processes.get(&self.name)
-    }
-
     /// What the launcher handed this instance (a restart or a swap's
     /// successor): its generation, a swapped-in model, the motion to resume.
     pub fn handover(&self) -> &Handover {
@@ -321,16 +317,6 @@ impl ProcessContext {
     /// The node, to create ports.
     pub fn node(&self) -> &CellNode {
         &self.node
-    }
-
-    /// Arguments not understood by the SDK.
-    pub fn rest_args(&self) -> &[String] {
-        &self.rest
-    }
-
-    /// What the OS granted of the real-time options.
-    pub fn realtime_grant(&self) -> &RealtimeGrant {
-        &self.grant
     }
 
     /// Reports readiness (ports created) to the launcher at once.
@@ -518,5 +504,41 @@ impl ProcessContext {
             std::thread::yield_now();
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn argv(words: &[&str]) -> Vec<String> {
+        words.iter().map(|w| w.to_string()).collect()
+    }
+
+    #[test]
+    fn a_leading_process_role_pair_is_skipped() {
+        let own = ProcessArgs::from_argv(argv(&["snapcell-dmp", "--name", "dmp2"])).unwrap();
+        let inside = ProcessArgs::from_argv(argv(&[
+            "/usr/bin/snapcell",
+            "process",
+            "dmp",
+            "--name",
+            "dmp2",
+            "--instance=x",
+        ]))
+        .unwrap();
+        assert_eq!(own.name.as_deref(), Some("dmp2"));
+        assert_eq!(inside.name.as_deref(), Some("dmp2"));
+        assert_eq!(inside.instance.as_deref(), Some("x"));
+        assert!(inside.rest.is_empty(), "{:?}", inside.rest);
+        // Only a leading pair: a later `process` is a positional argument.
+        let later =
+            ProcessArgs::from_argv(argv(&["snapcell-dmp", "--name", "d", "process", "dmp"]))
+                .unwrap();
+        assert_eq!(later.rest, ["process", "dmp"]);
+        // The arguments after the pair are parsed as ever: unknown options are refused.
+        let bad = ProcessArgs::from_argv(argv(&["snapcell", "process", "dmp", "--frobnicate"]));
+        assert!(matches!(bad, Err(ProcessError::Usage(m)) if m.contains("--frobnicate")));
+        assert!(ProcessArgs::from_argv(argv(&["snapcell", "process"])).is_ok());
     }
 }

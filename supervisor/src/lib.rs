@@ -10,4 +10,4 @@ pub mod policy;
 pub mod report;
 pub mod shell;
 
-pub use shell::{Supervisor, UpError, UpOptions, up};
+pub use shell::{Supervisor, UpError, UpOptions, up, up_config};

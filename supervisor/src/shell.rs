@@ -614,9 +614,16 @@ fn at_low_priority<T: Send>(f: impl FnOnce() -> T + Send) -> T {
     })
 }
 
-/// `snapcell up`: runs the cell until stopped and returns its report.
+/// `snapcell up`: runs the cell of the config file `opts.config` until
+/// stopped and returns its report.
 pub fn up(opts: &UpOptions) -> Result<RunReport, UpError> {
-    let mut sup = Supervisor::prepare(opts)?;
+    up_config(CellConfig::load(&opts.config)?, opts)
+}
+
+/// As [`up`], for a config already loaded (the built-in default cell has
+/// no file); `opts.config` names it in messages and the report.
+pub fn up_config(cfg: CellConfig, opts: &UpOptions) -> Result<RunReport, UpError> {
+    let mut sup = Supervisor::prepare_config(cfg, opts)?;
     if let Err(e) = sup.start() {
         sup.abort();
         return Err(e);

@@ -1,0 +1,53 @@
+//! `snapcell up`: start the cell and supervise it.
+
+use std::process::ExitCode;
+
+use supervisor::{UpError, UpOptions};
+
+use crate::cli::UpArgs;
+use crate::config_cmd::Source;
+
+/// Runs the cell of `args.config` (or the built-in default) until Ctrl-C,
+/// `snapcell ctl stop` or `--duration`, and prints a one-line summary.
+/// `--headless` changes nothing: the launcher never opens a terminal UI.
+pub fn run(args: UpArgs) -> ExitCode {
+    let source = Source::from_arg(args.config);
+    let opts = UpOptions {
+        config: source.name(),
+        instance: args.instance,
+        duration: args.duration,
+        report: args.report,
+    };
+    let result = source
+        .load()
+        .map_err(UpError::from)
+        .and_then(|cfg| supervisor::up_config(cfg, &opts));
+    match result {
+        Ok(r) => {
+            println!(
+                "cell '{}' stopped ({}): {} cycles, {} misses, {} overruns (max {:.2} ms), state->command p50 {:.0} us p99 {:.0} us",
+                r.instance,
+                r.ended_by,
+                r.cycles,
+                r.misses,
+                r.overruns.count,
+                r.overruns.max_ms,
+                r.state_to_command_us.p50,
+                r.state_to_command_us.p99
+            );
+            if r.ok {
+                ExitCode::SUCCESS
+            } else {
+                eprintln!("snapcell: {}", r.ended_by);
+                ExitCode::from(1)
+            }
+        }
+        Err(e) => {
+            eprintln!("snapcell: error: {e}");
+            match e {
+                UpError::Config(_) | UpError::Usage(_) => ExitCode::from(crate::EXIT_USAGE),
+                _ => ExitCode::from(1),
+            }
+        }
+    }
+}
