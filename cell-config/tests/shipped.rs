@@ -36,7 +36,10 @@ fn every_shipped_config_parses_and_round_trips() {
     ] {
         let (name, p) = c.process_with_role(role).unwrap();
         assert_eq!(name, role.as_str());
-        assert!(p.binary.is_none(), "the shipped cell runs the built-in programs");
+        assert!(
+            p.binary.is_none(),
+            "the shipped cell runs the built-in programs"
+        );
     }
     let reach = CellConfig::load(&root().join("config/scenarios/reach7.toml")).unwrap();
     assert_eq!(reach.dmp.mode, DmpMode::Tasks);

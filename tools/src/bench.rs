@@ -291,7 +291,8 @@ fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, St
         // 2 s of every 3 s stopped, starting 0.5 s into the run.
         let phase = t0.elapsed().as_secs_f64() % 3.0;
         let want_stopped = (0.5..2.5).contains(&phase);
-        match (want_stopped, stopped, sup.pid_of("classifier")) {
+        let classifier = sup.core().with_role(Role::Classifier).and_then(|p| p.pid);
+        match (want_stopped, stopped, classifier) {
             (true, None, Some(pid)) => {
                 // SAFETY: plain syscall on a child of this process.
                 unsafe { libc::kill(pid, libc::SIGSTOP) };
@@ -349,9 +350,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
     // processes ask for (robot-io's), which the pong process inherits.
     let samples = ((opts.duration.as_secs_f64() * 250.0) as usize).clamp(200, 2500);
     let rt = cfg
-        .processes
-        .get("robot-io")
-        .map(|p| p.realtime.clone())
+        .process_with_role(Role::RobotIo)
+        .map(|(_, p)| p.realtime.clone())
         .unwrap_or_default();
     let grant = runtime::rt::apply(&runtime::config::RealtimeConfig {
         lock_memory: false,

@@ -33,9 +33,21 @@ impl Core {
             .ok_or_else(|| format!("this cell has no process or role '{target}'"))?;
         let p = &self.procs[i];
         if p.cfg.swap.is_none() {
-            return Err(format!(
-                "'{target}' cannot be swapped (its config section has no `swap`)"
-            ));
+            let can: Vec<&str> = self
+                .procs
+                .iter()
+                .filter(|p| p.cfg.swap.is_some())
+                .map(|p| p.name.as_str())
+                .collect();
+            return Err(match can.as_slice() {
+                [] => format!(
+                    "'{target}' cannot be swapped; no process of this cell can (none has a `swap` section)"
+                ),
+                names => format!(
+                    "'{target}' cannot be swapped; only the {} can (a process with a `swap` section)",
+                    names.join(", the ")
+                ),
+            });
         }
         if !matches!(self.mode, CellMode::Running | CellMode::SafeStop) {
             return Err(format!("the cell is {}; swap while it runs", self.mode));
