@@ -440,6 +440,31 @@ fn status_and_ctl_talk_to_a_running_cell() {
         err.contains("no cell with instance name 't-nobody-here'"),
         "{err}"
     );
+    // A FIFO named as a file never blocks the launcher: opened without
+    // blocking, refused as not a regular file, and the cell answers on.
+    let fifo = cell.dir.path().join("fifo");
+    let c_path = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: plain syscall on a NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c_path.as_ptr(), 0o600) }, 0);
+    for words in [["swap", "classifier"], ["dmp", "run"]] {
+        let t = std::time::Instant::now();
+        let (code, _, err) = snapcell(
+            &[
+                "ctl",
+                "--instance",
+                &inst,
+                words[0],
+                words[1],
+                fifo.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("not a regular file"), "{err}");
+        assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
+    }
+    let (code, _, err) = snapcell(&["status", "--instance", &inst], None);
+    assert_eq!(code, 0, "{err}");
     let (code, out, _) = snapcell(&["ctl", "--instance", &inst, "stop"], None);
     assert_eq!(code, 0);
     assert!(out.contains("stopping"));

@@ -45,7 +45,6 @@ impl Core {
             return;
         }
         self.log(&name, format!("exited: {reason}"));
-        self.out.push(super::Action::RemoveStale(name.clone()));
         let now = self.now;
         let p = &mut self.procs[i];
         let decision = p.tracker.on_exit(exit, now);
@@ -75,6 +74,8 @@ impl Core {
         if critical {
             self.set_mode(CellMode::SafeStop);
         }
+        // After the decision is out (and the arm told of a safe stop).
+        self.out.push(super::Action::RemoveStale(name));
     }
 
     /// Spawns the processes whose back-off has run out.
