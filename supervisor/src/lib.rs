@@ -9,5 +9,7 @@ pub mod files;
 pub mod policy;
 pub mod report;
 pub mod shell;
+pub mod up;
 
-pub use shell::{Supervisor, UpError, UpOptions, up, up_config};
+pub use shell::Supervisor;
+pub use up::{UpError, UpOptions, up, up_config};

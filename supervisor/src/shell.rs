@@ -3,14 +3,14 @@
 //! children, the cell's ports, the command channel, the clock, the report.
 
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use runtime::cleanup;
 use runtime::clock::monotonic_ns;
 use runtime::config::{CellConfig, ConfigError};
 use runtime::handover::{HANDOVER_ENV, Handover};
-use runtime::ipc::{CellNode, CommandServer, IpcError, Pub, Sub};
+use runtime::ipc::{CellNode, CommandServer, Pub, Sub};
 use runtime::process::CONFIG_ENV;
 use runtime::signals;
 use shared_types::services::{
@@ -25,62 +25,12 @@ use shared_types::{
 use crate::child::{self, Child, Program};
 use crate::core::{Action, Beat, Core, Event, Phase, Slot};
 use crate::report::{Event as LogEvent, ProcessReport, RunReport};
+use crate::up::{UpError, UpOptions};
 
 /// The supervisor's tick.
 const TICK: Duration = Duration::from_millis(10);
 /// How often the CPU time of the children is sampled.
 const CPU_SAMPLE: Duration = Duration::from_secs(1);
-
-/// Options of `snapcell up`.
-#[derive(Debug, Clone, Default)]
-pub struct UpOptions {
-    /// The config file.
-    pub config: PathBuf,
-    /// Instance name override.
-    pub instance: Option<String>,
-    /// Stop after this long (headless runs).
-    pub duration: Option<Duration>,
-    /// Write the JSON report here.
-    pub report: Option<PathBuf>,
-}
-
-/// Why `snapcell up` failed.
-#[derive(Debug, thiserror::Error)]
-pub enum UpError {
-    /// Bad config (exit status 2).
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    /// Bad usage (exit status 2).
-    #[error("{0}")]
-    Usage(String),
-    /// The instance runs already.
-    #[error("instance '{instance}' is already running (live processes: {pids})")]
-    AlreadyRunning {
-        /// Instance.
-        instance: String,
-        /// Their pids.
-        pids: String,
-    },
-    /// Transport failure.
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-    /// A process could not be started or did not become ready.
-    #[error("cannot start process '{process}': {reason}")]
-    Start {
-        /// Process.
-        process: String,
-        /// Why.
-        reason: String,
-    },
-    /// The report could not be written.
-    #[error("cannot write report '{path}': {source}")]
-    Report {
-        /// Path.
-        path: String,
-        /// OS error.
-        source: std::io::Error,
-    },
-}
 
 /// The running cell.
 pub struct Supervisor {
@@ -612,35 +562,4 @@ fn at_low_priority<T: Send>(f: impl FnOnce() -> T + Send) -> T {
         .join()
         .expect("the clean-up thread does not panic")
     })
-}
-
-/// `snapcell up`: runs the cell of the config file `opts.config` until
-/// stopped and returns its report.
-pub fn up(opts: &UpOptions) -> Result<RunReport, UpError> {
-    up_config(CellConfig::load(&opts.config)?, opts)
-}
-
-/// As [`up`], for a config already loaded (the built-in default cell has
-/// no file); `opts.config` names it in messages and the report.
-pub fn up_config(cfg: CellConfig, opts: &UpOptions) -> Result<RunReport, UpError> {
-    let mut sup = Supervisor::prepare_config(cfg, opts)?;
-    if let Err(e) = sup.start() {
-        sup.abort();
-        return Err(e);
-    }
-    let instance = sup.cfg.cell.instance.clone();
-    tracing::info!(
-        "cell '{instance}' running ({} processes); `snapcell status --instance {instance}` to look, Ctrl-C to stop",
-        sup.core.procs().len()
-    );
-    sup.supervise(opts.duration);
-    sup.shutdown();
-    let report = sup.report();
-    if let Some(path) = &opts.report {
-        report.write(path).map_err(|source| UpError::Report {
-            path: path.display().to_string(),
-            source,
-        })?;
-    }
-    Ok(report)
 }

@@ -19,7 +19,7 @@ use shared_types::CellMode;
 
 use crate::raw_hop;
 use supervisor::report::{PercentilesUs, RunReport};
-use supervisor::shell::{Supervisor, UpOptions};
+use supervisor::{Supervisor, UpOptions};
 
 /// A load put on the machine while the path is measured.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -19,6 +19,7 @@
 //! - commands: [`requests`];
 //! - shutdown order and abort: [`lifecycle`] (`shutdown_*`, `abort`).
 
+mod events;
 mod lifecycle;
 mod proc;
 mod requests;
@@ -30,13 +31,12 @@ mod tests;
 use runtime::config::{CellConfig, HandoverKind, Role};
 use runtime::handover::{Handover, MotionHandover};
 use shared_types::{
-    CellMode, CellStatus, CommandKind, CommandResponse, FixedStr, MotionStatus, ProcessState,
-    RobotMode, SupervisedState, SwapStatus,
+    CellMode, CellStatus, MotionStatus, ProcessState, RobotMode, SupervisedState, SwapStatus,
 };
 
-use crate::policy::ExitKind;
 use crate::report::Event as LogEvent;
 
+pub use events::{Action, Beat, Event, Slot};
 pub use proc::{Proc, SwappedModel};
 pub use requests::Request;
 
@@ -69,152 +69,6 @@ impl Timing {
             kill_wait_ms: 5000,
         }
     }
-}
-
-/// Which instance of a process an event or action is about.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Slot {
-    /// The process's running instance (start, restart).
-    Main(usize),
-    /// The successor of a hot swap.
-    Successor(usize),
-}
-
-impl Slot {
-    /// The process index.
-    pub fn index(self) -> usize {
-        match self {
-            Slot::Main(i) | Slot::Successor(i) => i,
-        }
-    }
-}
-
-/// A heartbeat, as the core needs it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Beat<'a> {
-    /// The process name it carries.
-    pub name: &'a str,
-    /// The sender's pid.
-    pub pid: u32,
-    /// Its state.
-    pub state: Option<ProcessState>,
-    /// Work items processed.
-    pub processed: u64,
-    /// Faults counted.
-    pub faults: u64,
-    /// Its status line.
-    pub detail: FixedStr<160>,
-}
-
-/// What happened in the world.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Event<'a> {
-    /// Begin the start-up (the first process is spawned).
-    Start,
-    /// The supervision clock ticked (every 10 ms in the shell).
-    Tick,
-    /// A spawn asked for by [`Action::Spawn`] worked.
-    Spawned {
-        /// The instance.
-        slot: Slot,
-        /// Its pid.
-        pid: i32,
-    },
-    /// A spawn asked for by [`Action::Spawn`] failed.
-    SpawnFailed {
-        /// The instance.
-        slot: Slot,
-        /// Why.
-        error: String,
-    },
-    /// A child was reaped.
-    Exited {
-        /// Its pid.
-        pid: i32,
-        /// How it ended.
-        exit: ExitKind,
-        /// CPU time it used (s).
-        cpu_s: f64,
-    },
-    /// A heartbeat arrived.
-    Heartbeat(Beat<'a>),
-    /// The CPU time a running child has used so far (s).
-    Cpu {
-        /// Its pid.
-        pid: i32,
-        /// CPU time (s).
-        cpu_s: f64,
-    },
-    /// The robot's mode from its newest joint state.
-    RobotMode(RobotMode),
-    /// The motion generator's newest reference: which primitive, doing what.
-    Reference {
-        /// Primitive index.
-        primitive: u32,
-        /// Its status.
-        status: Option<MotionStatus>,
-    },
-    /// A client's command, parsed and its files read by the shell.
-    Request {
-        /// The command line as received.
-        line: &'a str,
-        /// What it asks.
-        request: Request,
-    },
-    /// Whether the command of the last [`Action::SendCommand`] reached a receiver.
-    CommandSent {
-        /// Taken by at least one receiver.
-        taken: bool,
-    },
-    /// A stop is asked for (signal, duration elapsed).
-    StopRequested(String),
-    /// Begin the ordered shutdown.
-    Shutdown,
-    /// A second Ctrl-C: stop waiting during the shutdown.
-    Force,
-    /// Kill everything now (start-up failed).
-    Abort,
-}
-
-/// What the shell must do.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Action {
-    /// Start an instance of process `slot.index()`, handing it `handover`;
-    /// answer with [`Event::Spawned`] or [`Event::SpawnFailed`].
-    Spawn {
-        /// The instance.
-        slot: Slot,
-        /// What it is handed.
-        handover: Handover,
-    },
-    /// Send `signal` to the process group of `pid`.
-    Signal {
-        /// The child.
-        pid: i32,
-        /// The signal (`libc::SIGTERM`, ...).
-        signal: i32,
-    },
-    /// Publish the cell status (the shell stamps it).
-    PublishStatus(Box<CellStatus>),
-    /// Send a command to the cell's processes; answer with
-    /// [`Event::CommandSent`].
-    SendCommand {
-        /// What.
-        kind: CommandKind,
-        /// Joint mask.
-        joints: u32,
-        /// Arguments.
-        args: [f64; 4],
-        /// Text argument (a file).
-        text: String,
-    },
-    /// Answer the client's command.
-    Answer(Box<CommandResponse>),
-    /// Log (and record in the report).
-    Log(LogEvent),
-    /// Remove what dead nodes of the instance left (after an exit of the
-    /// named process).
-    RemoveStale(String),
 }
 
 /// Where the launcher is in the cell's life.
