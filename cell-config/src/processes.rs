@@ -44,6 +44,21 @@ pub enum Role {
 }
 
 impl Role {
+    /// The roles whose program is built into `snapcell` (every role but
+    /// `custom`).
+    pub const BUILT_IN: [Role; 5] = [
+        Role::RobotIo,
+        Role::Dmp,
+        Role::Controller,
+        Role::Classifier,
+        Role::Logger,
+    ];
+
+    /// The built-in role named `name` (its name in the config).
+    pub fn built_in(name: &str) -> Option<Role> {
+        Self::BUILT_IN.into_iter().find(|r| r.as_str() == name)
+    }
+
     /// The role's name in the config.
     pub fn as_str(self) -> &'static str {
         match self {

@@ -27,13 +27,7 @@ fn every_shipped_config_parses_and_round_trips() {
         assert_eq!(again, c, "{}", f.display());
     }
     let c = CellConfig::load(&root().join("config/cell.toml")).unwrap();
-    for role in [
-        Role::RobotIo,
-        Role::Dmp,
-        Role::Controller,
-        Role::Classifier,
-        Role::Logger,
-    ] {
+    for role in Role::BUILT_IN {
         let (name, p) = c.process_with_role(role).unwrap();
         assert_eq!(name, role.as_str());
         assert!(

@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
+use runtime::config::Role;
 
 /// `snapcell`: run, inspect and command a cell.
 #[derive(Parser)]
@@ -101,7 +102,8 @@ pub enum Cmd {
     #[command(hide = true, disable_help_flag = true)]
     Process {
         /// The role whose program runs.
-        role: BuiltinRole,
+        #[arg(value_parser = built_in_role)]
+        role: Role,
         /// The program's own arguments (`--name NAME`, `--config FILE`, `--instance NAME`).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
@@ -240,19 +242,15 @@ pub enum ConfigCmd {
     Default,
 }
 
-/// A role whose program is built into `snapcell`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum BuiltinRole {
-    /// The clock and the arm.
-    RobotIo,
-    /// The motion generator.
-    Dmp,
-    /// The feedback controller.
-    Controller,
-    /// The snap-fit classifier.
-    Classifier,
-    /// The recorder.
-    Logger,
+/// Parses the ROLE of `snapcell process`: a role with a built-in program.
+fn built_in_role(s: &str) -> Result<Role, String> {
+    Role::built_in(s).ok_or_else(|| {
+        let names: Vec<&str> = Role::BUILT_IN.iter().map(|r| r.as_str()).collect();
+        format!(
+            "'{s}' has no built-in program; one of: {}",
+            names.join(", ")
+        )
+    })
 }
 
 /// Parses a duration: a number and a unit (ms, s, m or min, h; none is s).

@@ -6,20 +6,22 @@
 
 use std::process::ExitCode;
 
-use crate::cli::BuiltinRole;
+use runtime::config::Role;
 
 /// Runs the built-in program of `role` in this process.
-pub fn run(role: BuiltinRole) -> ExitCode {
+pub fn run(role: Role) -> ExitCode {
     debug_assert_eq!(
         std::env::args().nth(1).as_deref(),
         Some(runtime::process::BUILTIN_SUBCOMMAND)
     );
     match role {
-        BuiltinRole::RobotIo => robot_io::program::main(),
-        BuiltinRole::Dmp => dmp_process::program::main(),
-        BuiltinRole::Controller => controller::program::main(),
-        BuiltinRole::Classifier => classifier::program::main(),
-        BuiltinRole::Logger => logger::program::main(),
+        Role::RobotIo => robot_io::program::main(),
+        Role::Dmp => dmp_process::program::main(),
+        Role::Controller => controller::program::main(),
+        Role::Classifier => classifier::program::main(),
+        Role::Logger => logger::program::main(),
+        // The argument parser admits only roles with a built-in program.
+        Role::Custom => crate::usage("the custom role has no built-in program"),
     }
 }
 
@@ -34,13 +36,7 @@ mod tests {
     /// built-in role is accepted so, with the program's arguments after it.
     #[test]
     fn every_built_in_role_is_accepted_by_its_config_name() {
-        for role in [
-            Role::RobotIo,
-            Role::Dmp,
-            Role::Controller,
-            Role::Classifier,
-            Role::Logger,
-        ] {
+        for role in Role::BUILT_IN {
             let argv = [
                 "snapcell",
                 "process",
@@ -53,12 +49,7 @@ mod tests {
             let Cmd::Process { role: parsed, args } = cli.command else {
                 panic!("not the process subcommand");
             };
-            assert_eq!(
-                clap::ValueEnum::to_possible_value(&parsed)
-                    .unwrap()
-                    .get_name(),
-                role.as_str()
-            );
+            assert_eq!(parsed, role);
             assert_eq!(args, ["--name", "x", "--help"]);
         }
         assert!(Cli::try_parse_from(["snapcell", "process", Role::Custom.as_str()]).is_err());

@@ -170,10 +170,6 @@ impl Core {
                 Proc::new(name, pc)
             })
             .collect();
-        Self::with_procs(cfg, procs, launcher_pid)
-    }
-
-    fn with_procs(cfg: &CellConfig, procs: Vec<Proc>, launcher_pid: u32) -> Self {
         Self {
             timing: Timing::of(cfg),
             joints: cfg.robot.joints,
