@@ -157,3 +157,63 @@ fn a_short_bench_gives_a_complete_consistent_report() {
     assert_eq!(code, 2);
     assert!(err.contains("unknown load 'tornado'"), "{err}");
 }
+
+#[test]
+fn a_short_soak_faults_the_classifier_and_measures_every_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("soak.json");
+    let (code, out, err) = snapcell(
+        &[
+            "bench",
+            "--soak",
+            "20s",
+            "--fault-every",
+            "4s",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+    assert!(out.contains("soak of 20 s"), "{out}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // Faults at 4, 8 and 12 s (none within 6 s of the end): kill, stop, kill.
+    let kinds: Vec<&str> = s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        kinds,
+        ["kill-classifier", "stall-classifier", "kill-classifier"]
+    );
+    let r = &s["report"];
+    let procs = r["processes"].as_array().unwrap();
+    let by = |n: &str| procs.iter().find(|p| p["name"] == n).unwrap();
+    assert_eq!(by("classifier")["restarts"], 2, "restarted after each kill");
+    assert!(
+        by("classifier")["unresponsive"].as_u64().unwrap() >= 1,
+        "the 1.5 s stop was seen"
+    );
+    for n in ["controller", "dmp", "robot-io", "logger"] {
+        assert_eq!(by(n)["restarts"], 0, "{n}");
+    }
+    assert_eq!(r["misses_judged"]["unexcused"], 0, "{r}");
+    assert!(r["running_cycles"].as_u64().unwrap() > 4700);
+    assert!(s["console_sessions"].as_u64().unwrap() >= 2);
+    assert_eq!(s["console_unanswered"], 0);
+    assert!(
+        s["recorded_bytes"].as_u64().unwrap() > 100_000,
+        "the logger recorded"
+    );
+    let memory = s["memory"].as_array().unwrap();
+    assert_eq!(memory.len(), 5, "every process measured");
+    for m in memory {
+        assert!(m["first_kib"].as_u64().unwrap() > 1000, "{m}");
+        if m["name"] != "classifier" {
+            assert!(m["measured_s"].as_f64().unwrap() > 15.0, "{m}");
+        }
+    }
+}

@@ -372,7 +372,7 @@ fn a_successor_that_dies_leaves_the_old_generation_running() {
     std::fs::write(
         &script,
         format!(
-            "#!/bin/sh\nif [ -n \"$SNAPCELL_HANDOVER\" ]; then echo 'no swaps here' >&2; exit 3; fi\nexec '{}' \"$@\"\n",
+            "#!/bin/sh\nif [ -n \"$SNAPCELL_HANDOVER_FD\" ]; then echo 'no swaps here' >&2; exit 3; fi\nexec '{}' \"$@\"\n",
             bin("snapcell-classifier").display()
         ),
     )

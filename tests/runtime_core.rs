@@ -75,8 +75,16 @@ fn headless_10s_run_is_exact_and_reports() {
 }
 
 fn run_with_fault(tag: &str, fault: impl FnOnce(&Cell)) -> supervisor::report::RunReport {
+    run_with_fault_in(tag, DEFAULT_CONFIG, fault)
+}
+
+fn run_with_fault_in(
+    tag: &str,
+    config: &str,
+    fault: impl FnOnce(&Cell),
+) -> supervisor::report::RunReport {
     let inst = unique_instance(tag);
-    let mut cell = Cell::start(&inst, DEFAULT_CONFIG, Some("8s"));
+    let mut cell = Cell::start(&inst, config, Some("8s"));
     cell.wait_running(Duration::from_secs(20));
     std::thread::sleep(Duration::from_secs(1));
     fault(&cell);
@@ -114,7 +122,13 @@ fn kill_9_of_the_classifier_costs_the_path_nothing() {
 
 #[test]
 fn stopping_the_classifier_for_3s_costs_the_path_nothing() {
-    let r = run_with_fault("stop-cls", |cell| {
+    // A stall shorter than the hung timeout is reported, not killed (a
+    // longer one is: tests/restarts.rs).
+    let config = config_with(&[(
+        "stall_timeout_ms = 1000",
+        "stall_timeout_ms = 1000\nhung_timeout_ms = 5000",
+    )]);
+    let r = run_with_fault_in("stop-cls", &config, |cell| {
         let pid = cell.pid_of("classifier");
         signal(pid, libc::SIGSTOP);
         std::thread::sleep(Duration::from_secs(3));
@@ -124,7 +138,10 @@ fn stopping_the_classifier_for_3s_costs_the_path_nothing() {
     });
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
     assert_eq!(c.unresponsive, 1, "the stall is reported");
-    assert_eq!(c.restarts, 0, "a stopped process is not killed");
+    assert_eq!(
+        c.restarts, 0,
+        "a process stopped for less than the hung timeout is not killed"
+    );
     assert!(
         r.events
             .iter()
@@ -238,6 +255,15 @@ fn kill_9_of_the_launcher_leaves_no_orphans_and_the_next_up_is_clean() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+    // robot-io goes last (it gets SIGTERM when the launcher dies, brakes,
+    // then exits) and, as the last live node, takes the services of the
+    // killed ones with it; what is left, the next run removes.
+    let prefix = format!("snapcell_{inst}_");
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with(&prefix) && !n.ends_with(".global_mgmt"))
+        .collect();
     // The next run of the same instance cleans up and starts.
     let mut again = Cell::start(&inst, DEFAULT_CONFIG, Some("2s"));
     let status = again.wait_exit(RUN);
@@ -245,11 +271,13 @@ fn kill_9_of_the_launcher_leaves_no_orphans_and_the_next_up_is_clean() {
     let r = again.report();
     assert!(r.ok);
     again.assert_no_misses(&r);
+    let removed = r
+        .events
+        .iter()
+        .any(|e| e.process == "cell" && e.what.contains("stale node"));
     assert!(
-        r.events
-            .iter()
-            .any(|e| e.process == "cell" && e.what.contains("stale node")),
-        "stale resources of the killed run were removed: {:?}",
+        left.is_empty() || removed,
+        "stale resources of the killed run ({left:?}) were removed: {:?}",
         r.events
     );
 }

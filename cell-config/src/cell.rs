@@ -31,15 +31,35 @@ pub struct CellSection {
     /// A process with no heartbeat for this long is reported unresponsive (ms).
     #[serde(default = "default_stall")]
     pub stall_timeout_ms: u32,
-    /// How long a process may take to report readiness (ms).
+    /// robot-io safe-stops the arm when the launcher's cell status has not
+    /// come for this long (a stopped or hung launcher), and follows
+    /// commands again once it comes back (ms).
+    #[serde(default = "default_status_timeout")]
+    pub status_timeout_ms: u32,
+    /// How long a process may take to report readiness (ms); a start or
+    /// restart that is not ready by then is killed.
     #[serde(default = "default_ready")]
     pub ready_timeout_ms: u32,
+    /// A process with no heartbeat for this long is hung: killed (SIGKILL),
+    /// and its restart policy applies, critical or not (ms; absent: twice
+    /// `stall_timeout_ms`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hung_timeout_ms: Option<u32>,
     /// How long the ordered shutdown waits for a process before SIGKILL (ms).
     #[serde(default = "default_shutdown")]
     pub shutdown_timeout_ms: u32,
     /// Busy-poll instead of sleeping on events (costs a whole core per process).
     #[serde(default)]
     pub busy_poll: bool,
+    /// Period of the launcher's canary (µs; 0 = no canary): a thread on each
+    /// CPU of the 250 Hz path, at the path's priority, that records when
+    /// the host did not let it run on time.
+    #[serde(default = "default_canary_period")]
+    pub canary_period_us: u32,
+    /// A deadline miss is put down to the host when the canary saw a stall
+    /// at least this long overlapping the miss's window (µs).
+    #[serde(default = "default_canary_excuse")]
+    pub canary_excuse_us: u32,
 }
 
 fn default_instance() -> String {
@@ -63,11 +83,29 @@ fn default_heartbeat() -> u32 {
 fn default_stall() -> u32 {
     1000
 }
+fn default_status_timeout() -> u32 {
+    500
+}
 fn default_ready() -> u32 {
     5000
 }
 fn default_shutdown() -> u32 {
     3000
+}
+fn default_canary_period() -> u32 {
+    1000
+}
+fn default_canary_excuse() -> u32 {
+    500
+}
+
+impl CellSection {
+    /// No heartbeat for this long: the process is killed (ms); twice the
+    /// stall timeout unless `hung_timeout_ms` says otherwise.
+    pub fn hung_timeout_ms(&self) -> u32 {
+        self.hung_timeout_ms
+            .unwrap_or_else(|| self.stall_timeout_ms.saturating_mul(2))
+    }
 }
 
 /// Checks an instance name: 1 to 32 characters of `a-z`, `0-9`, `-` and
@@ -122,6 +160,7 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
     for (key, v, lo, hi) in [
         ("cell.heartbeat_ms", c.heartbeat_ms, 10, 10_000),
         ("cell.stall_timeout_ms", c.stall_timeout_ms, 50, 600_000),
+        ("cell.status_timeout_ms", c.status_timeout_ms, 50, 60_000),
         ("cell.ready_timeout_ms", c.ready_timeout_ms, 100, 600_000),
         (
             "cell.shutdown_timeout_ms",
@@ -134,12 +173,41 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
             return bad(key, format!("{v} is out of range {lo}..={hi}"));
         }
     }
+    if c.canary_period_us != 0 && !(100..=100_000).contains(&c.canary_period_us) {
+        return bad(
+            "cell.canary_period_us",
+            format!(
+                "{} is out of range 100..=100000 (or 0: no canary)",
+                c.canary_period_us
+            ),
+        );
+    }
+    if !(50..=c.command_budget_us.max(50)).contains(&c.canary_excuse_us) {
+        return bad(
+            "cell.canary_excuse_us",
+            format!(
+                "{} µs must be at least 50 and at most cell.command_budget_us ({} µs)",
+                c.canary_excuse_us, c.command_budget_us
+            ),
+        );
+    }
     if c.stall_timeout_ms < 2 * c.heartbeat_ms {
         return bad(
             "cell.stall_timeout_ms",
             format!(
                 "{} ms must be at least twice cell.heartbeat_ms ({} ms)",
                 c.stall_timeout_ms, c.heartbeat_ms
+            ),
+        );
+    }
+    if let Some(h) = c.hung_timeout_ms
+        && (h <= c.stall_timeout_ms || h > 600_000)
+    {
+        return bad(
+            "cell.hung_timeout_ms",
+            format!(
+                "{h} ms must be above cell.stall_timeout_ms ({} ms) and at most 600000",
+                c.stall_timeout_ms
             ),
         );
     }
@@ -218,6 +286,16 @@ mod tests {
                 "50..=600000",
             ),
             (
+                with("[cell]\nstatus_timeout_ms = 49"),
+                "cell.status_timeout_ms",
+                "50..=60000",
+            ),
+            (
+                with("[cell]\nstatus_timeout_ms = 60001"),
+                "cell.status_timeout_ms",
+                "50..=60000",
+            ),
+            (
                 with("[cell]\nready_timeout_ms = 99"),
                 "cell.ready_timeout_ms",
                 "100..=600000",
@@ -231,6 +309,31 @@ mod tests {
                 with("[cell]\nheartbeat_ms = 100\nstall_timeout_ms = 150"),
                 "cell.stall_timeout_ms",
                 "twice cell.heartbeat_ms",
+            ),
+            (
+                with("[cell]\ncanary_period_us = 99"),
+                "cell.canary_period_us",
+                "100..=100000 (or 0",
+            ),
+            (
+                with("[cell]\ncanary_excuse_us = 2001"),
+                "cell.canary_excuse_us",
+                "at most cell.command_budget_us (2000",
+            ),
+            (
+                with("[cell]\ncanary_excuse_us = 49"),
+                "cell.canary_excuse_us",
+                "at least 50",
+            ),
+            (
+                with("[cell]\nhung_timeout_ms = 1000"),
+                "cell.hung_timeout_ms",
+                "above cell.stall_timeout_ms (1000 ms)",
+            ),
+            (
+                with("[cell]\nhung_timeout_ms = 600001"),
+                "cell.hung_timeout_ms",
+                "at most 600000",
             ),
             (
                 with("[cell]\nbusy_poll = true\n[processes.a.realtime]\nfifo_priority = 80"),

@@ -10,6 +10,9 @@ use crate::config_cmd::Source;
 /// Measures the cell of `a.config` (or the built-in default) once per
 /// load, prints the summary and writes the report and plot asked for.
 pub fn run(a: BenchArgs) -> ExitCode {
+    if let Some(d) = a.soak {
+        return soak(a, d);
+    }
     let loads = match bench::Load::parse(&a.load) {
         Ok(l) => l,
         Err(e) => return crate::usage(&e),
@@ -44,6 +47,40 @@ pub fn run(a: BenchArgs) -> ExitCode {
         return crate::fail(&format!("cannot draw {}: {e}", p.display()));
     }
     ExitCode::SUCCESS
+}
+
+/// `snapcell bench --soak DURATION`.
+fn soak(a: BenchArgs, duration: std::time::Duration) -> ExitCode {
+    if a.fault_every.is_zero() || a.fault_every > duration {
+        return crate::usage("--fault-every must be above 0 and at most the soak's duration");
+    }
+    let source = Source::from_arg(a.config);
+    let config = match source.load() {
+        Ok(c) => c,
+        Err(e) => return crate::fail(&e.to_string()),
+    };
+    let opts = tools::soak::SoakOptions {
+        config,
+        config_name: source.name(),
+        duration,
+        fault_every: a.fault_every,
+    };
+    let report = match tools::soak::run(&opts) {
+        Ok(r) => r,
+        Err(e) => return crate::fail(&e),
+    };
+    print!("{}", tools::soak::summary(&report));
+    if let Some(p) = &a.json {
+        let text = serde_json::to_string_pretty(&report).expect("report serialises");
+        if let Err(e) = supervisor::report::write_atomic(p, text.as_bytes()) {
+            return crate::fail(&format!("cannot write {}: {e}", p.display()));
+        }
+    }
+    if report.report.ok && report.report.misses_judged.unexcused == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
 }
 
 /// The echo side of the raw-hop baseline, started by `bench` itself.

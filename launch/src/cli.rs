@@ -23,6 +23,10 @@ pub struct Cli {
 #[derive(Subcommand)]
 pub enum Cmd {
     /// Start the cell and supervise it until Ctrl-C, `snapcell ctl stop` or --duration.
+    ///
+    /// Exit status: 0 after a stop, 2 for a bad config or usage, 3 when a
+    /// critical process failed for good (the cell ended in safe stop), 1
+    /// for any other failure.
     Up(UpArgs),
     /// Run the cell's cores in one process, faster than real time, deterministic for a seed.
     ///
@@ -87,7 +91,8 @@ pub enum Cmd {
         #[arg(long, default_value = "60s", value_parser = parse_duration)]
         timeout: Duration,
     },
-    /// Send a command to a running cell (`status`, `stop`).
+    /// Send a command to a running cell (`status`, `stop`, `perturb`, `dmp
+    /// run FILE`, `swap classifier MODEL`, `restart NAME`).
     Ctl {
         /// Instance name.
         #[arg(long, default_value = "default")]
@@ -195,6 +200,15 @@ pub struct BenchArgs {
     /// Write the latency histogram (SVG) here.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// A soak instead of the latency runs: the cell for this long (e.g. 1h)
+    /// with the classifier killed and stopped in turn, the logger
+    /// recording and a console attaching and leaving; reports misses,
+    /// restarts and each process's memory growth.
+    #[arg(long, value_parser = parse_duration, conflicts_with_all = ["load", "plot", "busy_poll", "pin"])]
+    pub soak: Option<Duration>,
+    /// During a soak, a fault every this long.
+    #[arg(long, default_value = "3m", value_parser = parse_duration, requires = "soak")]
+    pub fault_every: Duration,
 }
 
 /// `snapcell train`.

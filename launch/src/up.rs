@@ -25,11 +25,12 @@ pub fn run(args: UpArgs) -> ExitCode {
     match result {
         Ok(r) => {
             println!(
-                "cell '{}' stopped ({}): {} cycles, {} misses, {} overruns (max {:.2} ms), state->command p50 {:.0} us p99 {:.0} us",
+                "cell '{}' stopped ({}): {} cycles, {} misses ({} excused by host stalls the canary saw), {} overruns (max {:.2} ms), state->command p50 {:.0} us p99 {:.0} us",
                 r.instance,
                 r.ended_by,
                 r.cycles,
                 r.misses,
+                r.misses_judged.excused,
                 r.overruns.count,
                 r.overruns.max_ms,
                 r.state_to_command_us.p50,
@@ -38,8 +39,10 @@ pub fn run(args: UpArgs) -> ExitCode {
             if r.ok {
                 ExitCode::SUCCESS
             } else {
-                eprintln!("snapcell: {}", r.ended_by);
-                ExitCode::from(1)
+                // Only a critical process that failed for good ends a run
+                // that is not ok.
+                eprintln!("snapcell: {}; the cell ended in safe stop", r.ended_by);
+                ExitCode::from(supervisor::up::EXIT_CRITICAL_FAILED)
             }
         }
         Err(e) => {

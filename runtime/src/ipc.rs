@@ -331,10 +331,18 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
     /// Sends `value` and wakes the listeners. Never blocks; a failure is
     /// counted (see [`Pub::failed`]) and reported as `false`.
     pub fn send(&self, value: &T) -> bool {
-        let ok = match self.publisher.loan_uninit() {
-            Ok(sample) => sample.write_payload(*value).send().is_ok(),
-            Err(_) => false,
+        self.send_reaching(value).is_some()
+    }
+
+    /// As [`Pub::send`], returning how many subscribers the sample reached
+    /// (`None` when it could not be sent): a command that reached nobody
+    /// was not taken.
+    pub fn send_reaching(&self, value: &T) -> Option<usize> {
+        let reached = match self.publisher.loan_uninit() {
+            Ok(sample) => sample.write_payload(*value).send().ok(),
+            Err(_) => None,
         };
+        let ok = reached.is_some();
         if ok {
             self.sent.set(self.sent.get() + 1);
             if let Some(n) = &self.notifier {
@@ -344,7 +352,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
         } else {
             self.failed.set(self.failed.get() + 1);
         }
-        ok
+        reached
     }
 
     /// Connects to subscribers and listeners that appeared (and drops the

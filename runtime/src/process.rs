@@ -47,6 +47,39 @@ pub const CONFIG_ENV: &str = "SNAPCELL_CONFIG_TOML";
 /// Exit status for usage and config errors.
 pub const EXIT_USAGE: u8 = 2;
 
+/// The environment variable that names a descriptor (a pipe the launcher
+/// reads once the process has been reaped) on which a process that ends
+/// with an error leaves one line saying why: the launcher shows it as the
+/// reason the process is down. Works for any program: `echo "why"
+/// >&$SNAPCELL_EXIT_NOTE_FD; exit 2`.
+pub const EXIT_NOTE_FD_ENV: &str = "SNAPCELL_EXIT_NOTE_FD";
+
+/// The most of an exit note the launcher reads (bytes).
+pub const MAX_EXIT_NOTE: usize = 1024;
+
+/// Leaves `why` (cut to [`MAX_EXIT_NOTE`] bytes) on the descriptor
+/// [`EXIT_NOTE_FD_ENV`] names, if the launcher gave one, and closes it.
+/// Never blocks: one short write to an empty pipe.
+pub fn leave_exit_note(why: &str) {
+    let Some(fd) = std::env::var(EXIT_NOTE_FD_ENV)
+        .ok()
+        .and_then(|n| n.trim().parse::<i32>().ok())
+    else {
+        return;
+    };
+    let mut end = why.len().min(MAX_EXIT_NOTE);
+    while !why.is_char_boundary(end) {
+        end -= 1;
+    }
+    // SAFETY: a write of a valid buffer to a descriptor handed to this
+    // process for it, then its close; a wrong number fails harmlessly
+    // (EBADF) or writes to a pipe the launcher reads.
+    unsafe {
+        libc::write(fd, why.as_ptr().cast(), end);
+        libc::close(fd);
+    }
+}
+
 /// The subcommand by which one executable runs a built-in process:
 /// `snapcell process ROLE [ARGS...]` runs ROLE's program in that process,
 /// with `ARGS` as its own arguments. [`ProcessArgs::from_argv`] skips a
@@ -219,8 +252,7 @@ pub fn main(
     init_tracing();
     let result = ProcessContext::from_env(default_name).and_then(|mut ctx| {
         let r = body(&mut ctx);
-        ctx.set_state(ProcessState::Stopping);
-        ctx.send_heartbeat();
+        ctx.farewell(r.as_ref().err());
         r
     });
     match result {
@@ -228,6 +260,7 @@ pub fn main(
         Err(e) => {
             tracing::error!("{default_name}: {e}");
             eprintln!("{default_name}: error: {e}");
+            leave_exit_note(&e.to_string());
             e.exit_code()
         }
     }
@@ -250,10 +283,28 @@ impl ProcessContext {
             .name
             .clone()
             .unwrap_or_else(|| default_name.to_string());
-        let handover = Handover::from_process_env().map_err(ProcessError::BadInput)?;
+        let handover = Handover::from_process_env();
         let mut ctx = Self::new(&name, config, args.instance.as_deref())?;
-        ctx.handover = handover;
+        match handover {
+            Ok(h) => ctx.handover = h,
+            Err(m) => {
+                let e = ProcessError::BadInput(m);
+                ctx.farewell(Some(&e));
+                return Err(e);
+            }
+        }
         Ok(ctx)
+    }
+
+    /// The last heartbeat, state stopping, with the error that ends the
+    /// process (if any) as its detail, for whoever watches heartbeats (the
+    /// launcher takes the reason from the exit note, which cannot be lost).
+    pub fn farewell(&mut self, error: Option<&ProcessError>) {
+        self.set_state(ProcessState::Stopping);
+        if let Some(e) = error {
+            self.set_detail(&e.to_string());
+        }
+        self.send_heartbeat();
     }
 
     /// Builds the context for `name` with an explicit config.

@@ -96,6 +96,10 @@ code_enum! {
         Failed = 5 => "failed",
         /// Stopped on request (shutdown).
         Stopped = 6 => "stopped",
+        /// Exited with status 2, refusing its input (a config, DMP or
+        /// model file): not restarted until an operator asks
+        /// (`snapcell ctl restart NAME`); the status detail says why.
+        Refused = 7 => "refused",
     }
 }
 
@@ -367,6 +371,24 @@ pub struct CycleStats {
     pub period_ns: u32,
 }
 
+/// One deadline miss of the 250 Hz path, published by robot-io when it
+/// happens, so that the launcher can hold it against what the host did at
+/// that moment (the canary's stalls).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("snapcell.PathMiss.v1")]
+pub struct PathMiss {
+    /// The state whose command missed its deadline.
+    pub state_seq: u64,
+    /// When that state was published (CLOCK_MONOTONIC, ns).
+    pub state_tx_ns: u64,
+    /// The command's deadline: `state_tx_ns` + the command budget (ns).
+    pub deadline_ns: u64,
+    /// Misses counted so far, this one included (a consumer that lost a
+    /// sample sees the gap).
+    pub count: u64,
+}
+
 /// A liveness and readiness report, sent by every process a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -422,7 +444,8 @@ pub struct ProcessStatus {
     pub faults: u64,
     /// Why it last exited ("exit status 1", "killed by signal 9", ...).
     pub last_exit: FixedStr<96>,
-    /// The process's own status line from its last heartbeat.
+    /// The process's own status line from its last heartbeat; while it is
+    /// down (failed or refused), the launcher's account of why.
     pub detail: FixedStr<160>,
 }
 

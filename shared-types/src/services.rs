@@ -150,6 +150,9 @@ pub const CYCLE_STATS: Topic<CycleStats> =
 /// robot-io's state→command latency histogram (with the statistics).
 pub const LATENCY_HISTOGRAM: Topic<LatencyHistogram> =
     Topic::new("latency_histogram", Qos::latest().with_notify(false));
+/// robot-io's deadline misses, one sample each, as they happen (rare; the
+/// buffer holds a burst of a safe stop's worth).
+pub const PATH_MISS: Topic<PathMiss> = Topic::new("path_miss", Qos::stream(64));
 /// Heartbeats of every process to the launcher.
 pub const HEARTBEAT: Topic<Heartbeat> = Topic::new(
     "heartbeat",

@@ -78,6 +78,7 @@ pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
         Ok(CellCommand::DmpRun { file }) => {
             dmp_file(&file, cfg).map(|file| Request::DmpRun { file })
         }
+        Ok(CellCommand::Restart { process }) => Ok(Request::Restart { target: process }),
         Ok(CellCommand::Swap { process, file }) => core
             .swap_target(&process)
             .and_then(|(i, _)| model_file(&file, cfg, core.procs()[i].cfg.role))

@@ -1,6 +1,7 @@
 //! Spawning children that die with the launcher, and reaping them with
 //! their CPU time.
 
+use std::os::fd::{FromRawFd, OwnedFd, RawFd};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -126,22 +127,63 @@ pub fn locate(binary: &str, config_dir: &Path) -> Result<PathBuf, String> {
         })
 }
 
-/// Spawns `path` as its own process group, with SIGKILL as its
-/// parent-death signal, so it dies with the launcher even after `kill -9`,
-/// and at `nice` and on the CPUs of `affinity` (if given) from its first
-/// instruction on.
 /// Variables the launcher sets for a child when it means to.
-const HANDED_ON: [&str; 1] = [runtime::handover::HANDOVER_ENV];
+const HANDED_ON: [&str; 2] = [
+    runtime::handover::HANDOVER_FD_ENV,
+    runtime::process::EXIT_NOTE_FD_ENV,
+];
 
-/// Starts `path` in its own process group, dying with the launcher.
+/// A pipe for a child's exit note ([`runtime::process::EXIT_NOTE_FD_ENV`]):
+/// (read end, kept by the launcher; write end, for the child). Both
+/// close-on-exec and non-blocking.
+pub fn note_pipe() -> std::io::Result<(OwnedFd, OwnedFd)> {
+    let mut fds = [0; 2];
+    // SAFETY: a valid array for pipe2(2).
+    if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC | libc::O_NONBLOCK) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: two fresh descriptors nobody else owns.
+    Ok(unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) })
+}
+
+/// What a reaped child left on its note pipe (empty if nothing), one line.
+pub fn read_note(read_end: OwnedFd) -> String {
+    use std::io::Read;
+    let mut buf = Vec::new();
+    let _ = std::fs::File::from(read_end)
+        .take(runtime::process::MAX_EXIT_NOTE as u64)
+        .read_to_end(&mut buf);
+    let text = String::from_utf8_lossy(&buf);
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// The signal a process of `role` gets when the launcher dies (even by
+/// `kill -9`): SIGTERM for robot-io, which owns the arm and brakes it to
+/// rest within its acceleration limit before it exits; SIGKILL for every
+/// other process, which owns nothing that must be brought to rest.
+pub fn death_signal(role: Role) -> i32 {
+    match role {
+        Role::RobotIo => libc::SIGTERM,
+        _ => libc::SIGKILL,
+    }
+}
+
+/// Spawns `path` as its own process group, with `death_signal` as its
+/// parent-death signal (see [`death_signal`]), so it ends with the launcher
+/// even after `kill -9`, and at `nice` and on the CPUs of `affinity` (if
+/// given) from its first instruction on. The descriptors `inherit`
+/// (close-on-exec in the launcher) stay open in this child only.
 pub fn spawn(
     path: &Path,
     args: &[String],
     envs: &[(&str, &str)],
+    inherit: &[RawFd],
+    death_signal: i32,
     nice: Option<i32>,
     affinity: Option<runtime::rt::CpuSet>,
 ) -> std::io::Result<Child> {
     let parent = std::process::id() as i32;
+    let inherit = inherit.to_vec();
     let mut cmd = Command::new(path);
     cmd.args(args).stdin(Stdio::null());
     // What the launcher hands a child on purpose is set below; the same
@@ -158,8 +200,13 @@ pub fn spawn(
             if libc::setpgid(0, 0) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL, 0, 0, 0) != 0 {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, death_signal, 0, 0, 0) != 0 {
                 return Err(std::io::Error::last_os_error());
+            }
+            for &fd in &inherit {
+                if libc::fcntl(fd, libc::F_SETFD, 0) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
             }
             if let Some(n) = nice {
                 // A refusal (lowering without privilege) is reported by the
@@ -249,5 +296,52 @@ impl Child {
         // SAFETY: plain sysconf query.
         let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
         Some((utime + stime) / hz)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_child_leaves_a_note_the_launcher_reads_after_it_ended() {
+        let (read, write) = note_pipe().unwrap();
+        let fd = std::os::fd::AsRawFd::as_raw_fd(&write);
+        let c = spawn(
+            Path::new("/bin/sh"),
+            &[
+                "-c".into(),
+                "printf 'bad input:\\n  line 3\\n' >&$SNAPCELL_EXIT_NOTE_FD; exit 2".into(),
+            ],
+            &[(runtime::process::EXIT_NOTE_FD_ENV, &fd.to_string())],
+            &[fd],
+            libc::SIGKILL,
+            None,
+            None,
+        )
+        .unwrap();
+        drop(write);
+        let r = loop {
+            if let Some(r) = c.try_reap() {
+                break r;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        };
+        assert_eq!(r.exit, ExitKind::Status(2));
+        assert_eq!(read_note(read), "bad input: line 3");
+        // Nothing written: an empty note, at once (non-blocking).
+        let (read, write) = note_pipe().unwrap();
+        drop(write);
+        assert_eq!(read_note(read), "");
+    }
+
+    #[test]
+    fn only_robot_io_is_asked_to_stop_when_the_launcher_dies() {
+        assert_eq!(death_signal(Role::RobotIo), libc::SIGTERM);
+        for role in Role::BUILT_IN.into_iter().chain([Role::Custom]) {
+            if role != Role::RobotIo {
+                assert_eq!(death_signal(role), libc::SIGKILL, "{role:?}");
+            }
+        }
     }
 }

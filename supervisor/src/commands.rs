@@ -28,6 +28,11 @@ pub enum CellCommand {
         /// The file.
         file: String,
     },
+    /// Start a process that is down (refused its input, or failed) again.
+    Restart {
+        /// The process (or role).
+        process: String,
+    },
     /// Hot-swap a process onto a new model file (the classifier).
     Swap {
         /// The process.
@@ -58,6 +63,10 @@ pub const HELP: &[(&str, &str)] = &[
     (
         "swap",
         "swap classifier MODEL: start a classifier on MODEL; it takes over when ready",
+    ),
+    (
+        "restart",
+        "restart NAME: start a process that is down (refused its input, or failed) again",
     ),
 ];
 
@@ -117,6 +126,10 @@ pub fn parse(line: &str) -> Result<CellCommand, String> {
             file: (*file).to_string(),
         }),
         ["swap", ..] => Err("usage: swap classifier MODEL".into()),
+        ["restart", process] => Ok(CellCommand::Restart {
+            process: (*process).to_string(),
+        }),
+        ["restart", ..] => Err("usage: restart NAME".into()),
         [c @ ("status" | "stop"), extra @ ..] => Err(format!(
             "command '{c}' takes no arguments (got '{}')",
             extra.join(" ")
@@ -178,6 +191,17 @@ mod tests {
             parse("dmp run")
                 .unwrap_err()
                 .contains("usage: dmp run FILE")
+        );
+        assert_eq!(
+            parse("restart dmp"),
+            Ok(CellCommand::Restart {
+                process: "dmp".into()
+            })
+        );
+        assert!(
+            parse("restart")
+                .unwrap_err()
+                .contains("usage: restart NAME")
         );
     }
 }

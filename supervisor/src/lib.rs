@@ -1,11 +1,13 @@
 //! The supervisor behind `snapcell up`: starts the cell's processes, watches
 //! and restarts them, serves the command channel, and shuts the cell down.
 
+pub mod canary;
 pub mod checks;
 pub mod child;
 pub mod commands;
 pub mod core;
 pub mod files;
+pub mod misses;
 pub mod policy;
 pub mod report;
 pub mod shell;

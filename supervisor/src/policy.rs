@@ -1,4 +1,5 @@
-//! Restart decisions: policy, budget within a window, exponential back-off.
+//! Restart decisions: policy, budget within a window, exponential back-off,
+//! and no blind restart of a process that refused its input.
 
 use std::collections::VecDeque;
 
@@ -15,7 +16,17 @@ pub enum ExitKind {
     Signal(i32),
 }
 
+/// The exit status of a process that refuses its input (usage, config, a
+/// DMP or model file): the SDK's `EXIT_USAGE`.
+pub const EXIT_REFUSED: i32 = runtime::process::EXIT_USAGE as i32;
+
 impl ExitKind {
+    /// Whether the process refused its input (exit status 2): the same
+    /// input would be refused again, so a restart cannot help.
+    pub fn refused_input(&self) -> bool {
+        *self == ExitKind::Status(EXIT_REFUSED)
+    }
+
     /// Decodes a `wait` status.
     pub fn from_wait_status(status: i32) -> Self {
         if libc::WIFSIGNALED(status) {
@@ -32,6 +43,9 @@ impl ExitKind {
     pub fn describe(&self) -> String {
         match self {
             ExitKind::Clean => "exit status 0".into(),
+            ExitKind::Status(EXIT_REFUSED) => {
+                format!("exit status {EXIT_REFUSED} (refused its input)")
+            }
             ExitKind::Status(s) => format!("exit status {s}"),
             ExitKind::Signal(s) => format!("killed by signal {s} ({})", signal_name(*s)),
         }
@@ -65,6 +79,9 @@ pub enum Decision {
     NoRestart,
     /// Do not restart: too many restarts within the window.
     BudgetExhausted,
+    /// Do not restart until an operator asks: it refused its input (exit
+    /// status 2), which a restart would hand it again.
+    Refused,
 }
 
 /// The restart bookkeeping of one process.
@@ -92,7 +109,9 @@ impl RestartTracker {
     }
 
     /// Decides after an exit of kind `exit` at `now_ms`; a restart is
-    /// recorded against the budget.
+    /// recorded against the budget. A refused input (exit status 2) is not
+    /// restarted and costs no budget (with `restart = "never"` it is just
+    /// not restarted).
     pub fn on_exit(&mut self, exit: ExitKind, now_ms: u64) -> Decision {
         let wanted = match self.policy {
             RestartPolicy::Never => false,
@@ -101,6 +120,9 @@ impl RestartTracker {
         };
         if !wanted {
             return Decision::NoRestart;
+        }
+        if exit.refused_input() {
+            return Decision::Refused;
         }
         while let Some(&t) = self.recent.front() {
             if now_ms.saturating_sub(t) >= self.window_ms {
@@ -119,6 +141,12 @@ impl RestartTracker {
             .min(self.backoff_max_ms);
         self.recent.push_back(now_ms);
         Decision::RestartAfter(delay)
+    }
+
+    /// Forgets the restarts so far: an operator's restart starts a fresh
+    /// budget (and back-off).
+    pub fn reset(&mut self) {
+        self.recent.clear();
     }
 }
 
@@ -189,11 +217,40 @@ mod tests {
     }
 
     #[test]
+    fn a_refused_input_is_not_restarted_and_costs_no_budget() {
+        let mut t = RestartTracker::new(&cfg(RestartPolicy::Always));
+        for _ in 0..5 {
+            assert_eq!(t.on_exit(ExitKind::Status(2), 0), Decision::Refused);
+        }
+        assert_eq!(
+            t.on_exit(ExitKind::Status(1), 0),
+            Decision::RestartAfter(100),
+            "the budget is whole, the back-off at its start"
+        );
+        let mut never = RestartTracker::new(&cfg(RestartPolicy::Never));
+        assert_eq!(never.on_exit(ExitKind::Status(2), 0), Decision::NoRestart);
+        // An operator's restart starts a fresh budget.
+        for k in 0..3 {
+            t.on_exit(ExitKind::Signal(9), k);
+        }
+        assert_eq!(t.on_exit(ExitKind::Signal(9), 5), Decision::BudgetExhausted);
+        t.reset();
+        assert_eq!(
+            t.on_exit(ExitKind::Signal(9), 6),
+            Decision::RestartAfter(100)
+        );
+    }
+
+    #[test]
     fn exit_reasons() {
         assert_eq!(
             ExitKind::Signal(9).describe(),
             "killed by signal 9 (SIGKILL)"
         );
-        assert_eq!(ExitKind::Status(2).describe(), "exit status 2");
+        assert_eq!(
+            ExitKind::Status(2).describe(),
+            "exit status 2 (refused its input)"
+        );
+        assert_eq!(ExitKind::Status(3).describe(), "exit status 3");
     }
 }

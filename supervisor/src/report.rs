@@ -5,6 +5,8 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use shared_types::{CycleStats, Percentiles};
 
+use crate::misses::MissJudgement;
+
 /// Percentiles in microseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct PercentilesUs {
@@ -72,6 +74,9 @@ pub struct ProcessReport {
     pub exits: Vec<String>,
     /// Why it last exited.
     pub last_exit: String,
+    /// Why it was down at the end (state `failed` or `refused`), else empty.
+    #[serde(default)]
+    pub down_reason: String,
     /// CPU time over the run, all its instances (s).
     pub cpu_s: f64,
     /// CPU time as a share of one core over the run (%).
@@ -91,6 +96,41 @@ pub struct ProcessReport {
     /// The swapped-in model file it ran at the end, if any.
     #[serde(default)]
     pub model: Option<String>,
+}
+
+/// One bucket of the canary's wake-up lateness.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct LateBucket {
+    /// Wake-ups less late than this (µs); `None` for the last bucket.
+    pub below_us: Option<u64>,
+    /// How many.
+    pub count: u64,
+}
+
+/// What the canary saw of the host (see `crate::canary`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CanaryReport {
+    /// Period of its threads (µs).
+    pub period_us: u64,
+    /// A stall at least this long in a miss's window excuses the miss (µs).
+    pub excuse_us: u64,
+    /// The CPUs it watched (those of the 250 Hz path).
+    pub cpus: Vec<usize>,
+    /// What the OS granted each thread.
+    pub scheduling: Vec<String>,
+    /// Wake-ups, all threads.
+    pub wakeups: u64,
+    /// The latest wake-up (ms late).
+    pub max_late_ms: f64,
+    /// Stalls at least `excuse_us` long.
+    pub stalls: u64,
+    /// Share of the run inside such stalls' sleeps (%): how much of the run
+    /// a miss could be excused in by chance.
+    pub coverage_percent: f64,
+    /// Records lost (the launcher did not drain them in time).
+    pub dropped: u64,
+    /// Wake-ups by lateness.
+    pub late_histogram: Vec<LateBucket>,
 }
 
 /// One supervisor event.
@@ -121,6 +161,13 @@ pub struct RunReport {
     pub running_cycles: u64,
     /// Commands that did not arrive within the budget.
     pub misses: u64,
+    /// The misses held against the canary's stalls: excused (the host's),
+    /// unexcused (the cell's), and each one with its stall.
+    #[serde(default)]
+    pub misses_judged: MissJudgement,
+    /// What the canary saw of the host; `None` when it was off.
+    #[serde(default)]
+    pub canary: Option<CanaryReport>,
     /// Commands rejected as invalid.
     pub rejected: u64,
     /// Clock overruns.
@@ -147,7 +194,8 @@ pub struct RunReport {
     pub steal_ms: f64,
     /// Supervisor events.
     pub events: Vec<Event>,
-    /// True when the cell ran and shut down as asked.
+    /// True when the cell ran and shut down as asked; false when a critical
+    /// process failed for good (`ended_by` says which and why).
     pub ok: bool,
     /// Why the run ended.
     pub ended_by: String,

@@ -2,25 +2,28 @@
 //! ([`crate::core`]) and performs its actions — spawning and signalling
 //! children, the cell's ports, the command channel, the clock, the report.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
+use std::os::fd::{AsRawFd, OwnedFd};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use runtime::cleanup;
 use runtime::clock::monotonic_ns;
 use runtime::config::{CellConfig, ConfigError};
-use runtime::handover::{HANDOVER_ENV, Handover};
+use runtime::handover::{HANDOVER_FD_ENV, Handover};
 use runtime::ipc::{CellNode, CommandServer, Pub, Sub};
-use runtime::process::CONFIG_ENV;
+use runtime::process::{CONFIG_ENV, EXIT_NOTE_FD_ENV};
 use runtime::signals;
 use shared_types::services::{
     CELL_COMMAND, CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE, LATENCY_HISTOGRAM,
-    MOTION_REFERENCE,
+    MOTION_REFERENCE, PATH_MISS,
 };
 use shared_types::{
     CellCommand, CellStatus, CommandResponse, CycleStats, FixedStr, Heartbeat, JointState,
-    LatencyHistogram, MAX_PROCESSES, MotionReference,
+    LatencyHistogram, MAX_PROCESSES, MotionReference, PathMiss,
 };
+
+use crate::canary::{Canary, CanaryPlan, LATE_BUCKETS_US, Stall};
 
 use crate::child::{self, Child, Program};
 use crate::core::{Action, Beat, Core, Event, Phase, Slot};
@@ -31,6 +34,9 @@ use crate::up::{UpError, UpOptions};
 const TICK: Duration = Duration::from_millis(10);
 /// How often the CPU time of the children is sampled.
 const CPU_SAMPLE: Duration = Duration::from_secs(1);
+/// Misses and stalls kept for the report (beyond this they are counted
+/// only: a miss not kept is judged unexcused).
+const KEEP: usize = 100_000;
 
 /// The running cell.
 pub struct Supervisor {
@@ -43,6 +49,12 @@ pub struct Supervisor {
     heartbeats: Sub<Heartbeat>,
     states: Sub<JointState>,
     stats: Sub<CycleStats>,
+    /// robot-io's misses, each with its window.
+    misses: Sub<PathMiss>,
+    miss_log: Vec<PathMiss>,
+    /// The host's stalls, from the canary.
+    canary: Option<Canary>,
+    stalls: Vec<Stall>,
     histograms: Sub<LatencyHistogram>,
     /// dmp's references: which primitive of the task sequence runs.
     references: Sub<MotionReference>,
@@ -50,7 +62,11 @@ pub struct Supervisor {
     commands: Pub<CellCommand>,
     command_seq: u64,
     server: Option<CommandServer>,
+    /// The read end of each live child's exit-note pipe, by pid.
+    notes: HashMap<i32, OwnedFd>,
     t0: Instant,
+    /// `t0` on the monotonic clock of the cell's stamps.
+    t0_ns: u64,
     running_since: Option<Instant>,
     events: Vec<LogEvent>,
     last_stats: Option<CycleStats>,
@@ -137,6 +153,7 @@ impl Supervisor {
         let heartbeats = node.subscriber(HEARTBEAT)?;
         let states = node.subscriber(JOINT_STATE)?;
         let stats = node.subscriber(CYCLE_STATS)?;
+        let misses = node.subscriber(PATH_MISS)?;
         let histograms = node.subscriber(LATENCY_HISTOGRAM)?;
         // Subscribed before the path runs: joining later would cost dmp a
         // connection set-up inside a send.
@@ -155,13 +172,19 @@ impl Supervisor {
             heartbeats,
             states,
             stats,
+            misses,
+            miss_log: Vec::new(),
+            canary: None,
+            stalls: Vec::new(),
             histograms,
             references,
             status,
             commands,
             command_seq: 0,
             server: Some(server),
+            notes: HashMap::new(),
             t0: Instant::now(),
+            t0_ns: monotonic_ns(),
             running_since: None,
             events: Vec::new(),
             last_stats: None,
@@ -222,14 +245,19 @@ impl Supervisor {
                     text,
                 } => {
                     self.command_seq += 1;
-                    let taken = self.commands.send(&CellCommand {
+                    // Taken when it reached a receiver: a command nobody
+                    // subscribed to is refused, not reported done.
+                    self.commands.update_connections();
+                    let reached = self.commands.send_reaching(&CellCommand {
                         seq: self.command_seq,
                         kind: kind.code(),
                         joints,
                         args,
                         text: FixedStr::new(&text),
                     });
-                    Some(Event::CommandSent { taken })
+                    Some(Event::CommandSent {
+                        taken: reached.is_some_and(|n| n > 0),
+                    })
                 }
                 Action::Answer(r) => {
                     answer = Some(*r);
@@ -263,17 +291,44 @@ impl Supervisor {
         let mut args = program.args.clone();
         args.extend(["--name".to_string(), p.name.clone()]);
         args.extend(p.cfg.args.iter().cloned());
-        let handover_text = handover.to_env();
-        let mut envs = vec![(CONFIG_ENV, self.config_text.as_str())];
-        if !handover.is_empty() {
-            envs.push((HANDOVER_ENV, handover_text.as_str()));
+        // The hand-over travels in a memfd only this child inherits (closed
+        // here once it is spawned).
+        let memfd = (!handover.is_empty())
+            .then(|| handover.to_memfd())
+            .transpose()
+            .map_err(|e| format!("cannot write the hand-over: {e}"))?;
+        let fd = memfd.as_ref().map(AsRawFd::as_raw_fd);
+        let fd_text = fd.map(|f| f.to_string()).unwrap_or_default();
+        // The pipe on which it may say why it ended (read once it is reaped).
+        let (note, note_w) =
+            child::note_pipe().map_err(|e| format!("cannot make the exit-note pipe: {e}"))?;
+        let note_text = note_w.as_raw_fd().to_string();
+        let mut envs = vec![
+            (CONFIG_ENV, self.config_text.as_str()),
+            (EXIT_NOTE_FD_ENV, note_text.as_str()),
+        ];
+        let mut inherit = vec![note_w.as_raw_fd()];
+        if let Some(fd) = fd {
+            envs.push((HANDOVER_FD_ENV, fd_text.as_str()));
+            inherit.push(fd);
         }
         let rt = &p.cfg.realtime;
         let affinity =
             (!rt.cpu_affinity.is_empty()).then(|| runtime::rt::CpuSet::of(&rt.cpu_affinity));
-        child::spawn(&program.path, &args, &envs, rt.nice, affinity)
-            .map(|c| c.pid)
-            .map_err(|e| format!("{}: {e}", program.path.display()))
+        let death = child::death_signal(p.cfg.role);
+        let pid = child::spawn(
+            &program.path,
+            &args,
+            &envs,
+            &inherit,
+            death,
+            rt.nice,
+            affinity,
+        )
+        .map(|c| c.pid)
+        .map_err(|e| format!("{}: {e}", program.path.display()))?;
+        self.notes.insert(pid, note);
+        Ok(pid)
     }
 
     /// One pass of supervision: commands, the cell's topics, heartbeats,
@@ -296,6 +351,7 @@ impl Supervisor {
         if let Some(h) = self.histograms.latest() {
             self.last_histogram = Some(h);
         }
+        self.take_misses_and_stalls();
         if let Some(r) = self.references.latest() {
             self.dispatch(Event::Reference {
                 primitive: r.primitive,
@@ -321,13 +377,53 @@ impl Supervisor {
         self.dispatch(Event::Tick);
     }
 
+    /// Moves robot-io's misses and the canary's stalls into the run's
+    /// records (bounded by [`KEEP`]).
+    fn take_misses_and_stalls(&mut self) {
+        let log = &mut self.miss_log;
+        self.misses.for_each(|m| {
+            if log.len() < KEEP {
+                log.push(*m);
+            }
+        });
+        if let Some(c) = &self.canary {
+            c.drain(&mut self.stalls);
+            self.stalls.truncate(KEEP);
+        }
+    }
+
+    fn start_canary(&mut self) {
+        let Some(plan) = CanaryPlan::for_config(&self.cfg) else {
+            return;
+        };
+        match Canary::start(plan) {
+            Ok(c) => {
+                let what = format!(
+                    "canary every {} µs on {}",
+                    c.plan().period_ns / 1_000,
+                    c.scheduling().join("; ")
+                );
+                self.canary = Some(c);
+                self.log("cell", what);
+            }
+            Err(e) => self.log(
+                "cell",
+                format!(
+                    "no canary (cannot start its threads: {e}): every miss is judged the cell's"
+                ),
+            ),
+        }
+    }
+
     fn reap(&mut self) {
         for pid in self.core.live_pids() {
             if let Some(r) = (Child { pid }).try_reap() {
+                let said = self.notes.remove(&pid).map(child::read_note);
                 self.dispatch(Event::Exited {
                     pid,
                     exit: r.exit,
                     cpu_s: r.cpu_s,
+                    said: said.as_deref().unwrap_or_default(),
                 });
             }
         }
@@ -351,6 +447,7 @@ impl Supervisor {
     /// Starts every process in dependency order, each after the previous
     /// reported readiness.
     pub fn start(&mut self) -> Result<(), UpError> {
+        self.start_canary();
         self.dispatch(Event::Start);
         loop {
             if let Some(f) = self.core.start_failure() {
@@ -431,6 +528,7 @@ impl Supervisor {
         if let Some(s) = self.stats.latest() {
             self.last_stats = Some(s);
         }
+        self.take_misses_and_stalls();
         if let Some(h) = self.histograms.latest() {
             self.last_histogram = Some(h);
         }
@@ -498,6 +596,7 @@ impl Supervisor {
         if let Some(s) = &self.last_stats {
             r.set_cycle_stats(s);
         }
+        self.judge_misses(&mut r);
         if self.running_since.is_some() {
             let end = self
                 .steal_end_ms
@@ -513,6 +612,7 @@ impl Supervisor {
                 restarts: p.restarts,
                 exits: p.exits.clone(),
                 last_exit: p.last_exit.clone(),
+                down_reason: p.down_reason.clone(),
                 cpu_s: cpu,
                 cpu_percent: 100.0 * cpu / total,
                 processed: p.processed,
@@ -525,6 +625,45 @@ impl Supervisor {
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();
         r
+    }
+}
+
+impl Supervisor {
+    /// Holds the run's misses against the canary's stalls.
+    fn judge_misses(&self, r: &mut RunReport) {
+        let excuse_ns = u64::from(self.cfg.cell.canary_excuse_us) * 1_000;
+        // Without a canary there is no evidence: every miss is the cell's.
+        let stalls: &[Stall] = if self.canary.is_some() {
+            &self.stalls
+        } else {
+            &[]
+        };
+        r.misses_judged =
+            crate::misses::judge(r.misses, &self.miss_log, stalls, excuse_ns, self.t0_ns);
+        if let Some(c) = &self.canary {
+            let counts = c.counts();
+            let span_ns = self.t0.elapsed().as_nanos() as u64;
+            r.canary = Some(crate::report::CanaryReport {
+                period_us: c.plan().period_ns / 1_000,
+                excuse_us: excuse_ns / 1_000,
+                cpus: c.plan().cpus.clone(),
+                scheduling: c.scheduling().to_vec(),
+                wakeups: counts.wakeups,
+                max_late_ms: counts.max_late_ns as f64 / 1e6,
+                stalls: self.stalls.len() as u64,
+                coverage_percent: crate::misses::coverage_percent(&self.stalls, excuse_ns, span_ns),
+                dropped: counts.dropped,
+                late_histogram: counts
+                    .late_histogram
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &count)| crate::report::LateBucket {
+                        below_us: LATE_BUCKETS_US.get(i).copied(),
+                        count,
+                    })
+                    .collect(),
+            });
+        }
     }
 }
 

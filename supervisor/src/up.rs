@@ -10,6 +10,11 @@ use runtime::ipc::IpcError;
 use crate::report::RunReport;
 use crate::shell::Supervisor;
 
+/// The exit status of `snapcell up` when a critical process failed for
+/// good (not restarted: its policy, or its restart budget spent): the cell
+/// went to safe stop and shut down in order.
+pub const EXIT_CRITICAL_FAILED: u8 = 3;
+
 /// Options of `snapcell up`.
 #[derive(Debug, Clone, Default)]
 pub struct UpOptions {

@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use shared_types::{CellMode, CellStatus, ProcessStatus, SupervisedState};
+pub use supervisor::misses::MissReport;
 use supervisor::report::RunReport;
 
 /// The default cell config, as shipped.
@@ -222,23 +223,38 @@ impl Cell {
         serde_json::from_str(&text).expect("report is valid JSON of a RunReport")
     }
 
-    /// Asserts that the run missed no deadline; on failure says what the
-    /// machine did meanwhile (steal time, overruns) and which hop was late.
+    /// Asserts that the run missed no deadline the host cannot account for.
     ///
-    /// A run in which the hypervisor stole more than 2 % of the run's time
-    /// was not on an idle machine: its misses are printed, not judged (the
-    /// claim is "0 misses on an idle machine"; timing under load is the
-    /// benchmark's business).
+    /// The launcher's canary (a thread on the path's CPU at the path's
+    /// priority) records every late wake-up the host gave it; a miss is
+    /// excused only when the canary saw a stall of at least
+    /// `cell.canary_excuse_us` in the miss's window. Every excused miss is
+    /// printed with its stall. A miss nothing explains — or one robot-io
+    /// counted but the launcher never received — fails the test, on every
+    /// try.
     pub fn assert_no_misses(&self, r: &RunReport) {
-        if r.misses == 0 {
-            return;
+        let j = &r.misses_judged;
+        for m in &j.list {
+            if let Some(s) = m.excused_by {
+                println!(
+                    "excused miss: state {} at {:.1} ms, the host stalled CPU {} for >= {:.2} ms (canary slept {:.1} ms, woke {:.1} ms)",
+                    m.state_seq, m.t_ms, s.cpu, s.late_ms, s.slept_ms, s.wake_ms
+                );
+            }
         }
-        let run_ms = r.running_cycles as f64 * 4.0;
-        if r.steal_ms > 0.02 * run_ms {
+        if let Some(c) = &r.canary {
             println!(
-                "not judged: {} misses while the host stole {} ms of a {:.0} ms run (not an idle machine)",
-                r.misses, r.steal_ms, run_ms
+                "canary: {} wake-ups on CPUs {:?} ({}), max {:.2} ms late, {} stalls >= {} us covering {:.3} % of the run",
+                c.wakeups,
+                c.cpus,
+                c.scheduling.join("; "),
+                c.max_late_ms,
+                c.stalls,
+                c.excuse_us,
+                c.coverage_percent
             );
+        }
+        if j.unexcused == 0 {
             return;
         }
         let late: Vec<String> = self
@@ -248,10 +264,21 @@ impl Cell {
             .take(12)
             .map(String::from)
             .collect();
+        let unexcused: Vec<String> = j
+            .list
+            .iter()
+            .filter(|m| m.excused_by.is_none())
+            .take(12)
+            .map(|m| format!("state {} at {:.1} ms", m.state_seq, m.t_ms))
+            .collect();
         panic!(
-            "{} deadline misses in {} cycles; hypervisor steal {} ms, {} overruns (max {:.2} ms); state->command max {:.0} us\n{}\nevents: {:?}",
-            r.misses,
+            "{} deadline misses the host's stalls do not explain ({} excused, {} never reached the launcher) in {} cycles: {}; canary: {:?}; hypervisor steal {} ms, {} overruns (max {:.2} ms); state->command max {:.0} us\n{}\nevents: {:?}",
+            j.unexcused,
+            j.excused,
+            j.unrecorded,
             r.running_cycles,
+            unexcused.join(", "),
+            r.canary,
             r.steal_ms,
             r.overruns.count,
             r.overruns.max_ms,

@@ -248,16 +248,26 @@ fn configure(cfg: &mut CellConfig, opts: &BenchOptions, load: Load, dir: &Path) 
         }
     }
     cfg.logger.directory = (load == Load::LoggerHeavy).then(|| dir.join("log"));
+    if load == Load::ClassifierStall {
+        // The load is a stopped classifier, not a killed one: 2 s of silence
+        // must stay below the time after which a hung process is killed.
+        let hung = cfg.cell.hung_timeout_ms();
+        cfg.cell.hung_timeout_ms = Some(hung.max(5_000));
+    }
 }
 
-fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, String> {
-    let mut cfg = opts.config.clone();
-    let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
-    configure(&mut cfg, opts, load, dir.path());
+/// Prepares and starts the cell of `cfg` as `instance` for `duration` (a
+/// failed start is aborted: nothing is left running).
+pub(crate) fn start_cell(
+    cfg: CellConfig,
+    config_name: &Path,
+    instance: &str,
+    duration: Duration,
+) -> Result<Supervisor, String> {
     let up = UpOptions {
-        config: opts.config_name.clone(),
-        instance: Some(format!("bench-{}-{index}", std::process::id())),
-        duration: Some(opts.duration),
+        config: config_name.to_path_buf(),
+        instance: Some(instance.to_string()),
+        duration: Some(duration),
         report: None,
     };
     let mut sup = Supervisor::prepare_config(cfg, &up).map_err(|e| e.to_string())?;
@@ -265,6 +275,15 @@ fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, St
         sup.abort();
         return Err(e.to_string());
     }
+    Ok(sup)
+}
+
+fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, String> {
+    let mut cfg = opts.config.clone();
+    let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
+    configure(&mut cfg, opts, load, dir.path());
+    let instance = format!("bench-{}-{index}", std::process::id());
+    let mut sup = start_cell(cfg, &opts.config_name, &instance, opts.duration)?;
     let stop = Arc::new(AtomicBool::new(false));
     let spinners: Vec<_> = if load == Load::Cpu {
         (0..machine().cpus)
@@ -592,9 +611,17 @@ pub fn summary(r: &BenchReport) -> String {
             mark(ok)
         ));
     }
+    let (excused, unexcused) = r.runs.iter().fold((0, 0), |(e, u), run| {
+        let j = &run.report.misses_judged;
+        (e + j.excused, u + j.unexcused)
+    });
     out.push_str(&format!(
         "deadline misses: {}\n",
-        if t.zero_misses { "none" } else { "SOME" }
+        if t.zero_misses {
+            "none".to_string()
+        } else {
+            format!("SOME: {unexcused} the cell's, {excused} excused by host stalls the canary saw")
+        }
     ));
     out
 }

@@ -7,4 +7,5 @@ pub mod fixtures;
 pub mod plot;
 pub mod raw_hop;
 pub mod sim;
+pub mod soak;
 pub mod train;

@@ -2,11 +2,13 @@
 //!
 //! The pure core lives here: the simulated arm ([`arm`]), the gate that
 //! decides what reaches the arm each cycle and brings it to a safe stop
-//! ([`gate`]), and the cycle statistics ([`cycle_stats`]). The binary wires
-//! them to the 4 ms clock and the shared-memory ports.
+//! ([`gate`]), the launcher's status as robot-io goes by it
+//! ([`status_watch`]), and the cycle statistics ([`cycle_stats`]). The
+//! binary wires them to the 4 ms clock and the shared-memory ports.
 
 pub mod arm;
 pub mod core;
 pub mod cycle_stats;
 pub mod gate;
 pub mod program;
+pub mod status_watch;

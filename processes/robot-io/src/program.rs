@@ -1,5 +1,8 @@
 //! robot-io: publishes the arm's state every period, waits (within the
 //! budget) for the command answering it, and applies it through the gate.
+//! It goes by the launcher's cell status while that keeps coming
+//! ([`crate::status_watch`]); asked to stop (SIGTERM, or the launcher's
+//! death) while the arm moves, it brakes the arm to rest first.
 
 use std::fmt::Write;
 use std::process::ExitCode;
@@ -8,12 +11,14 @@ use std::time::Duration;
 use crate::core::{RobotCore, classify};
 use crate::cycle_stats::CycleStatsCollector;
 use crate::gate::Outcome;
+use crate::status_watch::{Change, StatusWatch};
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
 use runtime::{ProcessContext, ProcessError, signals};
 use shared_types::services::{
     CELL_COMMAND, CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM,
+    PATH_MISS,
 };
-use shared_types::{CellMode, CommandKind, JointCommand, ProcessState};
+use shared_types::{CellMode, CommandKind, JointCommand, PathMiss, ProcessState};
 
 /// How often the cycle statistics are published (cycles).
 const STATS_EVERY: u64 = 50;
@@ -41,18 +46,33 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let commands = ctx.node().subscriber(JOINT_COMMAND)?;
     let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
     let hist_pub = ctx.node().publisher(LATENCY_HISTOGRAM)?;
+    let miss_pub = ctx.node().publisher(PATH_MISS)?;
     let cell_status = ctx.node().subscriber(CELL_STATUS)?;
     let cell_commands = ctx.node().subscriber(CELL_COMMAND)?;
 
     let mut robot = RobotCore::from_config(&cfg).map_err(ProcessError::Other)?;
     let mut stats =
         CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
-    let mut cell_mode = CellMode::Starting;
+    let mut watch = StatusWatch::new(u64::from(cfg.cell.status_timeout_ms) * 1_000_000);
     let mut late = LateLog::default();
+    // Once a stop is asked (SIGTERM; the launcher's death, by the parent-death
+    // signal it set): the cycles left to brake the arm to rest before exiting.
+    let mut exit_brake: Option<u64> = None;
 
     ctx.ready();
     let mut due = monotonic_ns() + period;
-    while !signals::stop_requested() {
+    loop {
+        if exit_brake.is_none() && signals::stop_requested() {
+            if robot.at_rest() {
+                break;
+            }
+            let cycles = robot.cycles_to_rest();
+            tracing::warn!(
+                "asked to stop while the arm moves: braking it to rest (at most {cycles} cycles) before exiting"
+            );
+            ctx.set_state(ProcessState::Stopping);
+            exit_brake = Some(cycles);
+        }
         if busy {
             spin_until_ns(due);
         } else {
@@ -74,9 +94,28 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         }
         due += period;
 
-        if let Some(s) = cell_status.latest() {
-            cell_mode = s.cell_mode().unwrap_or(CellMode::SafeStop);
+        let status = cell_status
+            .latest()
+            .map(|s| s.cell_mode().unwrap_or(CellMode::SafeStop));
+        let (mode, change) = watch.update(wake, status);
+        match change {
+            Change::Lost { age_ns } => tracing::warn!(
+                "no cell status from the launcher for {} ms: safe stop until it comes again",
+                age_ns / 1_000_000
+            ),
+            Change::Back { gap_ns } => tracing::warn!(
+                "cell status from the launcher again after {} ms: mode {}",
+                gap_ns / 1_000_000,
+                mode
+            ),
+            Change::None => {}
         }
+        // Stopping: the arm is braked whatever the launcher says.
+        let cell_mode = if exit_brake.is_some() {
+            CellMode::ShuttingDown
+        } else {
+            mode
+        };
 
         // New or departed subscribers (a restarted classifier, say) are
         // connected here, before the state's stamp, not inside its send.
@@ -85,6 +124,14 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         let seq = state.seq;
         state.stamp_ns = monotonic_ns();
         states.send(&state);
+        // Stopping: the state just published shows the arm at rest (or the
+        // brake's bound is spent): exit.
+        if let Some(left) = exit_brake.as_mut() {
+            if robot.at_rest() || *left == 0 {
+                break;
+            }
+            *left -= 1;
+        }
 
         // Wait for the command answering this state, within the budget.
         let expected = cell_mode == CellMode::Running;
@@ -122,7 +169,17 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         if expected {
             stats.on_expected();
             match outcome {
-                Outcome::Missing => stats.on_miss(),
+                Outcome::Missing => {
+                    stats.on_miss();
+                    // Each miss with its window, for the launcher to hold
+                    // against the host's stalls (rare: a send per miss).
+                    miss_pub.send(&PathMiss {
+                        state_seq: seq,
+                        state_tx_ns: state.stamp_ns,
+                        deadline_ns: deadline,
+                        count: stats.counters().misses,
+                    });
+                }
                 Outcome::Rejected => {
                     stats.on_rejected();
                     ctx.fault();
@@ -162,14 +219,27 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             // Formatted in place: no allocation in the 250 Hz loop.
             let _ = write!(
                 detail,
-                "mode={} cycles={} misses={} overruns={} safe_stops={}",
+                "mode={} cycles={} misses={} overruns={} safe_stops={} status_timeouts={}",
                 robot.gate().mode(),
                 s.cycles,
                 s.misses,
                 s.overruns,
-                safe_stops
+                safe_stops,
+                watch.timeouts()
             );
             ctx.send_heartbeat();
+        }
+    }
+    if exit_brake.is_some() {
+        if robot.at_rest() {
+            tracing::info!("arm at rest: exiting");
+        } else {
+            let speed = robot.arm().true_qd()[..n as usize]
+                .iter()
+                .fold(0.0f64, |m, v| m.max(v.abs()));
+            tracing::warn!(
+                "exiting with the arm still moving at {speed:.3} rad/s (held in motion from outside)"
+            );
         }
     }
     ctx.set_state(ProcessState::Stopping);

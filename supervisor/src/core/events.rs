@@ -74,6 +74,8 @@ pub enum Event<'a> {
         exit: ExitKind,
         /// CPU time it used (s).
         cpu_s: f64,
+        /// What it said on its way out (its exit note; empty if nothing).
+        said: &'a str,
     },
     /// A heartbeat arrived.
     Heartbeat(Beat<'a>),

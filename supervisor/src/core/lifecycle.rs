@@ -74,7 +74,9 @@ impl Core {
             // Not spawned yet (the spawn is under way).
             SupervisedState::Pending => {}
             _ => {
-                let reason = if p.last_exit.is_empty() {
+                let reason = if p.state == SupervisedState::Refused {
+                    format!("exited before it was ready: {}", p.down_reason)
+                } else if p.last_exit.is_empty() {
                     format!("not ready within {} ms", self.timing.ready_ms)
                 } else {
                     format!("exited before it was ready: {}", p.last_exit)
@@ -208,7 +210,8 @@ impl Core {
                     return;
                 }
                 None => {
-                    if p.state != SupervisedState::Failed {
+                    // Down for a reason: the report keeps it.
+                    if !matches!(p.state, SupervisedState::Failed | SupervisedState::Refused) {
                         p.state = SupervisedState::Stopped;
                     }
                 }

@@ -11,9 +11,10 @@
 //!
 //! Where each rule lives:
 //! - start order, readiness, start-up failure: [`lifecycle`] (`start_*`);
-//! - restart policy and back-off, the restart budget: [`crate::policy`],
-//!   applied in [`restart`];
-//! - criticality and safe stop, stall detection, the cell mode: [`restart`];
+//! - restart policy and back-off, the restart budget, a refused input
+//!   (exit status 2): [`crate::policy`], applied in [`restart`];
+//! - criticality and safe stop, stall detection, hung processes,
+//!   `ctl restart`, the cell mode: [`restart`];
 //! - hand-over of resume data to a new instance: [`Core::handover_for`];
 //! - make-before-break swap: [`swap`];
 //! - commands: [`requests`];
@@ -38,13 +39,15 @@ use crate::report::Event as LogEvent;
 
 pub use events::{Action, Beat, Event, Slot};
 pub use proc::{Proc, SwappedModel};
-pub use requests::Request;
+pub use requests::{MAX_QUEUED, Request};
 
 /// Timeouts of the supervision, in milliseconds.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Timing {
-    /// No heartbeat for this long: unresponsive (twice as long and critical: killed).
+    /// No heartbeat for this long: unresponsive.
     pub stall_ms: u64,
+    /// No heartbeat for this long: hung, killed (its restart policy applies).
+    pub hung_ms: u64,
     /// Spawned and not ready for this long: killed (a successor: given up).
     pub ready_ms: u64,
     /// The ordered shutdown waits this long for each process before SIGKILL.
@@ -62,6 +65,7 @@ impl Timing {
     pub fn of(cfg: &CellConfig) -> Self {
         Self {
             stall_ms: u64::from(cfg.cell.stall_timeout_ms),
+            hung_ms: u64::from(cfg.cell.hung_timeout_ms()),
             ready_ms: u64::from(cfg.cell.ready_timeout_ms),
             shutdown_ms: u64::from(cfg.cell.shutdown_timeout_ms),
             rest_ms: 2000,
@@ -145,9 +149,16 @@ pub struct Core {
     mode: CellMode,
     status_seq: u64,
     robot_mode: Option<RobotMode>,
-    /// The running primitive (once a sequence ran) and the queued DMP files.
+    /// Primitives of the config's task sequence (0 unless `tasks` mode).
+    tasks: u32,
+    /// The running primitive (once a sequence ran), an index into the live
+    /// dmp's list: the config's tasks, then its DMP files.
     primitive: Option<u32>,
+    /// The DMP files queued by `dmp run` that wait or run (at most
+    /// [`requests::MAX_QUEUED`]); the first `queue_done` files of the live
+    /// dmp's list have finished and are no longer kept.
     queued: Vec<String>,
+    queue_done: u32,
     last_swap: SwapStatus,
     stop_asked: Option<String>,
     fatal: Option<String>,
@@ -180,8 +191,14 @@ impl Core {
             mode: CellMode::Starting,
             status_seq: 0,
             robot_mode: None,
+            tasks: if cfg.dmp.mode == runtime::config::DmpMode::Tasks {
+                cfg.dmp.tasks.len() as u32
+            } else {
+                0
+            },
             primitive: None,
             queued: Vec::new(),
+            queue_done: 0,
             last_swap: SwapStatus::default(),
             stop_asked: None,
             fatal: None,
@@ -208,7 +225,12 @@ impl Core {
             Event::Tick => self.tick(),
             Event::Spawned { slot, pid } => self.spawned(slot, pid),
             Event::SpawnFailed { slot, error } => self.spawn_failed(slot, error),
-            Event::Exited { pid, exit, cpu_s } => self.exited(pid, exit, cpu_s),
+            Event::Exited {
+                pid,
+                exit,
+                cpu_s,
+                said,
+            } => self.exited(pid, exit, cpu_s, said),
             Event::Heartbeat(b) => self.heartbeat(&b),
             Event::Cpu { pid, cpu_s } => {
                 if let Some(p) = self.procs.iter_mut().find(|p| p.pid == Some(pid)) {
@@ -219,6 +241,11 @@ impl Core {
             Event::Reference { primitive, status } => {
                 if matches!(status, Some(MotionStatus::Executing | MotionStatus::Done)) {
                     self.primitive = Some(primitive);
+                    // Files before the running primitive have finished.
+                    while !self.queued.is_empty() && self.tasks + self.queue_done < primitive {
+                        self.queued.remove(0);
+                        self.queue_done += 1;
+                    }
                 }
             }
             Event::Request { line, request } => self.request(line, request),
@@ -291,14 +318,26 @@ impl Core {
         // file queued but not started yet counts as index 0 of a sequence
         // of queued files when the generator was holding).
         let sequence = self.task_sequence || !self.queued.is_empty();
-        if p.cfg.handover.contains(&HandoverKind::Motion) && !p.exits.is_empty() && sequence {
+        let restart = !p.exits.is_empty();
+        let generator = p.cfg.role == Role::Dmp;
+        if p.cfg.handover.contains(&HandoverKind::Motion) && restart && sequence {
+            // The new dmp's list: the config's tasks, then the files kept
+            // (the finished ones are not handed on).
+            let primitive = self.primitive.unwrap_or(0).saturating_sub(self.queue_done);
             let m = MotionHandover {
-                primitive: self.primitive.unwrap_or(0),
+                primitive,
                 queued: self.queued.clone(),
             };
             let name = p.name.clone();
             self.log(&name, format!("resuming at primitive {}", m.primitive + 1));
             h.motion = Some(m);
+            self.primitive = self.primitive.map(|_| primitive);
+            self.queue_done = 0;
+        } else if generator && restart {
+            // A dmp handed nothing starts its own list: the queue is gone.
+            self.primitive = None;
+            self.queued.clear();
+            self.queue_done = 0;
         }
         h
     }
@@ -331,7 +370,8 @@ impl Core {
                 p.spawned_at = Some(now);
                 p.last_hb = None;
                 p.cpu_live_s = 0.0;
-                p.kill_sent = false;
+                p.killed_for = None;
+                p.down_reason.clear();
                 let name = p.name.clone();
                 self.log(&name, format!("started, pid {pid}"));
             }
@@ -479,7 +519,7 @@ impl Core {
         self.running_since
     }
 
-    /// The DMP files queued by `dmp run`.
+    /// The DMP files queued by `dmp run` that wait or run.
     pub fn queued(&self) -> &[String] {
         &self.queued
     }

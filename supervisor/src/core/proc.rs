@@ -68,8 +68,10 @@ pub struct Proc {
     pub(super) restart_at: Option<u64>,
     pub(super) spawned_at: Option<u64>,
     pub(super) last_hb: Option<u64>,
-    /// A SIGKILL for a stall or a start-up timeout was sent to this instance.
-    pub(super) kill_sent: bool,
+    /// Why the launcher sent this instance SIGKILL (not ready in time, hung).
+    pub(super) killed_for: Option<String>,
+    /// Why it is down (failed or refused), for the status.
+    pub down_reason: String,
     /// Work items it reported.
     pub processed: u64,
     /// Faults it reported.
@@ -104,7 +106,8 @@ impl Proc {
             restart_at: None,
             spawned_at: None,
             last_hb: None,
-            kill_sent: false,
+            killed_for: None,
+            down_reason: String::new(),
             processed: 0,
             faults: 0,
             detail: FixedStr::empty(),
@@ -156,7 +159,11 @@ impl Proc {
             processed: self.processed,
             faults: self.faults,
             last_exit: FixedStr::new(&self.last_exit),
-            detail: self.detail,
+            detail: if self.down_reason.is_empty() {
+                self.detail
+            } else {
+                FixedStr::new(&self.down_reason)
+            },
         }
     }
 }

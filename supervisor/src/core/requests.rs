@@ -9,6 +9,10 @@ use shared_types::{CommandKind, CommandResponse, FixedStr};
 
 use super::{Action, Core, PendingSend, SwappedModel};
 
+/// The most DMP files `dmp run` keeps queued or running at a time (a
+/// restarted dmp is handed them; finished ones are dropped).
+pub const MAX_QUEUED: usize = 32;
+
 /// A client's command, with the files it names already read and checked.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Request {
@@ -38,6 +42,12 @@ pub enum Request {
         target: String,
         /// The model.
         model: SwappedModel,
+    },
+    /// Start process (or role) `target` again: it is down (refused its
+    /// input, or failed for good while the cell runs on).
+    Restart {
+        /// Process name or role.
+        target: String,
     },
     /// Refused before it reached the core (bad syntax, a bad file).
     Refused(String),
@@ -84,6 +94,10 @@ impl Core {
                     return;
                 }
             },
+            Request::DmpRun { .. } if self.queued.len() >= MAX_QUEUED => Err(format!(
+                "the dmp queue is full: {} primitives queued or running (at most {MAX_QUEUED}); queue more once one has finished",
+                self.queued.len()
+            )),
             Request::DmpRun { file } => {
                 let ok = format!("queued the primitive of '{file}'");
                 self.send(
@@ -110,6 +124,7 @@ impl Core {
                 }
                 Err(e) => Err(e),
             },
+            Request::Restart { target } => self.restart_asked(&target),
             Request::Refused(why) => Err(why),
         };
         self.answer(line, result, 0);

@@ -127,7 +127,14 @@ impl Core {
     }
 
     /// A successor or a replaced instance of process `i` exited.
-    pub(super) fn swap_instance_exited(&mut self, i: usize, pid: i32, exit: ExitKind, cpu_s: f64) {
+    pub(super) fn swap_instance_exited(
+        &mut self,
+        i: usize,
+        pid: i32,
+        exit: ExitKind,
+        cpu_s: f64,
+        said: &str,
+    ) {
         self.procs[i].cpu_done_s += cpu_s;
         if self.procs[i]
             .successor
@@ -135,7 +142,10 @@ impl Core {
             .is_some_and(|s| s.pid == Some(pid))
         {
             let s = self.procs[i].successor.take().expect("checked");
-            let why = format!("exited before it was ready: {}", exit.describe());
+            let mut why = format!("exited before it was ready: {}", exit.describe());
+            if !said.is_empty() {
+                why = format!("{why}: {said}");
+            }
             self.swap_failed(i, s.generation, why);
             return;
         }
@@ -219,7 +229,8 @@ impl Core {
         p.restart_at = None;
         p.spawned_at = Some(s.spawned_at);
         p.last_hb = Some(now);
-        p.kill_sent = false;
+        p.killed_for = None;
+        p.down_reason.clear();
         p.detail = s.detail;
         p.processed = s.processed;
         let name = p.name.clone();

@@ -54,6 +54,7 @@ impl Cell {
         let mut core = Core::new(&cfg, 4242);
         core.set_timing(Timing {
             stall_ms: 1000,
+            hung_ms: 2000,
             ready_ms: 5000,
             shutdown_ms: 3000,
             rest_ms: 2000,
@@ -160,6 +161,25 @@ impl Cell {
         }));
     }
 
+    /// Every running process but `silent` sends a heartbeat.
+    fn beat_all_but(&mut self, silent: &str) {
+        let running: Vec<String> = self
+            .core
+            .procs()
+            .iter()
+            .filter(|p| p.pid.is_some() && p.name != silent)
+            .map(|p| p.name.clone())
+            .collect();
+        for n in running {
+            self.beat(&n);
+        }
+    }
+
+    /// The status of process `name` as the cell publishes it.
+    fn status_of(&self, name: &str) -> shared_types::ProcessStatus {
+        self.core.status().processes()[self.idx(name)]
+    }
+
     fn beat(&mut self, name: &str) {
         let pid = self.pid(name);
         self.beat_pid(name, pid, ProcessState::Running, 0);
@@ -203,10 +223,16 @@ impl Cell {
     }
 
     fn exit(&mut self, pid: i32, exit: ExitKind) {
+        self.exit_saying(pid, exit, "");
+    }
+
+    /// An exit with an exit note.
+    fn exit_saying(&mut self, pid: i32, exit: ExitKind, said: &str) {
         self.on(Event::Exited {
             pid,
             exit,
             cpu_s: 0.5,
+            said,
         });
     }
 
@@ -283,7 +309,25 @@ fn a_process_that_exits_before_it_is_ready_fails_the_start() {
     let f = c.core.start_failure().expect("the start failed");
     assert_eq!(
         (f.process.as_str(), f.reason.as_str()),
-        ("dmp", "exited before it was ready: exit status 2")
+        (
+            "dmp",
+            "exited before it was ready: refused its input (exit status 2)"
+        )
+    );
+    assert!(
+        !c.logged("ctl restart"),
+        "no advice while starting: {:?}",
+        c.logs
+    );
+    // What it said is the reason `snapcell up` gives.
+    let mut c = Cell::new();
+    c.on(Event::Start);
+    let pid = c.pid("controller");
+    c.exit_saying(pid, ExitKind::Status(2), "controller.law: unknown");
+    c.advance(TICK);
+    assert_eq!(
+        c.core.start_failure().unwrap().reason,
+        "exited before it was ready: refused its input: controller.law: unknown"
     );
     assert_eq!(c.core.phase(), Phase::Done);
     // robot-io was never started.
@@ -465,11 +509,70 @@ fn a_silent_process_is_unresponsive_and_a_hung_critical_one_is_killed_once() {
     assert_eq!(kills, 1);
     assert!(c.logged("controller: no heartbeat for 2000 ms: killed"));
     assert_eq!(c.core.procs()[c.idx("controller")].unresponsive, 2);
-    // A hung best-effort process is only reported.
+    assert_eq!(
+        c.core.status().processes()[c.idx("controller")].state,
+        SupervisedState::Unresponsive.code()
+    );
+    c.exit(pid, ExitKind::Signal(libc::SIGKILL));
+    assert_eq!(
+        c.core.procs()[c.idx("controller")].last_exit,
+        "killed by signal 9 (SIGKILL): no heartbeat for 2000 ms"
+    );
+}
+
+#[test]
+fn a_hung_best_effort_process_is_killed_after_the_hung_timeout_and_restarted_by_its_policy() {
+    let mut c = Cell::new();
+    c.start();
+    c.run(300);
     let logger = c.pid("logger");
-    c.advance(3000);
+    // Silent for the stall timeout: reported, the arm untouched.
+    let mut t = 0u64;
+    while t < 1990 {
+        c.advance(10);
+        t += 10;
+        if t.is_multiple_of(100) {
+            c.beat_all_but("logger");
+        }
+    }
     assert_eq!(c.state("logger"), SupervisedState::Unresponsive);
+    assert_eq!(c.core.mode(), CellMode::Running);
     assert!(!c.signalled(logger, libc::SIGKILL));
+    // Silent for the hung timeout: killed, once.
+    c.advance(30);
+    c.advance(500);
+    let kills = c
+        .signals
+        .iter()
+        .filter(|s| **s == (logger, libc::SIGKILL))
+        .count();
+    assert_eq!(kills, 1);
+    assert!(
+        c.logged("logger: no heartbeat for 2000 ms: killed"),
+        "{:?}",
+        c.logs
+    );
+    // Its exit: restarted by its policy (on-failure), the cell running all along.
+    c.exit(logger, ExitKind::Signal(libc::SIGKILL));
+    assert_eq!(c.state("logger"), SupervisedState::Restarting);
+    assert_eq!(
+        c.status_of("logger").last_exit.as_str(),
+        "killed by signal 9 (SIGKILL): no heartbeat for 2000 ms"
+    );
+    c.run(1000);
+    assert_eq!(c.state("logger"), SupervisedState::Running);
+    assert_ne!(c.pid("logger"), logger);
+    assert_eq!(c.core.procs()[c.idx("logger")].restarts, 1);
+    assert_eq!(c.core.mode(), CellMode::Running);
+    // The cell's own timing: twice the stall timeout unless the config says.
+    let cfg = CellConfig::parse(DEFAULT, "cell.toml").unwrap();
+    assert_eq!(Timing::of(&cfg).hung_ms, 2000);
+    let text = DEFAULT.replace(
+        "stall_timeout_ms = 1000",
+        "stall_timeout_ms = 1000\nhung_timeout_ms = 7000",
+    );
+    let cfg = CellConfig::parse(&text, "cell.toml").unwrap();
+    assert_eq!(Timing::of(&cfg).hung_ms, 7000);
 }
 
 #[test]
@@ -983,4 +1086,306 @@ fn the_status_says_who_runs_and_how_long_since_its_heartbeat() {
     assert_eq!(p.critical, 1);
     assert_eq!(s.processes()[c.idx("logger")].critical, 0);
     assert_eq!(p.pid as i32, c.pid("controller"));
+}
+
+#[test]
+fn a_process_that_refuses_its_input_is_not_restarted_until_an_operator_asks() {
+    let mut c = Cell::new();
+    c.start();
+    c.run(300);
+    let dmp = c.pid("dmp");
+    // It exits 2, its exit note saying why (the SDK leaves its error).
+    let why = "dmp.tasks[0] ('reach'): /d/reach.json: expected value at line 1 column 1";
+    c.exit_saying(dmp, ExitKind::Status(2), why);
+    assert_eq!(c.state("dmp"), SupervisedState::Refused);
+    assert_eq!(c.core.mode(), CellMode::SafeStop, "a critical one is down");
+    let p = c.status_of("dmp");
+    assert_eq!(p.last_exit.as_str(), "exit status 2 (refused its input)");
+    assert_eq!(p.detail.as_str(), format!("refused its input: {why}"));
+    assert_eq!(p.pid, 0);
+    assert!(c.logged(&format!(
+        "dmp: exited: exit status 2 (refused its input): {why}"
+    )));
+    assert!(c.logged(
+        "dmp: not restarted: it refused its input; fix it, then `snapcell ctl restart dmp`"
+    ));
+    // No restart storm: nothing is spawned however long the cell waits, and
+    // the cell does not end; it waits in safe stop.
+    let spawns = c.spawned("dmp").len();
+    c.run(30_000);
+    assert_eq!(c.spawned("dmp").len(), spawns);
+    assert_eq!(c.core.procs()[c.idx("dmp")].restarts, 0);
+    assert!(c.core.fatal().is_none() && !c.core.should_stop());
+    assert_eq!(c.core.mode(), CellMode::SafeStop);
+    // Only a process that is down can be restarted.
+    let r = c.command(
+        "restart controller",
+        Request::Restart {
+            target: "controller".into(),
+        },
+    );
+    assert_eq!(
+        (r.ok, r.message.as_str()),
+        (
+            0,
+            "'controller' is running; restart starts a process that is down (refused or failed)"
+        )
+    );
+    let r = c.command(
+        "restart nobody",
+        Request::Restart {
+            target: "nobody".into(),
+        },
+    );
+    assert_eq!(
+        r.message.as_str(),
+        "this cell has no process or role 'nobody'"
+    );
+    // The operator fixed the file: restarted, by name or role, once.
+    let r = c.command(
+        "restart dmp",
+        Request::Restart {
+            target: "dmp".into(),
+        },
+    );
+    assert_eq!((r.ok, r.message.as_str()), (1, "restarting 'dmp'"));
+    assert!(c.logged("dmp: restart asked for by an operator"));
+    c.advance(TICK);
+    assert_eq!(c.spawned("dmp").len(), spawns + 1);
+    let r = c.command(
+        "restart dmp",
+        Request::Restart {
+            target: "dmp".into(),
+        },
+    );
+    assert_eq!(r.ok, 0, "it is starting already: {}", r.message.as_str());
+    c.run(200);
+    assert_eq!(c.state("dmp"), SupervisedState::Running);
+    assert_eq!(c.core.mode(), CellMode::Running);
+    assert_eq!(
+        c.status_of("dmp").detail.as_str(),
+        "detail",
+        "its own line again"
+    );
+    assert_eq!(c.core.procs()[c.idx("dmp")].restarts, 1);
+
+    // Without last words (it died before it could say): still refused.
+    let pid = c.pid("classifier");
+    c.exit(pid, ExitKind::Status(2));
+    assert_eq!(
+        c.status_of("classifier").detail.as_str(),
+        "refused its input (exit status 2)"
+    );
+    assert_eq!(
+        c.core.mode(),
+        CellMode::Running,
+        "best effort: the arm goes on"
+    );
+    // Another exit with a note: restarted; the note is in the log.
+    let pid = c.pid("logger");
+    c.exit_saying(pid, ExitKind::Status(1), "event loop of 'logger': gone");
+    assert_eq!(c.state("logger"), SupervisedState::Restarting);
+    assert!(c.logged("logger: exited: exit status 1: event loop of 'logger': gone"));
+    // robot-io (restart = never) that refuses ends the cell as any exit does.
+    let pid = c.pid("robot-io");
+    c.exit(pid, ExitKind::Status(2));
+    assert_eq!(c.state("robot-io"), SupervisedState::Failed);
+    assert!(
+        c.core
+            .fatal()
+            .unwrap()
+            .contains("'robot-io' failed: exit status 2 (refused its input)")
+    );
+    let r = c.command(
+        "restart classifier",
+        Request::Restart {
+            target: "classifier".into(),
+        },
+    );
+    assert!(
+        r.message
+            .as_str()
+            .starts_with("the cell is ending: critical process 'robot-io'"),
+        "{}",
+        r.message.as_str()
+    );
+}
+
+#[test]
+fn a_restart_that_never_reports_ready_is_killed_and_a_spent_budget_leaves_a_best_effort_process_down()
+ {
+    let mut c = Cell::with_cfg(&[], |cfg| {
+        cfg.processes.get_mut("classifier").unwrap().max_restarts = 2;
+    });
+    c.start();
+    c.run(300);
+    let first = c.pid("classifier");
+    c.exit(first, ExitKind::Signal(libc::SIGSEGV));
+    // Its restarts never report ready: each is killed after the ready timeout.
+    let mut killed = Vec::new();
+    for _ in 0..2 {
+        while c.state("classifier") != SupervisedState::Starting {
+            c.advance(TICK);
+        }
+        let pid = c.pid("classifier");
+        let spawned = c.now;
+        while !c.signalled(pid, libc::SIGKILL) {
+            c.advance(TICK);
+            if c.now.is_multiple_of(100) {
+                c.beat_all_but("classifier");
+            }
+        }
+        killed.push(c.now - spawned);
+        c.exit(pid, ExitKind::Signal(libc::SIGKILL));
+    }
+    assert_eq!(killed, [5010, 5010], "killed once past the ready timeout");
+    assert!(c.logged("classifier: not ready within 5000 ms: killed"));
+    // The budget is spent: down for good, the cell runs on.
+    assert_eq!(c.state("classifier"), SupervisedState::Failed);
+    let p = c.status_of("classifier");
+    assert_eq!(
+        p.last_exit.as_str(),
+        "killed by signal 9 (SIGKILL): not ready within 5000 ms"
+    );
+    assert_eq!(
+        p.detail.as_str(),
+        "not restarted: 2 restarts within 60 s; last exit: killed by signal 9 (SIGKILL): not ready within 5000 ms"
+    );
+    assert!(c.logged(
+        "classifier: not restarted: 2 restarts within 60 s; the cell runs on (`snapcell ctl restart classifier` tries again)"
+    ));
+    let n = c.spawned("classifier").len();
+    c.run(5000);
+    assert_eq!(c.spawned("classifier").len(), n);
+    assert_eq!(c.core.mode(), CellMode::Running);
+    assert!(c.core.fatal().is_none() && !c.core.should_stop());
+    // An operator's restart, by role, with a fresh budget.
+    let r = c.command(
+        "restart classifier",
+        Request::Restart {
+            target: "classifier".into(),
+        },
+    );
+    assert_eq!(r.ok, 1, "{}", r.message.as_str());
+    c.run(300);
+    assert_eq!(c.state("classifier"), SupervisedState::Running);
+    let pid = c.pid("classifier");
+    c.exit(pid, ExitKind::Signal(libc::SIGSEGV));
+    assert_eq!(
+        c.state("classifier"),
+        SupervisedState::Restarting,
+        "budget fresh"
+    );
+}
+
+#[test]
+fn the_dmp_queue_is_bounded_and_finished_files_are_not_handed_on() {
+    let mut c = Cell::new();
+    c.start();
+    let file = |k: usize| format!("/d/f{k}.json");
+    for k in 0..super::MAX_QUEUED {
+        let r = c.command("dmp run", Request::DmpRun { file: file(k) });
+        assert_eq!(r.ok, 1, "{}", r.message.as_str());
+    }
+    let sent = c.sent.len();
+    let r = c.command("dmp run", Request::DmpRun { file: file(99) });
+    assert_eq!(
+        (r.ok, r.message.as_str()),
+        (
+            0,
+            "the dmp queue is full: 32 primitives queued or running (at most 32); queue more once one has finished"
+        )
+    );
+    assert_eq!(c.sent.len(), sent, "nothing sent to dmp");
+    assert!(c.logged("refused: the dmp queue is full"));
+    // Three primitives finished (the fourth runs): room for three more.
+    c.on(Event::Reference {
+        primitive: 3,
+        status: Some(MotionStatus::Executing),
+    });
+    assert_eq!(c.core.queued().len(), 29);
+    assert_eq!(c.core.queued()[0], file(3));
+    let r = c.command("dmp run", Request::DmpRun { file: file(32) });
+    assert_eq!(r.ok, 1);
+    // A restarted dmp is handed the running file and those after it, with
+    // the running primitive counted in its own list.
+    let pid = c.pid("dmp");
+    c.exit(pid, ExitKind::Signal(9));
+    c.run(300);
+    let m = c
+        .spawns
+        .last()
+        .unwrap()
+        .2
+        .motion
+        .clone()
+        .expect("motion handed on");
+    assert_eq!(m.primitive, 0);
+    assert_eq!(m.queued.len(), 30);
+    assert_eq!(
+        (m.queued[0].as_str(), m.queued[29].as_str()),
+        ("/d/f3.json", "/d/f32.json")
+    );
+    assert!(c.logged("dmp: resuming at primitive 1"));
+    // Its index 1 is the predecessor's 4.
+    c.on(Event::Reference {
+        primitive: 1,
+        status: Some(MotionStatus::Executing),
+    });
+    assert_eq!(c.core.queued()[0], file(4));
+    assert_eq!(c.core.queued().len(), 29);
+}
+
+#[test]
+fn the_queue_counts_after_the_tasks_of_the_config() {
+    let mut c = Cell::with(&[(
+        "mode = \"hold\"",
+        "mode = \"tasks\"\ntasks = [{ name = \"a\", file = \"/d/a.json\" }, { name = \"b\", file = \"/d/b.json\" }]",
+    )]);
+    c.start();
+    for f in ["/d/q0.json", "/d/q1.json"] {
+        c.command("dmp run", Request::DmpRun { file: f.into() });
+    }
+    for primitive in [0, 1, 2] {
+        c.on(Event::Reference {
+            primitive,
+            status: Some(MotionStatus::Executing),
+        });
+        assert_eq!(
+            c.core.queued().len(),
+            2,
+            "primitive {primitive}: the config's or q0 runs"
+        );
+    }
+    c.on(Event::Reference {
+        primitive: 3,
+        status: Some(MotionStatus::Done),
+    });
+    assert_eq!(c.core.queued(), ["/d/q1.json"]);
+    let pid = c.pid("dmp");
+    c.exit(pid, ExitKind::Signal(9));
+    c.run(300);
+    let m = c.spawns.last().unwrap().2.motion.clone().unwrap();
+    // The new dmp's list: a, b, q1 — q1 (index 2) ran last.
+    assert_eq!((m.primitive, m.queued), (2, vec!["/d/q1.json".to_string()]));
+}
+
+#[test]
+fn a_dmp_that_is_handed_no_motion_starts_with_an_empty_queue() {
+    let mut c = Cell::with_cfg(&[], |cfg| {
+        cfg.processes.get_mut("dmp").unwrap().handover.clear();
+    });
+    c.start();
+    c.command(
+        "dmp run",
+        Request::DmpRun {
+            file: "/d/a.json".into(),
+        },
+    );
+    assert_eq!(c.core.queued().len(), 1);
+    let pid = c.pid("dmp");
+    c.exit(pid, ExitKind::Signal(9));
+    c.run(300);
+    assert!(c.spawns.last().unwrap().2.motion.is_none());
+    assert!(c.core.queued().is_empty(), "the new dmp knows none of them");
 }
