@@ -8,6 +8,7 @@
 
 use core::cell::Cell;
 use core::fmt::Debug;
+use std::rc::Rc;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -16,9 +17,12 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::request_response::RequestResponseOpenError;
+use iceoryx2::service::header::payload_header::PayloadHeader;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 use shared_types::services::{self, COMMAND_MAX_CLIENTS, COMMAND_SERVICE};
 use shared_types::{CommandRequest, CommandResponse, Topic};
+
+use crate::trust::{InputCounters, Peers, Source};
 
 type CommandFactory = request_response::PortFactory<Svc, CommandRequest, (), CommandResponse, ()>;
 
@@ -257,6 +261,9 @@ impl CellNode {
             subscriber,
             listener,
             received: Cell::new(0),
+            counts: Rc::new(InputCounters::new(topic.name)),
+            rule: Rule::Any,
+            gaps: None,
         })
     }
 
@@ -270,7 +277,7 @@ impl CellNode {
             .enable_safe_overflow_for_responses(true)
             .max_active_requests_per_client(2)
             .max_response_buffer_size(2)
-            .max_servers(2)
+            .max_servers(1)
             .max_clients(COMMAND_MAX_CLIENTS)
             .max_nodes(COMMAND_MAX_CLIENTS + 4);
         let service_err = |reason: String| IpcError::Service {
@@ -377,30 +384,138 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
     }
 }
 
-/// A subscriber, optionally paired with the listener that wakes it.
+/// Whom a subscriber takes samples from.
+enum Rule {
+    /// Anyone.
+    Any,
+    /// One process.
+    Pid(u32),
+    /// The process the launcher started for a source.
+    Peers(Rc<Peers>, Source),
+}
+
+/// A subscriber, optionally paired with the listener that wakes it. It
+/// takes samples only from the publishers its rule admits (see
+/// [`crate::trust`]) and counts the rest.
 pub struct Sub<T: ZeroCopySend + Debug + Copy + 'static> {
     subscriber: Subscriber<Svc, T, ()>,
     listener: Option<Listener<Svc>>,
     received: Cell<u64>,
+    counts: Rc<InputCounters>,
+    rule: Rule,
+    gaps: Option<Gaps<T>>,
+}
+
+/// Counting of lost samples by a sequence number in the payload.
+struct Gaps<T> {
+    seq_of: fn(&T) -> u64,
+    last: Cell<Option<u64>>,
+}
+
+/// The pid of the process whose node sent a sample (0 when it cannot be told).
+fn origin_pid(node: iceoryx2::identifiers::UniqueNodeId) -> u32 {
+    node.pid::<Svc>().map_or(0, |p| p.value() as u32)
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
-    /// Drains the buffer and returns the newest sample, if any arrived.
+    /// Takes samples only from the process `pid` (the launcher, say).
+    pub fn trust_only(mut self, pid: u32) -> Self {
+        self.rule = Rule::Pid(pid);
+        self
+    }
+
+    /// Takes samples only from the process the launcher started for `source`.
+    pub fn trust(mut self, peers: Rc<Peers>, source: Source) -> Self {
+        self.rule = match source {
+            Source::Any => Rule::Any,
+            _ => Rule::Peers(peers, source),
+        };
+        self
+    }
+
+    /// Counts samples lost before they could be taken: a jump of more than
+    /// one in `seq_of` between two accepted samples (a consumer that takes
+    /// every sample of a publisher that numbers them one by one).
+    pub fn count_gaps(mut self, seq_of: fn(&T) -> u64) -> Self {
+        self.gaps = Some(Gaps {
+            seq_of,
+            last: Cell::new(None),
+        });
+        self
+    }
+
+    /// What this subscriber took, refused and lost.
+    pub fn counters(&self) -> &Rc<InputCounters> {
+        &self.counts
+    }
+
+    fn admits(&self, pid: u32) -> bool {
+        match &self.rule {
+            Rule::Any => true,
+            Rule::Pid(p) => *p == pid,
+            Rule::Peers(peers, source) => peers.admits(*source, pid),
+        }
+    }
+
+    /// The next sample the rule admits, with its publisher's pid; refused
+    /// ones are counted and skipped. `None` when the buffer is empty (or a
+    /// receive failed, which is logged).
+    fn next(&self) -> Option<(u32, T)> {
+        loop {
+            let sample = match self.subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => return None,
+                Err(e) => {
+                    tracing::warn!("receive from '{}' failed: {e:?}", self.counts.topic());
+                    return None;
+                }
+            };
+            self.received.set(self.received.get() + 1);
+            let pid = origin_pid(sample.header().node_id());
+            if !self.admits(pid) {
+                self.counts.on_foreign(pid);
+                continue;
+            }
+            let value = *sample.payload();
+            self.counts.on_accepted();
+            if let Some(g) = &self.gaps {
+                let seq = (g.seq_of)(&value);
+                if let Some(last) = g.last.get()
+                    && seq > last + 1
+                {
+                    self.counts.on_dropped(seq - last - 1);
+                }
+                g.last.set(Some(seq));
+            }
+            return Some((pid, value));
+        }
+    }
+
+    /// Drains the buffer and returns the newest admitted sample, if any arrived.
     pub fn latest(&self) -> Option<T> {
         let mut last = None;
-        while let Ok(Some(sample)) = self.subscriber.receive() {
-            self.received.set(self.received.get() + 1);
-            last = Some(*sample.payload());
+        while let Some((_, v)) = self.next() {
+            last = Some(v);
         }
         last
     }
 
-    /// Calls `f` for every buffered sample, oldest first.
+    /// Calls `f` for every buffered admitted sample, oldest first.
     pub fn for_each(&self, mut f: impl FnMut(&T)) -> usize {
         let mut n = 0;
-        while let Ok(Some(sample)) = self.subscriber.receive() {
-            self.received.set(self.received.get() + 1);
-            f(sample.payload());
+        while let Some((_, v)) = self.next() {
+            f(&v);
+            n += 1;
+        }
+        n
+    }
+
+    /// Calls `f` with the publisher's pid and every buffered admitted
+    /// sample, oldest first (for a consumer that checks the origin itself).
+    pub fn for_each_from(&self, mut f: impl FnMut(u32, &T)) -> usize {
+        let mut n = 0;
+        while let Some((pid, v)) = self.next() {
+            f(pid, &v);
             n += 1;
         }
         n
@@ -420,17 +535,35 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
     }
 
     /// Waits up to `timeout` for a wake-up; true if one came.
+    ///
+    /// iceoryx2's own `timed_wait` rests on the event socket's receive
+    /// timeout, which the kernel counts in jiffies (4 ms at HZ=250): a wait
+    /// of 1.5 ms for a command that never comes took 4–8 ms, and robot-io
+    /// with a dead controller fell to ~80 cycles a second. This waits on the
+    /// socket with `ppoll`, whose timeout is a high-resolution timer, then
+    /// takes the wake-ups without blocking.
     pub fn wait_wakeup(&self, timeout: core::time::Duration) -> bool {
-        match &self.listener {
-            Some(l) => l
-                .timed_wait(|_| {}, timeout)
-                .map(|n| n > 0)
-                .unwrap_or(false),
-            None => false,
-        }
+        let Some(l) = &self.listener else {
+            return false;
+        };
+        // SAFETY: the descriptor of a listener this subscriber owns; it is
+        // only polled, never closed or read here.
+        let fd = unsafe { l.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+        ready > 0 && l.try_wait(|_| {}).is_ok_and(|n| n > 0)
     }
 
-    /// Samples received.
+    /// Samples received (admitted or not).
     pub fn received(&self) -> u64 {
         self.received.get()
     }

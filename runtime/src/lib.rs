@@ -18,6 +18,7 @@ pub mod rt;
 pub mod signals;
 pub mod stats;
 pub mod testing;
+pub mod trust;
 
 pub use config::CellConfig;
 pub use ipc::{CellNode, IpcError, Pub, Sub};

@@ -29,15 +29,18 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
-use shared_types::services::HEARTBEAT;
-use shared_types::{FixedStr, Heartbeat, ProcessState};
+use std::rc::Rc;
+
+use shared_types::services::{CELL_STATUS, HEARTBEAT};
+use shared_types::{FixedStr, Heartbeat, InputCount, MAX_INPUTS, ProcessState, Topic};
 
 use crate::clock::monotonic_ns;
 use crate::config::{CellConfig, ConfigError};
 use crate::handover::Handover;
-use crate::ipc::{CellNode, IpcError, Pub, Svc, Trigger};
+use crate::ipc::{CellNode, IpcError, Pub, Sub, Svc, Trigger};
 use crate::rt::{self, RealtimeGrant};
 use crate::signals;
+use crate::trust::{self, InputCounters, Peers, Source};
 
 /// Environment variable through which the launcher hands every child the
 /// validated config (TOML text), so a restarted child runs with the same
@@ -224,6 +227,8 @@ pub struct ProcessContext {
     grant: RealtimeGrant,
     tick: Option<Duration>,
     handover: Handover,
+    peers: Rc<Peers>,
+    inputs: Vec<Rc<InputCounters>>,
 }
 
 impl core::fmt::Debug for ProcessContext {
@@ -325,6 +330,10 @@ impl ProcessContext {
         };
         let node = CellNode::new(&config.cell.instance, name)?;
         let heartbeat = node.publisher(HEARTBEAT)?;
+        let launcher = trust::launcher_pid();
+        let status = node.subscriber(CELL_STATUS)?.trust_only(launcher);
+        let status_counts = Rc::clone(status.counters());
+        let peers = Rc::new(Peers::new(launcher, status, &config));
         let mut ctx = Self {
             name: name.into(),
             config,
@@ -338,6 +347,8 @@ impl ProcessContext {
             grant,
             tick: None,
             handover: Handover::default(),
+            peers,
+            inputs: vec![status_counts],
         };
         ctx.send_heartbeat();
         tracing::info!(
@@ -368,6 +379,44 @@ impl ProcessContext {
     /// The node, to create ports.
     pub fn node(&self) -> &CellNode {
         &self.node
+    }
+
+    /// A subscriber of `topic` that takes samples only from `source` (the
+    /// process the launcher started for a role, or the launcher), with its
+    /// counts in this process's heartbeats (see [`crate::trust`]).
+    pub fn subscriber_from<T: ZeroCopySend + core::fmt::Debug + Copy + 'static>(
+        &mut self,
+        topic: Topic<T>,
+        source: Source,
+    ) -> Result<Sub<T>, IpcError> {
+        self.subscriber_from_with_buffer(topic, source, topic.qos.subscriber_buffer)
+    }
+
+    /// As [`ProcessContext::subscriber_from`], buffering up to `buffer` samples.
+    pub fn subscriber_from_with_buffer<T: ZeroCopySend + core::fmt::Debug + Copy + 'static>(
+        &mut self,
+        topic: Topic<T>,
+        source: Source,
+        buffer: usize,
+    ) -> Result<Sub<T>, IpcError> {
+        let sub = self
+            .node
+            .subscriber_with_buffer(topic, buffer)?
+            .trust(Rc::clone(&self.peers), source);
+        self.report_input(sub.counters());
+        Ok(sub)
+    }
+
+    /// Reports `counters` in this process's heartbeats (the first
+    /// [`MAX_INPUTS`] registered are reported).
+    pub fn report_input(&mut self, counters: &Rc<InputCounters>) {
+        self.inputs.push(Rc::clone(counters));
+    }
+
+    /// The launcher's processes as its newest status says: whom this
+    /// process's subscribers take samples from, and the launcher's status.
+    pub fn peers(&self) -> &Rc<Peers> {
+        &self.peers
     }
 
     /// Reports readiness (ports created) to the launcher at once.
@@ -418,7 +467,7 @@ impl ProcessContext {
     /// Sends a heartbeat now.
     pub fn send_heartbeat(&mut self) {
         self.hb_seq += 1;
-        let hb = Heartbeat {
+        let mut hb = Heartbeat {
             process: FixedStr::new(&self.name),
             pid: std::process::id(),
             state: self.state.code(),
@@ -427,7 +476,13 @@ impl ProcessContext {
             processed: self.processed,
             faults: self.faults,
             detail: self.detail,
+            n_inputs: self.inputs.len().min(MAX_INPUTS) as u32,
+            reserved: 0,
+            inputs: [InputCount::default(); MAX_INPUTS],
         };
+        for (slot, c) in hb.inputs.iter_mut().zip(&self.inputs) {
+            *slot = c.to_wire();
+        }
         self.heartbeat.send(&hb);
     }
 
@@ -509,6 +564,7 @@ impl ProcessContext {
                 }
             }
             if woke_tick {
+                self.peers.refresh();
                 if handler(self, Wake::Tick) == Flow::Stop {
                     stop = true;
                 }

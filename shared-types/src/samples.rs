@@ -392,7 +392,7 @@ pub struct PathMiss {
 /// A liveness and readiness report, sent by every process a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.Heartbeat.v1")]
+#[type_name("snapcell.Heartbeat.v2")]
 pub struct Heartbeat {
     /// The process's name in the cell config.
     pub process: FixedStr<32>,
@@ -410,9 +410,44 @@ pub struct Heartbeat {
     pub faults: u64,
     /// One line of process-specific status.
     pub detail: FixedStr<160>,
+    /// Valid entries in `inputs`.
+    pub n_inputs: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// What this process refused or lost of each topic it reads.
+    pub inputs: [InputCount; MAX_INPUTS],
+}
+
+/// The most topics a process reports in [`Heartbeat::inputs`].
+pub const MAX_INPUTS: usize = 8;
+
+/// What one consumer refused or lost of one topic it reads.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct InputCount {
+    /// The topic's name (`joint_command`, ...).
+    pub topic: FixedStr<24>,
+    /// Samples taken from the topic and accepted.
+    pub accepted: u64,
+    /// Samples refused because they came from a process the launcher did
+    /// not start for the topic's role (a rogue or a leftover publisher).
+    pub foreign: u64,
+    /// Samples lost before this consumer could take them (a gap in the
+    /// publisher's sequence: its buffer overflowed), where the consumer
+    /// counts gaps.
+    pub dropped: u64,
+    /// The pid of the last foreign publisher (0: none yet).
+    pub last_foreign_pid: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
 }
 
 impl Heartbeat {
+    /// The valid input counts.
+    pub fn inputs(&self) -> &[InputCount] {
+        &self.inputs[..(self.n_inputs as usize).min(MAX_INPUTS)]
+    }
+
     /// The decoded state.
     pub fn process_state(&self) -> Option<ProcessState> {
         ProcessState::from_code(self.state)
@@ -422,7 +457,7 @@ impl Heartbeat {
 /// The launcher's record of one supervised process.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.ProcessStatus.v2")]
+#[type_name("snapcell.ProcessStatus.v3")]
 pub struct ProcessStatus {
     /// Name in the cell config.
     pub name: FixedStr<32>,
@@ -447,9 +482,23 @@ pub struct ProcessStatus {
     /// The process's own status line from its last heartbeat; while it is
     /// down (failed or refused), the launcher's account of why.
     pub detail: FixedStr<160>,
+    /// Another instance of this process that may publish for its role (0:
+    /// none): a hot swap's successor while it runs beside this one, or the
+    /// instance a swap replaced until it has exited.
+    pub overlap_pid: u32,
+    /// Valid entries in `inputs`.
+    pub n_inputs: u32,
+    /// What the process refused or lost of each topic it reads (from its
+    /// last heartbeat).
+    pub inputs: [InputCount; MAX_INPUTS],
 }
 
 impl ProcessStatus {
+    /// The valid input counts.
+    pub fn inputs(&self) -> &[InputCount] {
+        &self.inputs[..(self.n_inputs as usize).min(MAX_INPUTS)]
+    }
+
     /// The decoded supervised state.
     pub fn supervised_state(&self) -> Option<SupervisedState> {
         SupervisedState::from_code(self.state)
@@ -505,7 +554,7 @@ impl SwapStatus {
 /// The state of the whole cell, published by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellStatus.v2")]
+#[type_name("snapcell.CellStatus.v3")]
 pub struct CellStatus {
     /// Publication counter.
     pub seq: u64,
@@ -517,8 +566,13 @@ pub struct CellStatus {
     pub n_processes: u32,
     /// Launcher pid.
     pub launcher_pid: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Nodes seen in the instance that are neither the launcher, one of its
+    /// processes nor a known client (`snapcell status`, `ctl`, the
+    /// console): an alarm.
+    pub unknown_nodes: u32,
+    /// Samples the launcher refused because they came from a process it did
+    /// not start for the topic's role (heartbeats, the arm's state, ...).
+    pub foreign_samples: u64,
     /// How the last hot swap stands.
     pub last_swap: SwapStatus,
     /// One entry per configured process, in start order.
@@ -533,7 +587,8 @@ impl Default for CellStatus {
             mode: CellMode::Starting.code(),
             n_processes: 0,
             launcher_pid: 0,
-            reserved: 0,
+            unknown_nodes: 0,
+            foreign_samples: 0,
             last_swap: SwapStatus::default(),
             processes: [ProcessStatus::default(); MAX_PROCESSES],
         }

@@ -7,6 +7,7 @@ pub mod child;
 pub mod commands;
 pub mod core;
 pub mod files;
+pub mod intruders;
 pub mod misses;
 pub mod policy;
 pub mod report;

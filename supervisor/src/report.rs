@@ -96,6 +96,10 @@ pub struct ProcessReport {
     /// The swapped-in model file it ran at the end, if any.
     #[serde(default)]
     pub model: Option<String>,
+    /// What it refused (from publishers the launcher did not start) or lost
+    /// of each topic it reads, from its last heartbeat.
+    #[serde(default)]
+    pub inputs: Vec<runtime::trust::InputSummary>,
 }
 
 /// One bucket of the canary's wake-up lateness.
@@ -192,6 +196,14 @@ pub struct RunReport {
     /// over CPUs (ms; from /proc/stat). Non-zero on a shared virtual machine:
     /// a steal of a few ms that hits the path is a miss nobody in the cell caused.
     pub steal_ms: f64,
+    /// Samples the launcher refused because the launcher did not start their
+    /// publisher for the topic's role (heartbeats, robot-io's topics, ...).
+    #[serde(default)]
+    pub foreign_samples: u64,
+    /// Every unknown node seen in the instance during the run ("name (pid
+    /// P)"): each was an alarm.
+    #[serde(default)]
+    pub unknown_nodes: Vec<String>,
     /// Supervisor events.
     pub events: Vec<Event>,
     /// True when the cell ran and shut down as asked; false when a critical

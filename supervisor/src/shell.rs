@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use runtime::cleanup;
 use runtime::clock::monotonic_ns;
-use runtime::config::{CellConfig, ConfigError};
+use runtime::config::{CellConfig, ConfigError, Role};
 use runtime::handover::{HANDOVER_FD_ENV, Handover};
 use runtime::ipc::{CellNode, CommandServer, Pub, Sub};
 use runtime::process::{CONFIG_ENV, EXIT_NOTE_FD_ENV};
@@ -32,6 +32,43 @@ use crate::up::{UpError, UpOptions};
 
 /// The supervisor's tick.
 const TICK: Duration = Duration::from_millis(10);
+/// How often the instance's nodes are listed for unknown ones.
+const NODE_SCAN: Duration = Duration::from_secs(1);
+
+/// What the launcher refused in one tick.
+#[derive(Default)]
+struct Foreign {
+    count: u64,
+    /// The first refusal from each pid: (topic, pid).
+    first: Vec<(&'static str, u32)>,
+}
+
+impl Foreign {
+    fn saw(&mut self, topic: &'static str, pid: u32) {
+        self.count += 1;
+        if !self.first.iter().any(|&(_, p)| p == pid) {
+            self.first.push((topic, pid));
+        }
+    }
+
+    /// The newest sample of `sub` from `pid`; the rest are refused.
+    fn newest<T: iceoryx2::prelude::ZeroCopySend + core::fmt::Debug + Copy + 'static>(
+        &mut self,
+        sub: &Sub<T>,
+        pid: Option<u32>,
+    ) -> Option<T> {
+        let topic = sub.counters().topic();
+        let mut last = None;
+        sub.for_each_from(|from, v| {
+            if Some(from) == pid {
+                last = Some(*v);
+            } else {
+                self.saw(topic, from);
+            }
+        });
+        last
+    }
+}
 /// How often the CPU time of the children is sampled.
 const CPU_SAMPLE: Duration = Duration::from_secs(1);
 /// Misses and stalls kept for the report (beyond this they are counted
@@ -75,6 +112,17 @@ pub struct Supervisor {
     cpu_sampled: Instant,
     steal_start_ms: f64,
     steal_end_ms: Option<f64>,
+    /// Samples refused for their publisher so far.
+    foreign_samples: u64,
+    /// Pids already named in an alarm.
+    intruders: std::collections::HashSet<u32>,
+    /// Unknown nodes now in the instance.
+    unknown_nodes: Vec<crate::intruders::NodeSeen>,
+    nodes_scanned: Instant,
+    /// Every unknown node seen during the run.
+    nodes_ever: Vec<String>,
+    /// robot-io's pid, kept after it exited (its last samples count).
+    last_robot_pid: Option<u32>,
 }
 
 impl Supervisor {
@@ -193,6 +241,12 @@ impl Supervisor {
             cpu_sampled: Instant::now(),
             steal_start_ms: 0.0,
             steal_end_ms: None,
+            foreign_samples: 0,
+            intruders: std::collections::HashSet::new(),
+            unknown_nodes: Vec::new(),
+            nodes_scanned: Instant::now(),
+            last_robot_pid: None,
+            nodes_ever: Vec::new(),
         };
         if found.removed > 0 {
             sup.log(
@@ -342,24 +396,43 @@ impl Supervisor {
             });
             self.server = Some(server);
         }
-        if let Some(m) = self.states.latest().and_then(|s| s.robot_mode()) {
+        // What robot-io and dmp publish counts only from the instances the
+        // launcher started (runtime::trust); the rest is refused and counted.
+        let robot = self.role_pid(Role::RobotIo).or(self.last_robot_pid);
+        self.last_robot_pid = robot;
+        let dmp = self.role_pid(Role::Dmp);
+        let mut foreign = Foreign::default();
+        if let Some(m) = foreign
+            .newest(&self.states, robot)
+            .and_then(|s| s.robot_mode())
+        {
             self.dispatch(Event::RobotMode(m));
         }
-        if let Some(s) = self.stats.latest() {
+        if let Some(s) = foreign.newest(&self.stats, robot) {
             self.last_stats = Some(s);
         }
-        if let Some(h) = self.histograms.latest() {
+        if let Some(h) = foreign.newest(&self.histograms, robot) {
             self.last_histogram = Some(h);
         }
-        self.take_misses_and_stalls();
-        if let Some(r) = self.references.latest() {
+        self.take_misses_and_stalls(robot, &mut foreign);
+        let reference = foreign.newest(&self.references, dmp);
+        if let Some(r) = reference {
             self.dispatch(Event::Reference {
                 primitive: r.primitive,
                 status: r.motion_status(),
             });
         }
+        // A heartbeat counts for the process it names only if it comes from
+        // that process's pid (by the sample's origin, not its own word).
         let mut beats = Vec::new();
-        self.heartbeats.for_each(|hb| beats.push(*hb));
+        let live = self.core.live_pids();
+        self.heartbeats.for_each_from(|from, hb| {
+            if hb.pid == from && live.contains(&(from as i32)) {
+                beats.push(*hb);
+            } else {
+                foreign.saw(HEARTBEAT.name, from);
+            }
+        });
         for hb in &beats {
             self.dispatch(Event::Heartbeat(Beat {
                 name: hb.process.as_str(),
@@ -368,7 +441,12 @@ impl Supervisor {
                 processed: hb.processed,
                 faults: hb.faults,
                 detail: hb.detail,
+                inputs: hb.inputs(),
             }));
+        }
+        self.on_foreign(&foreign);
+        if self.nodes_scanned.elapsed() >= NODE_SCAN {
+            self.scan_nodes();
         }
         if self.cpu_sampled.elapsed() >= CPU_SAMPLE {
             self.sample_cpu();
@@ -377,12 +455,80 @@ impl Supervisor {
         self.dispatch(Event::Tick);
     }
 
+    /// The pid of the running instance of `role`.
+    fn role_pid(&self, role: Role) -> Option<u32> {
+        self.core
+            .with_role(role)
+            .and_then(|p| p.pid)
+            .map(|p| p as u32)
+    }
+
+    /// Counts what was refused this tick; the first refusal from each pid
+    /// is an alarm in the log.
+    fn on_foreign(&mut self, f: &Foreign) {
+        if f.count == 0 {
+            return;
+        }
+        self.foreign_samples += f.count;
+        for &(topic, pid) in &f.first {
+            if self.intruders.insert(pid) {
+                self.log(
+                    "cell",
+                    format!(
+                        "ALARM: refused a sample on '{topic}' from pid {pid} ({}), which the launcher did not start for it",
+                        crate::intruders::describe_pid(pid)
+                    ),
+                );
+            }
+        }
+        self.dispatch(Event::Intruders {
+            foreign_samples: self.foreign_samples,
+            unknown_nodes: self.unknown_nodes.len() as u32,
+        });
+    }
+
+    /// Looks for nodes in the instance that are neither the cell's nor a
+    /// known client's: each new one is an alarm in the log and counted in
+    /// the cell status while it lives.
+    fn scan_nodes(&mut self) {
+        self.nodes_scanned = Instant::now();
+        let mut known: Vec<u32> = self.core.live_pids().iter().map(|&p| p as u32).collect();
+        known.push(std::process::id());
+        let instance = self.cfg.cell.instance.clone();
+        let unknown = crate::intruders::unknown_nodes(&instance, &known);
+        let before = self.unknown_nodes.len();
+        for node in &unknown {
+            if !self.unknown_nodes.iter().any(|n| n == node) {
+                self.nodes_ever
+                    .push(format!("{} (pid {})", node.name, node.pid));
+                self.log(
+                    "cell",
+                    format!(
+                        "ALARM: unknown node '{}' (pid {}, {}) joined the instance",
+                        node.name,
+                        node.pid,
+                        crate::intruders::describe_pid(node.pid)
+                    ),
+                );
+            }
+        }
+        self.unknown_nodes = unknown;
+        if self.unknown_nodes.len() != before {
+            self.dispatch(Event::Intruders {
+                foreign_samples: self.foreign_samples,
+                unknown_nodes: self.unknown_nodes.len() as u32,
+            });
+        }
+    }
+
     /// Moves robot-io's misses and the canary's stalls into the run's
     /// records (bounded by [`KEEP`]).
-    fn take_misses_and_stalls(&mut self) {
+    fn take_misses_and_stalls(&mut self, robot: Option<u32>, foreign: &mut Foreign) {
         let log = &mut self.miss_log;
-        self.misses.for_each(|m| {
-            if log.len() < KEEP {
+        self.misses.for_each_from(|from, m| {
+            if Some(from) != robot {
+                foreign.saw(PATH_MISS.name, from);
+            } else if log.len() < KEEP {
                 log.push(*m);
             }
         });
@@ -524,14 +670,18 @@ impl Supervisor {
             }
             self.sleep_tick();
         }
-        // The final statistics robot-io published on its way out.
-        if let Some(s) = self.stats.latest() {
+        // The final statistics robot-io published on its way out (it has
+        // exited: its last pid).
+        let robot = self.last_robot_pid;
+        let mut foreign = Foreign::default();
+        if let Some(s) = foreign.newest(&self.stats, robot) {
             self.last_stats = Some(s);
         }
-        self.take_misses_and_stalls();
-        if let Some(h) = self.histograms.latest() {
+        self.take_misses_and_stalls(robot, &mut foreign);
+        if let Some(h) = foreign.newest(&self.histograms, robot) {
             self.last_histogram = Some(h);
         }
+        self.on_foreign(&foreign);
         let removed = cleanup::remove_stale(&self.cfg.cell.instance).removed;
         if removed > 0 {
             self.log("cell", format!("removed {removed} stale node(s)"));
@@ -584,6 +734,8 @@ impl Supervisor {
             rate_hz: self.cfg.cell.rate_hz,
             duration_s: wall,
             events: self.events.clone(),
+            foreign_samples: self.foreign_samples,
+            unknown_nodes: self.nodes_ever.clone(),
             ok: self.core.fatal().is_none(),
             ended_by: self
                 .core
@@ -621,6 +773,7 @@ impl Supervisor {
                 scheduling: self.scheduling.get(i).cloned().unwrap_or_default(),
                 generation: p.generation,
                 model: p.model.as_ref().map(|m| m.path.clone()),
+                inputs: runtime::trust::summaries(&p.inputs[..p.n_inputs as usize]),
             });
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();

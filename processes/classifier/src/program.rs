@@ -5,6 +5,8 @@ use std::process::ExitCode;
 
 use crate::detector::Detector;
 use runtime::clock::monotonic_ns;
+use runtime::config::Role;
+use runtime::trust::Source;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::services::{JOINT_STATE, SNAP_DETECTION};
 
@@ -49,7 +51,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     };
     tracing::info!("{describe}");
     // Every state matters to a window: buffer a few cycles.
-    let states = ctx.node().subscriber_with_buffer(JOINT_STATE, 16)?;
+    let states = ctx
+        .subscriber_from_with_buffer(JOINT_STATE, Source::Role(Role::RobotIo), 16)?
+        .count_gaps(|s| s.seq);
     let detections = ctx.node().publisher(SNAP_DETECTION)?;
     ctx.ready();
     ctx.run(&[&states], |ctx, wake| {

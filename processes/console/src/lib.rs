@@ -61,6 +61,10 @@ pub struct ProcessView {
     pub last_exit: String,
     /// Its own status line.
     pub detail: String,
+    /// Another instance that may publish for its role (a hot swap's), 0: none.
+    pub overlap_pid: u32,
+    /// What it refused or lost of each topic it reads.
+    pub inputs: Vec<runtime::trust::InputSummary>,
 }
 
 /// The cell as shown by `snapcell status --json`.
@@ -70,6 +74,11 @@ pub struct CellView {
     pub mode: String,
     /// Launcher pid.
     pub launcher_pid: u32,
+    /// Nodes in the instance that are neither the cell's nor a known
+    /// client's (an alarm).
+    pub unknown_nodes: u32,
+    /// Samples the launcher refused for their publisher.
+    pub foreign_samples: u64,
     /// Processes in start order.
     pub processes: Vec<ProcessView>,
 }
@@ -81,6 +90,8 @@ impl From<&CellStatus> for CellView {
                 .cell_mode()
                 .map_or_else(|| format!("unknown({})", s.mode), |m| m.to_string()),
             launcher_pid: s.launcher_pid,
+            unknown_nodes: s.unknown_nodes,
+            foreign_samples: s.foreign_samples,
             processes: s
                 .processes()
                 .iter()
@@ -98,6 +109,8 @@ impl From<&CellStatus> for CellView {
                     faults: p.faults,
                     last_exit: p.last_exit.to_string(),
                     detail: p.detail.to_string(),
+                    overlap_pid: p.overlap_pid,
+                    inputs: runtime::trust::summaries(p.inputs()),
                 })
                 .collect(),
         }

@@ -5,6 +5,8 @@ use std::process::ExitCode;
 
 use crate::Tracker;
 use runtime::clock::monotonic_ns;
+use runtime::config::Role;
+use runtime::trust::Source;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::services::{JOINT_COMMAND, JOINT_STATE, MOTION_REFERENCE};
 use shared_types::{JointState, RobotMode};
@@ -17,8 +19,8 @@ pub fn main() -> ExitCode {
 
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let mut tracker = Tracker::new(ctx.config()).map_err(ProcessError::Other)?;
-    let references = ctx.node().subscriber(MOTION_REFERENCE)?;
-    let states = ctx.node().subscriber(JOINT_STATE)?;
+    let references = ctx.subscriber_from(MOTION_REFERENCE, Source::Role(Role::Dmp))?;
+    let states = ctx.subscriber_from(JOINT_STATE, Source::Role(Role::RobotIo))?;
     let commands = ctx.node().publisher(JOINT_COMMAND)?;
     let mut last_state: Option<JointState> = None;
     let mut was_following = false;

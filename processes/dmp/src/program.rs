@@ -7,6 +7,8 @@ use crate::resume::initial_mode;
 use crate::sequencer::Primitive;
 use motion::coupled::CouplingParams;
 use runtime::clock::monotonic_ns;
+use runtime::config::Role;
+use runtime::trust::Source;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::CommandKind;
 use shared_types::services::{CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE};
@@ -32,9 +34,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         );
     }
     let mut generator = Generator::new(mode);
-    let states = ctx.node().subscriber(JOINT_STATE)?;
+    let states = ctx.subscriber_from(JOINT_STATE, Source::Role(Role::RobotIo))?;
     let references = ctx.node().publisher(MOTION_REFERENCE)?;
-    let commands = ctx.node().subscriber(CELL_COMMAND)?;
+    let commands = ctx.subscriber_from(CELL_COMMAND, Source::Launcher)?;
     let cell = ctx.config().clone();
     let (to_loader, from_loader) = spawn_loader(cell.robot.joints as usize);
     let coupling = CouplingParams::from_config(&cell.dmp);

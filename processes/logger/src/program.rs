@@ -8,6 +8,8 @@ use std::time::Duration;
 
 use crate::SeqCounter;
 use crate::mcap_log::{LogError, McapLog, wall_offset_ns};
+use runtime::config::Role;
+use runtime::trust::Source;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::services::{JOINT_COMMAND, JOINT_STATE, MOTION_REFERENCE, SNAP_DETECTION};
 
@@ -57,11 +59,14 @@ fn start_recording(ctx: &ProcessContext, dir: &std::path::Path) -> Result<McapLo
 }
 
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
-    let node = ctx.node();
-    let states = node.subscriber_with_buffer(JOINT_STATE, 256)?;
-    let references = node.subscriber_with_buffer(MOTION_REFERENCE, 256)?;
-    let commands = node.subscriber_with_buffer(JOINT_COMMAND, 256)?;
-    let detections = node.subscriber_with_buffer(SNAP_DETECTION, 256)?;
+    let from = |role| Source::Role(role);
+    let states = ctx
+        .subscriber_from_with_buffer(JOINT_STATE, from(Role::RobotIo), 256)?
+        .count_gaps(|s| s.seq);
+    let references = ctx.subscriber_from_with_buffer(MOTION_REFERENCE, from(Role::Dmp), 256)?;
+    let commands = ctx.subscriber_from_with_buffer(JOINT_COMMAND, from(Role::Controller), 256)?;
+    let detections =
+        ctx.subscriber_from_with_buffer(SNAP_DETECTION, from(Role::Classifier), 256)?;
     let (mut s, mut r, mut c, mut d) = (
         SeqCounter::default(),
         SeqCounter::default(),

@@ -13,10 +13,11 @@ use crate::cycle_stats::CycleStatsCollector;
 use crate::gate::Outcome;
 use crate::status_watch::{Change, StatusWatch};
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
+use runtime::config::Role;
+use runtime::trust::Source;
 use runtime::{ProcessContext, ProcessError, signals};
 use shared_types::services::{
-    CELL_COMMAND, CELL_STATUS, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM,
-    PATH_MISS,
+    CELL_COMMAND, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM, PATH_MISS,
 };
 use shared_types::{CellMode, CommandKind, JointCommand, PathMiss, ProcessState};
 
@@ -43,12 +44,15 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let heartbeat_every = (u64::from(cfg.cell.heartbeat_ms) * 1_000_000 / period).max(1);
 
     let states = ctx.node().publisher(JOINT_STATE)?;
-    let commands = ctx.node().subscriber(JOINT_COMMAND)?;
+    // Only the controller the launcher started drives the arm; only the
+    // launcher sets the cell's mode and sends perturbations (anything else
+    // is refused and counted: runtime::trust).
+    let commands = ctx.subscriber_from(JOINT_COMMAND, Source::Role(Role::Controller))?;
     let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
     let hist_pub = ctx.node().publisher(LATENCY_HISTOGRAM)?;
     let miss_pub = ctx.node().publisher(PATH_MISS)?;
-    let cell_status = ctx.node().subscriber(CELL_STATUS)?;
-    let cell_commands = ctx.node().subscriber(CELL_COMMAND)?;
+    let peers = std::rc::Rc::clone(ctx.peers());
+    let cell_commands = ctx.subscriber_from(CELL_COMMAND, Source::Launcher)?;
 
     let mut robot = RobotCore::from_config(&cfg).map_err(ProcessError::Other)?;
     let mut stats =
@@ -94,8 +98,8 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         }
         due += period;
 
-        let status = cell_status
-            .latest()
+        let status = peers
+            .poll()
             .map(|s| s.cell_mode().unwrap_or(CellMode::SafeStop));
         let (mode, change) = watch.update(wake, status);
         match change {

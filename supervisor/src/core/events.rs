@@ -3,7 +3,8 @@
 
 use runtime::handover::Handover;
 use shared_types::{
-    CellStatus, CommandKind, CommandResponse, FixedStr, MotionStatus, ProcessState, RobotMode,
+    CellStatus, CommandKind, CommandResponse, FixedStr, InputCount, MotionStatus, ProcessState,
+    RobotMode,
 };
 
 use super::Request;
@@ -43,6 +44,8 @@ pub struct Beat<'a> {
     pub faults: u64,
     /// Its status line.
     pub detail: FixedStr<160>,
+    /// What it refused or lost of each topic it reads.
+    pub inputs: &'a [InputCount],
 }
 
 /// What happened in the world.
@@ -113,6 +116,15 @@ pub enum Event<'a> {
     Shutdown,
     /// A second Ctrl-C: stop waiting during the shutdown.
     Force,
+    /// What the shell found of processes it did not start (totals so far):
+    /// samples refused for their publisher, and unknown nodes now in the
+    /// instance.
+    Intruders {
+        /// Samples refused by the launcher for their publisher.
+        foreign_samples: u64,
+        /// Nodes in the instance that are not the cell's nor a known client's.
+        unknown_nodes: u32,
+    },
     /// Kill everything now (start-up failed).
     Abort,
 }

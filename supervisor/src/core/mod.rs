@@ -32,7 +32,8 @@ mod tests;
 use runtime::config::{CellConfig, HandoverKind, Role};
 use runtime::handover::{Handover, MotionHandover};
 use shared_types::{
-    CellMode, CellStatus, MotionStatus, ProcessState, RobotMode, SupervisedState, SwapStatus,
+    CellMode, CellStatus, MAX_INPUTS, MotionStatus, ProcessState, RobotMode, SupervisedState,
+    SwapStatus,
 };
 
 use crate::report::Event as LogEvent;
@@ -148,6 +149,8 @@ pub struct Core {
     phase: Phase,
     mode: CellMode,
     status_seq: u64,
+    foreign_samples: u64,
+    unknown_nodes: u32,
     robot_mode: Option<RobotMode>,
     /// Primitives of the config's task sequence (0 unless `tasks` mode).
     tasks: u32,
@@ -190,6 +193,8 @@ impl Core {
             phase: Phase::Idle,
             mode: CellMode::Starting,
             status_seq: 0,
+            foreign_samples: 0,
+            unknown_nodes: 0,
             robot_mode: None,
             tasks: if cfg.dmp.mode == runtime::config::DmpMode::Tasks {
                 cfg.dmp.tasks.len() as u32
@@ -253,6 +258,13 @@ impl Core {
             Event::StopRequested(why) => self.ask_stop(why),
             Event::Shutdown => self.shutdown_begin(),
             Event::Force => self.forced = true,
+            Event::Intruders {
+                foreign_samples,
+                unknown_nodes,
+            } => {
+                self.foreign_samples = foreign_samples;
+                self.unknown_nodes = unknown_nodes;
+            }
             Event::Abort => self.abort(),
         }
         std::mem::take(&mut self.out)
@@ -420,6 +432,10 @@ impl Core {
             return; // from a previous instance of the process
         }
         p.last_hb = Some(now);
+        p.n_inputs = b.inputs.len().min(MAX_INPUTS) as u32;
+        for (slot, c) in p.inputs.iter_mut().zip(b.inputs) {
+            *slot = *c;
+        }
         p.processed = b.processed;
         p.faults = b.faults;
         p.detail = b.detail;
@@ -459,6 +475,8 @@ impl Core {
             mode: self.mode.code(),
             n_processes: self.procs.len() as u32,
             launcher_pid: self.launcher_pid,
+            unknown_nodes: self.unknown_nodes,
+            foreign_samples: self.foreign_samples,
             last_swap: self.last_swap,
             ..CellStatus::default()
         };

@@ -2,7 +2,7 @@
 
 use runtime::config::ProcessConfig;
 use runtime::handover::ModelHandover;
-use shared_types::{FixedStr, ProcessStatus, SupervisedState};
+use shared_types::{FixedStr, InputCount, MAX_INPUTS, ProcessStatus, SupervisedState};
 
 use crate::policy::RestartTracker;
 
@@ -78,6 +78,10 @@ pub struct Proc {
     pub faults: u64,
     /// Its last status line.
     pub detail: FixedStr<160>,
+    /// Valid entries of `inputs`.
+    pub n_inputs: u32,
+    /// What its last heartbeat said it refused or lost, per topic it reads.
+    pub inputs: [InputCount; MAX_INPUTS],
     /// CPU time of instances that ended (s).
     pub cpu_done_s: f64,
     /// CPU time of the running instance so far (s).
@@ -111,6 +115,8 @@ impl Proc {
             processed: 0,
             faults: 0,
             detail: FixedStr::empty(),
+            n_inputs: 0,
+            inputs: [InputCount::default(); MAX_INPUTS],
             cpu_done_s: 0.0,
             cpu_live_s: 0.0,
             unresponsive: 0,
@@ -159,6 +165,14 @@ impl Proc {
             processed: self.processed,
             faults: self.faults,
             last_exit: FixedStr::new(&self.last_exit),
+            overlap_pid: self
+                .successor
+                .as_ref()
+                .and_then(|s| s.pid)
+                .or_else(|| self.retiring.last().map(|r| r.pid))
+                .map_or(0, |p| p as u32),
+            n_inputs: self.n_inputs,
+            inputs: self.inputs,
             detail: if self.down_reason.is_empty() {
                 self.detail
             } else {

@@ -158,6 +158,7 @@ impl Cell {
             processed,
             faults: 0,
             detail: FixedStr::new("detail"),
+            inputs: &[],
         }));
     }
 
