@@ -125,7 +125,8 @@ pub fn swap(instance: &str, model: &Path, timeout: Duration) -> ExitCode {
 }
 
 /// Sends `line` to the cell `instance` and `show`s an accepted answer; a
-/// refusal exits 2, a cell that cannot be reached 1.
+/// refusal (or a cell directory that cannot be trusted) exits 2, a cell
+/// that cannot be reached 1.
 fn ctl(instance: &str, line: &str, show: impl FnOnce(&shared_types::CommandResponse)) -> ExitCode {
     if let Err(m) = shared_types::services::validate_instance(instance) {
         return crate::usage(&format!("--instance: {m}"));
@@ -140,6 +141,7 @@ fn ctl(instance: &str, line: &str, show: impl FnOnce(&shared_types::CommandRespo
             eprintln!("snapcell: the cell refused '{line}': {}", resp.message);
             ExitCode::from(EXIT_USAGE)
         }
+        Err(e @ runtime::IpcError::RunDir(_)) => crate::usage(&e.to_string()),
         Err(e) => crate::fail(&e.to_string()),
     }
 }

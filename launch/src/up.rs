@@ -48,7 +48,11 @@ pub fn run(args: UpArgs) -> ExitCode {
         Err(e) => {
             eprintln!("snapcell: error: {e}");
             match e {
-                UpError::Config(_) | UpError::Usage(_) => ExitCode::from(crate::EXIT_USAGE),
+                UpError::Config(_)
+                | UpError::Usage(_)
+                | UpError::RunDir(_)
+                | UpError::Locked(runtime::instance_lock::LockError::Held { .. })
+                | UpError::AlreadyRunning { .. } => ExitCode::from(crate::EXIT_USAGE),
                 _ => ExitCode::from(1),
             }
         }

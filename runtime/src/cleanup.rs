@@ -3,12 +3,17 @@
 //! A process killed with SIGKILL leaves its iceoryx2 node and the services
 //! it held. The launcher calls [`remove_stale`] before it starts a cell and
 //! after every child exit; iceoryx2 removes a dead node's resources (shared
-//! memory in `/dev/shm` and the files below its root path) together.
+//! memory in `/dev/shm` and the files below its root path, the cell
+//! directory of [`crate::cell_dir`]) together. The launcher removes stale
+//! resources only while it holds the instance's lock
+//! ([`crate::instance_lock`]).
 
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
-use crate::ipc::{Svc, instance_config};
+use std::path::Path;
+
+use crate::ipc::{Svc, instance_config_in};
 
 /// What a cleanup found.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -21,9 +26,16 @@ pub struct CleanupReport {
     pub alive: Vec<(u32, String)>,
 }
 
-/// Removes the resources of every dead node of `instance` and lists the live ones.
+/// Removes the resources of every dead node of `instance` (in this
+/// process's cell directory, [`crate::cell_dir::path`]) and lists the live
+/// ones.
 pub fn remove_stale(instance: &str) -> CleanupReport {
-    let config = instance_config(instance);
+    remove_stale_in(instance, &crate::cell_dir::path())
+}
+
+/// As [`remove_stale`], for the cell directory `dir`.
+pub fn remove_stale_in(instance: &str, dir: &Path) -> CleanupReport {
+    let config = instance_config_in(instance, dir);
     let mut report = CleanupReport::default();
     let _ = Node::<Svc>::list(&config, |state| {
         match state {

@@ -57,6 +57,9 @@ pub enum IpcError {
     /// The command service does not exist: no cell of this instance runs.
     #[error("no cell with instance name '{0}' is running")]
     NoCell(String),
+    /// The cell directory cannot be trusted (see [`crate::cell_dir`]).
+    #[error(transparent)]
+    RunDir(#[from] crate::cell_dir::CellDirError),
     /// A request could not be sent or answered.
     #[error("command '{line}': {reason}")]
     Command {
@@ -67,14 +70,33 @@ pub enum IpcError {
     },
 }
 
-/// The iceoryx2 configuration of an instance: all its files carry the
-/// instance prefix, so instances never see each other's resources.
+/// The iceoryx2 configuration of an instance in this process's cell
+/// directory ([`crate::cell_dir::path`], not checked here: a node checks it
+/// when it is created, see [`CellNode::new`]).
 pub fn instance_config(instance: &str) -> Config {
+    instance_config_in(instance, &crate::cell_dir::path())
+}
+
+/// The iceoryx2 configuration of an instance whose cell directory is
+/// `dir`: every file iceoryx2 keeps outside `/dev/shm` lives below `dir`,
+/// and all its files carry the instance prefix, so instances never see
+/// each other's resources.
+pub fn instance_config_in(instance: &str, dir: &std::path::Path) -> Config {
     let mut config = Config::default();
     let prefix = services::file_prefix(instance);
     config.global.prefix =
         FileName::new(prefix.as_bytes()).expect("a validated instance name is a valid file name");
+    config.global.set_root_path(&root_path(dir));
     config
+}
+
+/// `dir` as iceoryx2's root path (with the trailing `/` its default has).
+pub fn root_path(dir: &std::path::Path) -> Path {
+    let mut bytes = dir.as_os_str().as_encoded_bytes().to_vec();
+    if !bytes.ends_with(b"/") {
+        bytes.push(b'/');
+    }
+    Path::new(&bytes).expect("the cell directory is a valid iceoryx2 path")
 }
 
 /// Quiets iceoryx2's own console logger to errors unless `IOX2_LOG_LEVEL`
@@ -96,9 +118,12 @@ impl Debug for CellNode {
 }
 
 impl CellNode {
-    /// Creates the node `name` in `instance`. Signal handling stays with the
-    /// caller (see [`crate::signals`]), never inside iceoryx2.
+    /// Creates the node `name` in `instance`, in the cell directory (created
+    /// or checked first: a directory of another user, or one others may
+    /// write to, is refused with [`IpcError::RunDir`]). Signal handling
+    /// stays with the caller (see [`crate::signals`]), never inside iceoryx2.
     pub fn new(instance: &str, name: &str) -> Result<Self, IpcError> {
+        let dir = crate::cell_dir::ensure()?;
         let err = |reason: String| IpcError::Node {
             node: name.into(),
             reason,
@@ -106,7 +131,7 @@ impl CellNode {
         let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
         let node = NodeBuilder::new()
             .name(&node_name)
-            .config(&instance_config(instance))
+            .config(&instance_config_in(instance, &dir))
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(|e| err(format!("{e:?}")))?;

@@ -4,14 +4,18 @@
 //! [`ipc`] ports with safe QoS, the event-driven cycle loop with heartbeat and
 //! readiness in [`process`], termination handling in [`signals`], real-time
 //! options in [`rt`], the cell config in [`config`], and the clock and
-//! latency statistics the 250 Hz path uses.
+//! latency statistics the 250 Hz path uses. Where a cell's files live and
+//! who may own them is [`cell_dir`]; one launcher per instance is
+//! [`instance_lock`].
 
+pub mod cell_dir;
 pub mod cleanup;
 pub mod clock;
 /// The cell config: the `cell-config` crate (no IPC), re-exported so that
 /// `runtime::config::X` paths keep working.
 pub use cell_config as config;
 pub mod handover;
+pub mod instance_lock;
 pub mod ipc;
 pub mod process;
 pub mod rt;

@@ -11,6 +11,7 @@ use runtime::cleanup;
 use runtime::clock::monotonic_ns;
 use runtime::config::{CellConfig, ConfigError};
 use runtime::handover::{HANDOVER_FD_ENV, Handover};
+use runtime::instance_lock::InstanceLock;
 use runtime::ipc::{CellNode, CommandServer, Pub, Sub};
 use runtime::process::{CONFIG_ENV, EXIT_NOTE_FD_ENV};
 use runtime::signals;
@@ -40,6 +41,8 @@ const KEEP: usize = 100_000;
 
 /// The running cell.
 pub struct Supervisor {
+    /// The cell directory (handed to every child in `SNAPCELL_RUN_DIR`).
+    run_dir: std::path::PathBuf,
     cfg: CellConfig,
     config_file: String,
     config_text: String,
@@ -75,6 +78,9 @@ pub struct Supervisor {
     cpu_sampled: Instant,
     steal_start_ms: f64,
     steal_end_ms: Option<f64>,
+    /// The instance's lock, held for the launcher's life (dropped last:
+    /// fields drop in order, so after the node and its ports).
+    _lock: InstanceLock,
 }
 
 impl Supervisor {
@@ -128,7 +134,13 @@ impl Supervisor {
         // SAFETY: restoring the default disposition of SIGCHLD.
         unsafe { libc::signal(libc::SIGCHLD, libc::SIG_DFL) };
         let instance = cfg.cell.instance.clone();
-        let found = cleanup::remove_stale(&instance);
+        // The cell directory is checked (or made) and the instance claimed
+        // before anything of the instance is touched: shared memory is
+        // looked at and stale files removed only by the lock's holder.
+        let run_dir = runtime::cell_dir::ensure()?;
+        let lock = InstanceLock::acquire(&run_dir, &instance)?;
+        runtime::cell_dir::check_shm(&instance)?;
+        let found = cleanup::remove_stale_in(&instance, &run_dir);
         // Clients (console, recorders) may come and go; a live launcher or
         // cell process means the instance runs.
         let live: Vec<String> = found
@@ -163,6 +175,8 @@ impl Supervisor {
         let server = node.command_server()?;
         let config_text = cfg.to_toml();
         let mut sup = Self {
+            _lock: lock,
+            run_dir,
             cfg,
             config_file: file,
             config_text,
@@ -270,7 +284,9 @@ impl Supervisor {
                 }
                 Action::RemoveStale(after) => {
                     let instance = self.cfg.cell.instance.clone();
-                    let removed = at_low_priority(|| cleanup::remove_stale(&instance).removed);
+                    let run_dir = self.run_dir.clone();
+                    let removed =
+                        at_low_priority(|| cleanup::remove_stale_in(&instance, &run_dir).removed);
                     if removed > 0 {
                         self.log(&after, format!("removed {removed} stale node(s)"));
                     }
@@ -303,9 +319,11 @@ impl Supervisor {
         let (note, note_w) =
             child::note_pipe().map_err(|e| format!("cannot make the exit-note pipe: {e}"))?;
         let note_text = note_w.as_raw_fd().to_string();
+        let run_dir = self.run_dir.to_string_lossy();
         let mut envs = vec![
             (CONFIG_ENV, self.config_text.as_str()),
             (EXIT_NOTE_FD_ENV, note_text.as_str()),
+            (runtime::cell_dir::RUN_DIR_ENV, run_dir.as_ref()),
         ];
         let mut inherit = vec![note_w.as_raw_fd()];
         if let Some(fd) = fd {
@@ -532,7 +550,7 @@ impl Supervisor {
         if let Some(h) = self.histograms.latest() {
             self.last_histogram = Some(h);
         }
-        let removed = cleanup::remove_stale(&self.cfg.cell.instance).removed;
+        let removed = cleanup::remove_stale_in(&self.cfg.cell.instance, &self.run_dir).removed;
         if removed > 0 {
             self.log("cell", format!("removed {removed} stale node(s)"));
         }
@@ -546,7 +564,7 @@ impl Supervisor {
             self.reap();
             self.dispatch(Event::Tick);
         }
-        cleanup::remove_stale(&self.cfg.cell.instance);
+        cleanup::remove_stale_in(&self.cfg.cell.instance, &self.run_dir);
     }
 
     /// The pid of process `name` now, if it runs.

@@ -37,7 +37,15 @@ pub enum UpError {
     /// Bad usage (exit status 2).
     #[error("{0}")]
     Usage(String),
-    /// The instance runs already.
+    /// The cell directory, or a shared-memory file of the instance, cannot
+    /// be trusted (exit status 2).
+    #[error(transparent)]
+    RunDir(#[from] runtime::cell_dir::CellDirError),
+    /// Another launcher holds the instance's lock (exit status 2).
+    #[error(transparent)]
+    Locked(#[from] runtime::instance_lock::LockError),
+    /// The instance runs already: its processes live, though no launcher
+    /// holds the lock (exit status 2).
     #[error("instance '{instance}' is already running (live processes: {pids})")]
     AlreadyRunning {
         /// Instance.

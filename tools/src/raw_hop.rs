@@ -282,6 +282,9 @@ impl Ends {
         let mut config = Config::default();
         config.global.prefix =
             FileName::new(FILE_PREFIX).map_err(|e| ctx("file prefix", format!("{e:?}")))?;
+        // The cell's own directory, not iceoryx2's shared default root.
+        let dir = runtime::cell_dir::ensure().map_err(|e| ctx("cell directory", e.to_string()))?;
+        config.global.set_root_path(&runtime::ipc::root_path(&dir));
         let node_name = NodeName::new(&format!("rawhop-{side}"))
             .map_err(|e| ctx("node name", format!("{e:?}")))?;
         let node = NodeBuilder::new()

@@ -66,6 +66,9 @@ pub struct ProcessView {
 /// The cell as shown by `snapcell status --json`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct CellView {
+    /// The launcher's status counter (one per published status; it starts
+    /// again with every launcher).
+    pub seq: u64,
     /// Cell mode.
     pub mode: String,
     /// Launcher pid.
@@ -77,6 +80,7 @@ pub struct CellView {
 impl From<&CellStatus> for CellView {
     fn from(s: &CellStatus) -> Self {
         Self {
+            seq: s.seq,
             mode: s
                 .cell_mode()
                 .map_or_else(|| format!("unknown({})", s.mode), |m| m.to_string()),
@@ -171,5 +175,6 @@ mod tests {
         assert_eq!(j["processes"][0]["restarts"], 1);
         assert_eq!(j["processes"][0]["state"], "running");
         assert_eq!(j["mode"], "starting");
+        assert_eq!(j["seq"], 0);
     }
 }
