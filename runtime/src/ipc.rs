@@ -123,7 +123,14 @@ impl CellNode {
     /// write to, is refused with [`IpcError::RunDir`]). Signal handling
     /// stays with the caller (see [`crate::signals`]), never inside iceoryx2.
     pub fn new(instance: &str, name: &str) -> Result<Self, IpcError> {
-        let dir = crate::cell_dir::ensure()?;
+        Self::new_in(instance, name, &crate::cell_dir::path())
+    }
+
+    /// As [`CellNode::new`], in the cell directory `dir` instead of this
+    /// process's own (tests, tools that look at another cell directory);
+    /// `dir` is checked the same way.
+    pub fn new_in(instance: &str, name: &str, dir: &std::path::Path) -> Result<Self, IpcError> {
+        crate::cell_dir::ensure_at(dir, crate::cell_dir::euid())?;
         let err = |reason: String| IpcError::Node {
             node: name.into(),
             reason,
@@ -131,7 +138,7 @@ impl CellNode {
         let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
         let node = NodeBuilder::new()
             .name(&node_name)
-            .config(&instance_config_in(instance, &dir))
+            .config(&instance_config_in(instance, dir))
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(|e| err(format!("{e:?}")))?;

@@ -69,6 +69,9 @@ pub struct Cell {
     pub dir: tempfile::TempDir,
     launcher: Option<Child>,
     exit: Option<ExitStatus>,
+    /// The cell directory it was started with (`SNAPCELL_RUN_DIR`), when
+    /// not the default.
+    run_dir: Option<PathBuf>,
 }
 
 impl Cell {
@@ -77,14 +80,24 @@ impl Cell {
         let dir = tempfile::tempdir().expect("temp dir");
         let cfg_path = dir.path().join("cell.toml");
         std::fs::write(&cfg_path, config).expect("write config");
-        Self::launch(instance, dir, &cfg_path, duration)
+        Self::launch(instance, dir, &cfg_path, duration, None)
+    }
+
+    /// As [`Cell::start`], with the cell directory `run_dir`
+    /// (`SNAPCELL_RUN_DIR`) instead of the default; the cell's status and
+    /// clean-up look there too.
+    pub fn start_in(run_dir: &Path, instance: &str, config: &str, duration: Option<&str>) -> Cell {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let cfg_path = dir.path().join("cell.toml");
+        std::fs::write(&cfg_path, config).expect("write config");
+        Self::launch(instance, dir, &cfg_path, duration, Some(run_dir))
     }
 
     /// Starts `snapcell up` with the config file at `path` (its relative
     /// paths resolve beside it).
     pub fn start_file(instance: &str, path: &Path, duration: Option<&str>) -> Cell {
         let dir = tempfile::tempdir().expect("temp dir");
-        Self::launch(instance, dir, path, duration)
+        Self::launch(instance, dir, path, duration, None)
     }
 
     fn launch(
@@ -92,8 +105,12 @@ impl Cell {
         dir: tempfile::TempDir,
         cfg_path: &Path,
         duration: Option<&str>,
+        run_dir: Option<&Path>,
     ) -> Cell {
         let mut cmd = Command::new(bin("snapcell"));
+        if let Some(r) = run_dir {
+            cmd.env(runtime::cell_dir::RUN_DIR_ENV, r);
+        }
         cmd.arg("up")
             .arg(cfg_path)
             .args(["--headless", "--instance", instance, "--report"])
@@ -111,6 +128,7 @@ impl Cell {
             dir,
             launcher: Some(launcher),
             exit: None,
+            run_dir: run_dir.map(Path::to_path_buf),
         }
     }
 
@@ -126,7 +144,11 @@ impl Cell {
 
     /// The cell's status through its command channel.
     pub fn status(&self) -> Option<CellStatus> {
-        let c = console::Console::connect(&self.instance).ok()?;
+        let c = match &self.run_dir {
+            Some(r) => console::Console::connect_in(&self.instance, r),
+            None => console::Console::connect(&self.instance),
+        }
+        .ok()?;
         c.call("status").ok().map(|r| r.cell)
     }
 
@@ -311,7 +333,10 @@ impl Drop for Cell {
             let _ = c.kill();
             let _ = c.wait();
         }
-        runtime::cleanup::remove_stale(&self.instance);
+        match &self.run_dir {
+            Some(r) => runtime::cleanup::remove_stale_in(&self.instance, r),
+            None => runtime::cleanup::remove_stale(&self.instance),
+        };
     }
 }
 
@@ -338,8 +363,20 @@ pub fn signal(pid: i32, sig: i32) {
 
 /// Runs `snapcell` with `args` to completion; returns (status, stdout, stderr).
 pub fn snapcell(args: &[&str], cwd: Option<&Path>) -> (i32, String, String) {
+    snapcell_env(args, cwd, &[])
+}
+
+/// As [`snapcell`], with extra environment variables (`SNAPCELL_RUN_DIR`).
+pub fn snapcell_env(
+    args: &[&str],
+    cwd: Option<&Path>,
+    envs: &[(&str, &std::ffi::OsStr)],
+) -> (i32, String, String) {
     let mut cmd = Command::new(bin("snapcell"));
     cmd.args(args).env("SNAPCELL_BIN_DIR", bin_dir());
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
     if let Some(d) = cwd {
         cmd.current_dir(d);
     }

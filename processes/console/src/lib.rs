@@ -23,8 +23,14 @@ pub struct Console {
 impl Console {
     /// Connects to the cell `instance`; [`IpcError::NoCell`] when none runs.
     pub fn connect(instance: &str) -> Result<Self, IpcError> {
+        Self::connect_in(instance, &runtime::cell_dir::path())
+    }
+
+    /// As [`Console::connect`], to a cell whose cell directory is `dir`
+    /// (see [`runtime::cell_dir`]).
+    pub fn connect_in(instance: &str, dir: &std::path::Path) -> Result<Self, IpcError> {
         runtime::ipc::quiet_iceoryx_logs();
-        let node = CellNode::new(instance, &format!("console-{}", std::process::id()))?;
+        let node = CellNode::new_in(instance, &format!("console-{}", std::process::id()), dir)?;
         let client = node.command_client()?;
         Ok(Self {
             _node: node,
