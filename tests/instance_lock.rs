@@ -107,6 +107,18 @@ fn shm_files(instance: &str) -> Vec<String> {
     v
 }
 
+/// Removes the instance's files in /dev/shm when the test ends, passed or
+/// not (iceoryx2 keeps its per-prefix node counter by design).
+struct ShmGuard(String);
+
+impl Drop for ShmGuard {
+    fn drop(&mut self) {
+        for f in shm_files(&self.0) {
+            let _ = std::fs::remove_file(Path::new("/dev/shm").join(f));
+        }
+    }
+}
+
 #[test]
 fn two_racing_launchers_one_runs() {
     let base = tempfile::tempdir().unwrap();
@@ -114,6 +126,7 @@ fn two_racing_launchers_one_runs() {
     let logs = base.path().join("logs");
     std::fs::create_dir(&logs).unwrap();
     let inst = unique_instance("race");
+    let _shm = ShmGuard(inst.clone());
     let mut winners = Vec::new();
     let mut seqs_seen = 0;
     for round in 0..ROUNDS {
@@ -259,7 +272,4 @@ fn two_racing_launchers_one_runs() {
     unique.dedup();
     assert_eq!(unique.len(), ROUNDS);
     println!("{ROUNDS} rounds, {seqs_seen} status answers, each round's seq strictly rising");
-    for f in shm_files(&inst) {
-        let _ = std::fs::remove_file(Path::new("/dev/shm").join(f));
-    }
 }

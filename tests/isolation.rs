@@ -35,9 +35,15 @@ fn shm_files(instance: &str, all: bool) -> Vec<String> {
     v
 }
 
-fn remove_shm(instance: &str) {
-    for f in shm_files(instance, true) {
-        let _ = std::fs::remove_file(Path::new("/dev/shm").join(f));
+/// Removes the instance's files in /dev/shm when the test ends, passed or
+/// not (iceoryx2 keeps its per-prefix node counter by design).
+struct ShmGuard(String);
+
+impl Drop for ShmGuard {
+    fn drop(&mut self) {
+        for f in shm_files(&self.0, true) {
+            let _ = std::fs::remove_file(Path::new("/dev/shm").join(f));
+        }
     }
 }
 
@@ -107,6 +113,7 @@ fn a_directory_of_another_owner_is_refused() {
     std::fs::set_permissions(&run, std::fs::Permissions::from_mode(0o700)).unwrap();
     std::os::unix::fs::chown(&run, Some(NOBODY), Some(NOBODY)).unwrap();
     let inst = unique_instance("iso-owner");
+    let _shm = ShmGuard(inst.clone());
     let (code, err) = up(&run, &inst);
     assert_refused(
         code,
@@ -130,6 +137,7 @@ fn a_directory_others_may_write_to_is_refused() {
     let run = base.path().join("run");
     std::fs::create_dir(&run).unwrap();
     let inst = unique_instance("iso-mode");
+    let _shm = ShmGuard(inst.clone());
     for mode in [0o777, 0o720] {
         std::fs::set_permissions(&run, std::fs::Permissions::from_mode(mode)).unwrap();
         let (code, err) = up(&run, &inst);
@@ -159,6 +167,7 @@ fn a_symlink_in_its_place_is_refused() {
     let run = base.path().join("run");
     std::os::unix::fs::symlink(&target, &run).unwrap();
     let inst = unique_instance("iso-link");
+    let _shm = ShmGuard(inst.clone());
     let (code, err) = up(&run, &inst);
     assert_refused(code, &err, &run, &["is a symlink"], &inst);
     // The link was not followed: no lock file, no iceoryx2 file behind it.
@@ -177,6 +186,7 @@ fn a_foreign_shared_memory_file_of_the_instance_is_refused() {
     let base = tempfile::tempdir().unwrap();
     let run = base.path().join("run");
     let inst = unique_instance("iso-shm");
+    let _shm = ShmGuard(inst.clone());
     let prefix = shared_types::services::file_prefix(&inst);
     let planted = PathBuf::from(format!("/dev/shm/{prefix}planted.data"));
     std::fs::write(&planted, b"not yours").unwrap();
@@ -203,7 +213,6 @@ fn a_foreign_shared_memory_file_of_the_instance_is_refused() {
     assert_eq!(m.mode() & 0o777, 0o700);
     let lock = runtime::instance_lock::InstanceLock::acquire(&run, &inst).unwrap();
     drop(lock);
-    remove_shm(&inst);
 }
 
 #[test]
@@ -212,6 +221,7 @@ fn the_normal_case_runs_in_its_own_directory() {
     // Absent: snapcell up creates it.
     let run = base.path().join("run");
     let inst = unique_instance("iso-ok");
+    let _shm = ShmGuard(inst.clone());
     let iox_default_before = files_with(Path::new("/tmp/iceoryx2"), &inst);
     let mut cell = Cell::start_in(&run, &inst, DEFAULT_CONFIG, None);
     let status = cell.wait_running(Duration::from_secs(30));
@@ -297,7 +307,6 @@ fn the_normal_case_runs_in_its_own_directory() {
         files_with(&run, &inst)
     );
     assert!(lock.exists());
-    remove_shm(&inst);
 }
 
 /// Files below `dir` (recursively) whose name contains the instance's prefix.
