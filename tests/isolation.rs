@@ -175,6 +175,18 @@ fn a_symlink_in_its_place_is_refused() {
 }
 
 #[test]
+fn a_directory_too_long_for_the_event_sockets_is_refused() {
+    let base = tempfile::tempdir().unwrap();
+    let run = base.path().join("x".repeat(70));
+    let inst = unique_instance("iso-long");
+    let _shm = ShmGuard(inst.clone());
+    let (code, err) = up(&run, &inst);
+    // Said at once, not as iceoryx2's "ResourceCreationFailed" of a
+    // listener half-way through the start.
+    assert_refused(code, &err, &run, &["too long", "at most 107"], &inst);
+}
+
+#[test]
 fn a_foreign_shared_memory_file_of_the_instance_is_refused() {
     if !is_root() {
         println!(

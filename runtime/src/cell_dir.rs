@@ -32,6 +32,14 @@ pub const RUN_DIR_ENV: &str = "SNAPCELL_RUN_DIR";
 /// The folder of `/dev/shm`-style shared memory on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
 
+/// The longest path of a Unix socket (`sun_path` holds 108 bytes with the
+/// terminating NUL).
+pub const SOCKET_PATH_MAX: usize = 107;
+
+/// What an iceoryx2 event socket's name adds to the instance prefix (which
+/// ends in `_`): a unique id of up to 39 digits (a u128), `.event`.
+const EVENT_NAME_EXTRA: usize = 39 + 6;
+
 /// Why the cell directory (or a shared-memory file) cannot be trusted.
 #[derive(Debug, thiserror::Error)]
 pub enum CellDirError {
@@ -93,6 +101,18 @@ pub enum CellDirError {
         uid: u32,
         /// The effective uid of this process.
         euid: u32,
+    },
+    /// The directory's path leaves no room for iceoryx2's event sockets.
+    #[error(
+        "cell directory {path} is too long for instance '{instance}': iceoryx2's event sockets below it would need up to {need} bytes, a Unix socket path has at most {SOCKET_PATH_MAX}; set {RUN_DIR_ENV} to a shorter path (or use a shorter instance name)"
+    )]
+    TooLong {
+        /// The path.
+        path: String,
+        /// The instance.
+        instance: String,
+        /// The longest socket path the instance may need.
+        need: usize,
     },
     /// The directory could not be created or looked at.
     #[error("cell directory {path}: {source}")]
@@ -184,6 +204,23 @@ fn check_meta(path: &str, meta: &fs::Metadata, euid: u32) -> Result<(), CellDirE
             path: path.into(),
             uid,
             mode,
+        });
+    }
+    Ok(())
+}
+
+/// Refuses a cell directory whose path leaves no room for the event
+/// sockets of `instance` (iceoryx2 would fail later with no word of why).
+pub fn check_socket_room(dir: &Path, instance: &str) -> Result<(), CellDirError> {
+    let prefix = shared_types::services::file_prefix(instance);
+    let dir_len =
+        dir.as_os_str().len() + usize::from(!dir.as_os_str().as_encoded_bytes().ends_with(b"/"));
+    let need = dir_len + prefix.len() + EVENT_NAME_EXTRA;
+    if need > SOCKET_PATH_MAX {
+        return Err(CellDirError::TooLong {
+            path: dir.display().to_string(),
+            instance: instance.into(),
+            need,
         });
     }
     Ok(())
@@ -325,6 +362,20 @@ mod tests {
             })
         ));
         fs::remove_file(&file).unwrap();
+    }
+
+    #[test]
+    fn leaves_room_for_the_event_sockets() {
+        // The default directory of uid 0 to 9999 holds the longest
+        // instance name (32).
+        let longest = "a".repeat(32);
+        check_socket_room(Path::new("/tmp/snapcell-9999"), &longest).unwrap();
+        check_socket_room(Path::new("/tmp/snapcell-0/"), &longest).unwrap();
+        let long = PathBuf::from(format!("/tmp/{}", "x".repeat(40)));
+        check_socket_room(&long, "cell").unwrap();
+        let e = check_socket_room(&long, &longest).unwrap_err();
+        assert!(matches!(e, CellDirError::TooLong { need, .. } if need > SOCKET_PATH_MAX));
+        assert!(e.to_string().contains(&long.display().to_string()));
     }
 
     #[test]

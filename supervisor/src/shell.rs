@@ -138,6 +138,7 @@ impl Supervisor {
         // before anything of the instance is touched: shared memory is
         // looked at and stale files removed only by the lock's holder.
         let run_dir = runtime::cell_dir::ensure()?;
+        runtime::cell_dir::check_socket_room(&run_dir, &instance)?;
         let lock = InstanceLock::acquire(&run_dir, &instance)?;
         runtime::cell_dir::check_shm(&instance)?;
         let found = cleanup::remove_stale_in(&instance, &run_dir);
@@ -284,9 +285,9 @@ impl Supervisor {
                 }
                 Action::RemoveStale(after) => {
                     let instance = self.cfg.cell.instance.clone();
-                    let run_dir = self.run_dir.clone();
-                    let removed =
-                        at_low_priority(|| cleanup::remove_stale_in(&instance, &run_dir).removed);
+                    let removed = at_low_priority(|| {
+                        cleanup::remove_stale_in(&instance, &self.run_dir).removed
+                    });
                     if removed > 0 {
                         self.log(&after, format!("removed {removed} stale node(s)"));
                     }
