@@ -23,8 +23,14 @@ pub struct Console {
 impl Console {
     /// Connects to the cell `instance`; [`IpcError::NoCell`] when none runs.
     pub fn connect(instance: &str) -> Result<Self, IpcError> {
+        Self::connect_in(instance, &runtime::cell_dir::path())
+    }
+
+    /// As [`Console::connect`], to a cell whose cell directory is `dir`
+    /// (see [`runtime::cell_dir`]).
+    pub fn connect_in(instance: &str, dir: &std::path::Path) -> Result<Self, IpcError> {
         runtime::ipc::quiet_iceoryx_logs();
-        let node = CellNode::new(instance, &format!("console-{}", std::process::id()))?;
+        let node = CellNode::new_in(instance, &format!("console-{}", std::process::id()), dir)?;
         let client = node.command_client()?;
         Ok(Self {
             _node: node,
@@ -70,6 +76,9 @@ pub struct ProcessView {
 /// The cell as shown by `snapcell status --json`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct CellView {
+    /// The launcher's status counter (one per published status; it starts
+    /// again with every launcher).
+    pub seq: u64,
     /// Cell mode.
     pub mode: String,
     /// Launcher pid.
@@ -86,6 +95,7 @@ pub struct CellView {
 impl From<&CellStatus> for CellView {
     fn from(s: &CellStatus) -> Self {
         Self {
+            seq: s.seq,
             mode: s
                 .cell_mode()
                 .map_or_else(|| format!("unknown({})", s.mode), |m| m.to_string()),
@@ -184,5 +194,6 @@ mod tests {
         assert_eq!(j["processes"][0]["restarts"], 1);
         assert_eq!(j["processes"][0]["state"], "running");
         assert_eq!(j["mode"], "starting");
+        assert_eq!(j["seq"], 0);
     }
 }
