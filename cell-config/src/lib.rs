@@ -158,6 +158,7 @@ impl CellConfig {
         dmp::validate_sine(self)?;
         controller::validate(self)?;
         classifier::validate(self)?;
+        logger::validate(self)?;
         processes::validate(self)?;
         cell::validate_busy_poll(self)?;
         processes::validate_cycles(self)

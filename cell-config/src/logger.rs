@@ -1,17 +1,61 @@
-//! `[logger]`: where the recorder writes.
+//! `[logger]`: where the recorder writes, and how big one file may grow.
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-/// The logger. It has no rules of its own: any folder will do (the logger
-/// creates it and says so when it cannot).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+use crate::CellConfig;
+use crate::error::{Invalid, bad};
+
+/// The logger. Any folder will do (the logger creates it and says so when
+/// it cannot). A recording is a series of part files: the next part starts
+/// when the current one holds `part_max_mb` or is `part_max_s` old (so the
+/// indexes a file keeps in memory for its summary stay bounded), and after
+/// a full disk once space returns.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LoggerSection {
     /// Directory for log files (none: count only).
     #[serde(default)]
     pub directory: Option<PathBuf>,
+    /// A part file is finished and the next begun once it holds this many
+    /// MiB (1..=65536).
+    #[serde(default = "default_part_max_mb")]
+    pub part_max_mb: u32,
+    /// ... or once it is this many seconds old (1..=86400).
+    #[serde(default = "default_part_max_s")]
+    pub part_max_s: u32,
+}
+
+impl Default for LoggerSection {
+    fn default() -> Self {
+        Self {
+            directory: None,
+            part_max_mb: default_part_max_mb(),
+            part_max_s: default_part_max_s(),
+        }
+    }
+}
+
+fn default_part_max_mb() -> u32 {
+    256
+}
+fn default_part_max_s() -> u32 {
+    600
+}
+
+/// The rules of `[logger]`.
+pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
+    let l = &cfg.logger;
+    for (key, v, lo, hi, unit) in [
+        ("logger.part_max_mb", l.part_max_mb, 1, 65_536, "MiB"),
+        ("logger.part_max_s", l.part_max_s, 1, 86_400, "s"),
+    ] {
+        if !(lo..=hi).contains(&v) {
+            return bad(key, format!("{v} {unit} is out of range {lo}..={hi}"));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -32,5 +76,31 @@ mod tests {
             "logger.folder",
             "unknown field",
         )]);
+    }
+
+    #[test]
+    fn part_limits_have_defaults_and_ranges() {
+        let l = accepted(BASE).logger;
+        assert_eq!((l.part_max_mb, l.part_max_s), (256, 600));
+        let l = accepted(&with("[logger]\npart_max_mb = 1\npart_max_s = 86400")).logger;
+        assert_eq!((l.part_max_mb, l.part_max_s), (1, 86_400));
+        assert_rules(&[
+            (
+                with("[logger]\npart_max_mb = 0"),
+                "logger.part_max_mb",
+                "0 MiB is out of range 1..=65536",
+            ),
+            (
+                with("[logger]\npart_max_mb = 70000"),
+                "logger.part_max_mb",
+                "out of range",
+            ),
+            (
+                with("[logger]\npart_max_s = 0"),
+                "logger.part_max_s",
+                "0 s is out of range 1..=86400",
+            ),
+            (with("[logger]\npart_max_s = -5"), "logger.part_max_s", ""),
+        ]);
     }
 }

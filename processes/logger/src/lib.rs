@@ -6,6 +6,7 @@
 
 pub mod mcap_log;
 pub mod program;
+pub mod writer;
 
 /// Counts samples of one topic and the gaps in its sequence numbers.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]

@@ -1,14 +1,18 @@
 //! logger: drains every topic ten times a second, counts, and (with
-//! `logger.directory`) records every sample to MCAP, synced to disk at
-//! every drain.
+//! `logger.directory`) hands every sample to the writer thread
+//! ([`crate::writer`]), which records it to MCAP part files synced at every
+//! drain. The drain thread sends the heartbeats and never waits for the
+//! disk.
 
 use std::collections::BTreeMap;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use crate::SeqCounter;
-use crate::mcap_log::{LogError, McapLog, wall_offset_ns};
+use crate::mcap_log::{LogError, McapLog, PartLimits, TOPICS, wall_offset_ns};
+use crate::writer::{Msg, Sample, Writer, WriterConfig, WriterState};
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
+use shared_types::ProcessState;
 use shared_types::services::{JOINT_COMMAND, JOINT_STATE, MOTION_REFERENCE, SNAP_DETECTION};
 
 /// The process's entry point (its own executable, or `snapcell` started by
@@ -17,18 +21,19 @@ pub fn main() -> ExitCode {
     runtime::process::main("logger", run)
 }
 
-/// Starts a recording named for the instance and the UTC start time
-/// (`-2`, `-3`, ... when a restarted logger starts within the same second).
-fn start_recording(ctx: &ProcessContext, dir: &std::path::Path) -> Result<McapLog, LogError> {
-    let cfg = ctx.config();
+fn started_utc() -> String {
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs() as i64);
-    let started = motion::file::rfc3339_utc(now);
-    let base = format!("{}-{}", cfg.cell.instance, started.replace(':', "-"));
-    let metadata = BTreeMap::from([
+    motion::file::rfc3339_utc(now)
+}
+
+/// The `snapcell` metadata record of every part file.
+fn metadata(ctx: &ProcessContext) -> BTreeMap<String, String> {
+    let cfg = ctx.config();
+    BTreeMap::from([
         ("instance".to_string(), cfg.cell.instance.clone()),
-        ("started_utc".to_string(), started),
+        ("started_utc".to_string(), started_utc()),
         ("rate_hz".to_string(), cfg.cell.rate_hz.to_string()),
         ("joints".to_string(), cfg.robot.joints.to_string()),
         ("config_toml".to_string(), cfg.to_toml()),
@@ -36,8 +41,23 @@ fn start_recording(ctx: &ProcessContext, dir: &std::path::Path) -> Result<McapLo
             "snapcell_version".to_string(),
             env!("CARGO_PKG_VERSION").to_string(),
         ),
-    ]);
-    let offset = wall_offset_ns();
+    ])
+}
+
+/// Starts a recording named for the instance and the UTC start time
+/// (`-2`, `-3`, ... when a restarted logger starts within the same second).
+fn start_recording(
+    ctx: &ProcessContext,
+    dir: &std::path::Path,
+    metadata: &BTreeMap<String, String>,
+    offset: i128,
+) -> Result<McapLog, LogError> {
+    let started = metadata.get("started_utc").map_or("", String::as_str);
+    let base = format!(
+        "{}-{}",
+        ctx.config().cell.instance,
+        started.replace(':', "-")
+    );
     let mut n = 1;
     loop {
         let name = if n == 1 {
@@ -56,33 +76,146 @@ fn start_recording(ctx: &ProcessContext, dir: &std::path::Path) -> Result<McapLo
     }
 }
 
+/// Environment variable: a sleep (ms) before every sync of the recording,
+/// on the writer thread — a slow disk, injected for tests.
+pub const SYNC_DELAY_ENV: &str = "SNAPCELL_LOGGER_SYNC_DELAY_MS";
+
+fn sync_delay() -> Result<Duration, ProcessError> {
+    match std::env::var(SYNC_DELAY_ENV) {
+        Err(_) => Ok(Duration::ZERO),
+        Ok(v) => v
+            .trim()
+            .parse::<u64>()
+            .ok()
+            .filter(|&ms| ms <= 60_000)
+            .map(Duration::from_millis)
+            .ok_or_else(|| {
+                ProcessError::Usage(format!(
+                    "${SYNC_DELAY_ENV} = '{v}': expected milliseconds, 0..=60000"
+                ))
+            }),
+    }
+}
+
+/// Starts the writer thread on a new recording, or says why it cannot.
+fn start_writer(ctx: &ProcessContext, dir: &std::path::Path, delay: Duration) -> Option<Writer> {
+    // One offset and one metadata record for every part: log times stay
+    // comparable across parts.
+    let offset = wall_offset_ns();
+    let metadata = metadata(ctx);
+    let first = match start_recording(ctx, dir, &metadata, offset) {
+        Ok(rec) => rec,
+        Err(e) => {
+            tracing::error!("cannot record: {e}; counting only");
+            return None;
+        }
+    };
+    tracing::info!(
+        "recording every topic to {} (.part until it is finished)",
+        first.path().display()
+    );
+    let cfg = ctx.config();
+    let base = first
+        .path()
+        .file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let rate = cfg.cell.rate_hz.max(1) as usize;
+    let wcfg = WriterConfig {
+        dir: dir.to_path_buf(),
+        base,
+        metadata,
+        wall_offset_ns: offset,
+        limits: PartLimits {
+            max_bytes: u64::from(cfg.logger.part_max_mb) << 20,
+            max_age: Duration::from_secs(u64::from(cfg.logger.part_max_s)),
+        },
+        sync_delay: delay,
+        probe_every: Duration::from_secs(1),
+        // Four seconds of every topic: a sync may take that long before
+        // the drain has to drop.
+        capacity: 4 * TOPICS.len() * rate,
+    };
+    match Writer::start(wcfg, first) {
+        Ok(w) => Some(w),
+        Err(e) => {
+            tracing::error!("cannot start the writer thread: {e}; counting only");
+            None
+        }
+    }
+}
+
+/// The drain thread's counters.
+#[derive(Default)]
+struct Counts {
+    /// Per topic: received, and gaps in their sequence numbers (the
+    /// subscriber's buffer overflowed, or a publisher lost them).
+    seq: [SeqCounter; 4],
+    /// Per topic: dropped because the writer's channel was full.
+    busy: [u64; 4],
+    /// Writer faults already counted in the heartbeat.
+    faults_seen: u64,
+}
+
+fn slash(out: &mut impl std::fmt::Write, key: &str, v: [u64; 4]) {
+    let _ = write!(out, " {key}={}/{}/{}/{}", v[0], v[1], v[2], v[3]);
+}
+
+/// The heartbeat's status line, per topic in the order
+/// state/reference/command/detection: `STATE part=N rx=.. drop=.. busy=..
+/// lost=.. full=EPISODES`. STATE is `recording`, `disk-full`,
+/// `record-failed`, `stopped` or `counting` (no recording); `drop` counts
+/// gaps in the topic's sequence (the subscriber's buffer overflowed),
+/// `busy` the samples dropped because the writer was behind, `lost` those
+/// the writer could not keep (cut off at a full disk, or arrived while it
+/// was full).
+fn report(ctx: &mut ProcessContext, c: &mut Counts, writer: Option<&Writer>) {
+    use std::fmt::Write as _;
+    let status = writer.map(Writer::status);
+    let state = status.map_or("counting", |s| s.state().as_str());
+    let faults = status.map_or(0, |s| s.faults());
+    for _ in c.faults_seen..faults {
+        ctx.fault();
+    }
+    c.faults_seen = faults;
+    let disk_full = status.is_some_and(|s| s.state() == WriterState::DiskFull);
+    match (ctx.state(), disk_full) {
+        (ProcessState::Running | ProcessState::Ready, true) => {
+            ctx.set_state(ProcessState::Faulted);
+        }
+        (ProcessState::Faulted, false) => ctx.set_state(ProcessState::Running),
+        _ => {}
+    }
+    let d = ctx.detail_mut();
+    d.clear();
+    let _ = write!(d, "{state}");
+    if let Some(s) = status {
+        let _ = write!(d, " part={}", s.part());
+    }
+    slash(d, "rx", std::array::from_fn(|i| c.seq[i].received));
+    slash(d, "drop", std::array::from_fn(|i| c.seq[i].dropped));
+    if let Some(s) = status {
+        slash(d, "busy", c.busy);
+        slash(d, "lost", s.lost());
+        let _ = write!(d, " full={}", s.disk_full_episodes());
+    }
+}
+
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
+    let delay = sync_delay()?;
     let node = ctx.node();
     let states = node.subscriber_with_buffer(JOINT_STATE, 256)?;
     let references = node.subscriber_with_buffer(MOTION_REFERENCE, 256)?;
     let commands = node.subscriber_with_buffer(JOINT_COMMAND, 256)?;
     let detections = node.subscriber_with_buffer(SNAP_DETECTION, 256)?;
-    let (mut s, mut r, mut c, mut d) = (
-        SeqCounter::default(),
-        SeqCounter::default(),
-        SeqCounter::default(),
-        SeqCounter::default(),
-    );
-    let mut recording = match &ctx.config().logger.directory {
-        Some(dir) => match start_recording(ctx, dir) {
-            Ok(rec) => {
-                tracing::info!(
-                    "recording every topic to {} (.part until it is finished)",
-                    rec.path().display()
-                );
-                Some(rec)
-            }
-            Err(e) => {
-                tracing::error!("cannot record: {e}; counting only");
+    let mut c = Counts::default();
+    let mut writer = match ctx.config().logger.directory.clone() {
+        Some(dir) => {
+            let w = start_writer(ctx, &dir, delay);
+            if w.is_none() {
                 ctx.fault();
-                None
             }
-        },
+            w
+        }
         None => None,
     };
     // Every topic is drained at a pace that keeps a quarter of the
@@ -90,79 +223,50 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let rate = u64::from(ctx.config().cell.rate_hz.max(1));
     let drain_every = Duration::from_millis((256 * 1000 / rate / 4).clamp(1, 100));
     ctx.set_tick_period(drain_every);
-    // Drains every topic into the counters and the recording; a failed
-    // write or checkpoint ends the recording (never back-pressure the cell:
-    // the `.part` file keeps every chunk up to the last checkpoint).
-    let mut drain = |ctx: &mut ProcessContext, recording: &mut Option<McapLog>| -> usize {
-        let mut failed: Option<LogError> = None;
-        let mut w = |rec: &mut Option<McapLog>,
-                     f: &mut dyn FnMut(&mut McapLog) -> Result<(), LogError>| {
-            if let Some(rec) = rec
-                && failed.is_none()
-                && let Err(e) = f(rec)
+    // Drains every topic into the counters and the writer's channel; never
+    // waits for the writer (a full channel drops and counts).
+    let drain = |ctx: &mut ProcessContext, c: &mut Counts, writer: Option<&Writer>| {
+        let send = |c: &mut Counts, s: Sample| {
+            if let Some(w) = writer
+                && !w.try_send(Msg::Sample(s))
             {
-                failed = Some(e);
+                c.busy[s.topic()] += 1;
             }
         };
         let n = states.for_each(|x| {
-            s.record(x.seq);
-            w(recording, &mut |r| r.joint_state(x));
+            c.seq[0].record(x.seq);
+            send(c, Sample::State(*x));
         }) + references.for_each(|x| {
-            r.record(x.state_seq);
-            w(recording, &mut |r| r.motion_reference(x));
+            c.seq[1].record(x.state_seq);
+            send(c, Sample::Reference(*x));
         }) + commands.for_each(|x| {
-            c.record(x.state_seq);
-            w(recording, &mut |r| r.joint_command(x));
+            c.seq[2].record(x.state_seq);
+            send(c, Sample::Command(*x));
         }) + detections.for_each(|x| {
-            d.record(x.state_seq);
-            w(recording, &mut |r| r.snap_detection(x));
+            c.seq[3].record(x.state_seq);
+            send(c, Sample::Detection(*x));
         });
-        if let Some(rec) = recording.as_mut()
-            && failed.is_none()
-            && let Err(e) = rec.checkpoint()
-        {
-            failed = Some(e);
-        }
-        if let Some(e) = failed {
-            tracing::error!("recording failed: {e}; counting only from now on");
-            ctx.fault();
-            *recording = None;
+        if let Some(w) = writer {
+            // Dropped when the channel is full: the writer checkpoints
+            // after what it has anyway.
+            w.try_send(Msg::Checkpoint);
         }
         ctx.processed(n as u64);
-        let detail = format!(
-            "rx state={} ref={} cmd={} det={} dropped={}{}",
-            s.received,
-            r.received,
-            c.received,
-            d.received,
-            s.dropped + r.dropped + c.dropped + d.dropped,
-            if recording.is_some() {
-                " recording"
-            } else {
-                ""
-            }
-        );
-        ctx.set_detail(&detail);
-        n
+        report(ctx, c, writer);
     };
     ctx.ready();
     let result = ctx.run(&[], |ctx, wake| {
         if wake == Wake::Tick {
-            drain(ctx, &mut recording);
+            drain(ctx, &mut c, writer.as_ref());
         }
         Flow::Continue
     });
     // What arrived since the last tick goes into the recording too.
-    drain(ctx, &mut recording);
-    if let Some(rec) = recording {
-        let messages = rec.messages();
-        match rec.finish() {
-            Ok(path) => tracing::info!("recorded {messages} messages to {}", path.display()),
-            Err(e) => {
-                tracing::error!("finishing the recording failed: {e}");
-                ctx.fault();
-            }
-        }
+    drain(ctx, &mut c, writer.as_ref());
+    if let Some(w) = &mut writer {
+        w.finish();
     }
+    // The farewell heartbeat carries the final counts.
+    report(ctx, &mut c, writer.as_ref());
     result
 }
