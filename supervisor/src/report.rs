@@ -85,6 +85,10 @@ pub struct ProcessReport {
     pub processed: u64,
     /// Faults it reported.
     pub faults: u64,
+    /// Its last status line (the logger's: recording state, part file,
+    /// per-topic counts of received, dropped and lost samples).
+    #[serde(default)]
+    pub detail: String,
     /// Times it was reported unresponsive.
     pub unresponsive: u32,
     /// Scheduling the OS granted it ("SCHED_FIFO 60, CPUs 0-1", ...).

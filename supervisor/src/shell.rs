@@ -617,6 +617,7 @@ impl Supervisor {
                 cpu_percent: 100.0 * cpu / total,
                 processed: p.processed,
                 faults: p.faults,
+                detail: p.detail.to_string(),
                 unresponsive: p.unresponsive,
                 scheduling: self.scheduling.get(i).cloned().unwrap_or_default(),
                 generation: p.generation,

@@ -427,6 +427,17 @@ impl Core {
             b.state,
             Some(ProcessState::Ready | ProcessState::Running | ProcessState::Faulted)
         );
+        // A process that runs on in a named fault (the logger on a full
+        // disk) says so in its state; the report's events show when.
+        let faulted = b.state == Some(ProcessState::Faulted);
+        let fault_change = (faulted != p.faulted).then(|| {
+            p.faulted = faulted;
+            if faulted {
+                format!("running in a fault: {}", b.detail)
+            } else {
+                format!("fault cleared: {}", b.detail)
+            }
+        });
         let what = match p.state {
             SupervisedState::Starting if ready => {
                 p.state = SupervisedState::Running;
@@ -439,8 +450,8 @@ impl Core {
             }
             _ => None,
         };
-        if let Some(w) = what {
-            let name = p.name.clone();
+        let name = p.name.clone();
+        for w in [what, fault_change].into_iter().flatten() {
             self.log(&name, w);
         }
     }

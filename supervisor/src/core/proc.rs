@@ -78,6 +78,9 @@ pub struct Proc {
     pub faults: u64,
     /// Its last status line.
     pub detail: FixedStr<160>,
+    /// Whether its last heartbeat said it runs in a named fault (the
+    /// logger with a full disk): entering and leaving it are events.
+    pub(super) faulted: bool,
     /// CPU time of instances that ended (s).
     pub cpu_done_s: f64,
     /// CPU time of the running instance so far (s).
@@ -111,6 +114,7 @@ impl Proc {
             processed: 0,
             faults: 0,
             detail: FixedStr::empty(),
+            faulted: false,
             cpu_done_s: 0.0,
             cpu_live_s: 0.0,
             unresponsive: 0,

@@ -1389,3 +1389,31 @@ fn a_dmp_that_is_handed_no_motion_starts_with_an_empty_queue() {
     assert!(c.spawns.last().unwrap().2.motion.is_none());
     assert!(c.core.queued().is_empty(), "the new dmp knows none of them");
 }
+
+#[test]
+fn a_process_running_in_a_fault_is_an_event_and_so_is_its_end() {
+    let mut c = Cell::new();
+    c.start();
+    let pid = c.pid("logger");
+    let beat = |c: &mut Cell, state: ProcessState, detail: &str| {
+        c.on(Event::Heartbeat(Beat {
+            name: "logger",
+            pid: pid as u32,
+            state: Some(state),
+            processed: 1,
+            faults: 1,
+            detail: FixedStr::new(detail),
+        }));
+    };
+    beat(&mut c, ProcessState::Faulted, "disk-full part=1");
+    beat(&mut c, ProcessState::Faulted, "disk-full part=1");
+    // A fault is no failure: the process runs, the arm too.
+    assert_eq!(c.state("logger"), SupervisedState::Running);
+    assert_eq!(c.core.mode(), CellMode::Running);
+    assert_eq!(c.status_of("logger").detail.as_str(), "disk-full part=1");
+    beat(&mut c, ProcessState::Running, "recording part=2");
+    let events: Vec<&String> = c.logs.iter().filter(|l| l.contains("fault")).collect();
+    assert_eq!(events.len(), 2, "{events:?}");
+    assert!(events[0].contains("running in a fault: disk-full part=1"), "{events:?}");
+    assert!(events[1].contains("fault cleared: recording part=2"), "{events:?}");
+}
