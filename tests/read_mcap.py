@@ -63,6 +63,7 @@ def main():
         if kind == "summary":
             out["statistics"] = {
                 "message_count": r.statistics.message_count,
+                "chunk_count": r.statistics.chunk_count,
                 "channel_message_counts": {
                     r.channels[k].topic: v
                     for k, v in r.statistics.channel_message_counts.items()

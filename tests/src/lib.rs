@@ -77,14 +77,27 @@ impl Cell {
         let dir = tempfile::tempdir().expect("temp dir");
         let cfg_path = dir.path().join("cell.toml");
         std::fs::write(&cfg_path, config).expect("write config");
-        Self::launch(instance, dir, &cfg_path, duration)
+        Self::launch(instance, dir, &cfg_path, duration, &[])
+    }
+
+    /// [`Cell::start`] with `env` set for the launcher and its processes.
+    pub fn start_with_env(
+        instance: &str,
+        config: &str,
+        duration: Option<&str>,
+        env: &[(&str, &str)],
+    ) -> Cell {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let cfg_path = dir.path().join("cell.toml");
+        std::fs::write(&cfg_path, config).expect("write config");
+        Self::launch(instance, dir, &cfg_path, duration, env)
     }
 
     /// Starts `snapcell up` with the config file at `path` (its relative
     /// paths resolve beside it).
     pub fn start_file(instance: &str, path: &Path, duration: Option<&str>) -> Cell {
         let dir = tempfile::tempdir().expect("temp dir");
-        Self::launch(instance, dir, path, duration)
+        Self::launch(instance, dir, path, duration, &[])
     }
 
     fn launch(
@@ -92,8 +105,10 @@ impl Cell {
         dir: tempfile::TempDir,
         cfg_path: &Path,
         duration: Option<&str>,
+        env: &[(&str, &str)],
     ) -> Cell {
         let mut cmd = Command::new(bin("snapcell"));
+        cmd.envs(env.iter().copied());
         cmd.arg("up")
             .arg(cfg_path)
             .args(["--headless", "--instance", instance, "--report"])

@@ -264,6 +264,18 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     // What arrived since the last tick goes into the recording too.
     drain(ctx, &mut c, writer.as_ref());
     if let Some(w) = &mut writer {
+        // The writer finishes the part (a slow disk: a sync or two); the
+        // heartbeats go on meanwhile, so the logger never looks hung.
+        w.close();
+        let mut last = std::time::Instant::now();
+        while !w.is_done() {
+            std::thread::sleep(Duration::from_millis(10));
+            if last.elapsed() >= ctx.heartbeat_period() {
+                last = std::time::Instant::now();
+                report(ctx, &mut c, Some(w));
+                ctx.send_heartbeat();
+            }
+        }
         w.finish();
     }
     // The farewell heartbeat carries the final counts.

@@ -259,8 +259,18 @@ impl Writer {
         &self.status
     }
 
-    /// Lets the writer write what is queued, finish the part and stop;
-    /// waits for it.
+    /// Closes the channel: the writer writes what is queued, finishes the
+    /// part and stops ([`Writer::is_done`]).
+    pub fn close(&mut self) {
+        self.tx = None;
+    }
+
+    /// Whether the writer thread has stopped.
+    pub fn is_done(&self) -> bool {
+        self.thread.as_ref().is_none_or(JoinHandle::is_finished)
+    }
+
+    /// [`Writer::close`], then waits for the writer to stop.
     pub fn finish(&mut self) {
         self.tx = None;
         if let Some(t) = self.thread.take()

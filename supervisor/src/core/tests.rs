@@ -1414,6 +1414,12 @@ fn a_process_running_in_a_fault_is_an_event_and_so_is_its_end() {
     beat(&mut c, ProcessState::Running, "recording part=2");
     let events: Vec<&String> = c.logs.iter().filter(|l| l.contains("fault")).collect();
     assert_eq!(events.len(), 2, "{events:?}");
-    assert!(events[0].contains("running in a fault: disk-full part=1"), "{events:?}");
-    assert!(events[1].contains("fault cleared: recording part=2"), "{events:?}");
+    assert!(
+        events[0].contains("running in a fault: disk-full part=1"),
+        "{events:?}"
+    );
+    assert!(
+        events[1].contains("fault cleared: recording part=2"),
+        "{events:?}"
+    );
 }
