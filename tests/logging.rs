@@ -296,11 +296,12 @@ fn seqs(msgs: &[serde_json::Value]) -> Vec<u64> {
 }
 
 /// Each sync of the recording takes a second (injected): the writer
-/// thread waits, the drain thread does not. With draining and syncing on
-/// one thread (as before) a drain came every 1.1 s, 275 states per topic
-/// against 256-sample buffers, and heartbeats 1.1 s apart against a 1 s
-/// stall timeout; 300 ms syncs (the example) still fit in those
-/// buffers, so they could not tell the two designs apart.
+/// thread waits, the drain thread does not. With the sync on the drain
+/// thread (as before; tried by sleeping there) this test fails: the
+/// heartbeats come 1.1 s apart against a 1 s stall timeout and the logger
+/// is reported unresponsive. 300 ms syncs (the example) stay
+/// within both the stall timeout and the 256-sample buffers, so they could
+/// not tell the two designs apart.
 #[test]
 fn a_slow_sync_costs_no_sample_and_never_makes_the_logger_look_hung() {
     const DELAY_MS: u64 = 1000;

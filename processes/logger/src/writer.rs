@@ -60,6 +60,9 @@ impl Sample {
 }
 
 /// What the drain thread sends the writer.
+// By value on purpose: the bounded channel's slots are allocated once, a
+// boxed sample would be an allocation per sample.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy)]
 pub enum Msg {
     /// A sample to record.
