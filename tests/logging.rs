@@ -542,6 +542,13 @@ fn a_full_disk_is_reported_the_cell_runs_on_and_recording_resumes_in_a_new_part(
     assert_eq!(code, 0, "ctl stop: {err}");
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let wire = wire.finish();
+    for l in cell.stderr().lines().filter(|l| {
+        ["disk full", "closed at", "space again", "recording:"]
+            .iter()
+            .any(|k| l.contains(k))
+    }) {
+        println!("log: {l}");
+    }
     let report = cell.report();
     cell.assert_no_misses(&report);
     let logger = logger_report(&report);

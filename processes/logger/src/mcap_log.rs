@@ -277,10 +277,6 @@ impl McapLog {
             path: part.display().to_string(),
             source,
         };
-        let mc = |source| LogError::Mcap {
-            path: part.display().to_string(),
-            source,
-        };
         std::fs::create_dir_all(dir).map_err(|source| LogError::Io {
             path: dir.display().to_string(),
             source,
@@ -292,6 +288,27 @@ impl McapLog {
             });
         }
         let file = File::create_new(&part).map_err(io)?;
+        // A start that fails (a full disk) leaves no file behind.
+        Self::start(file, part.clone(), path, metadata, wall_offset_ns).inspect_err(|_| {
+            let _ = std::fs::remove_file(&part);
+        })
+    }
+
+    fn start(
+        file: File,
+        part: PathBuf,
+        path: PathBuf,
+        metadata: BTreeMap<String, String>,
+        wall_offset_ns: i128,
+    ) -> Result<Self, LogError> {
+        let io = |source| LogError::Io {
+            path: part.display().to_string(),
+            source,
+        };
+        let mc = |source| LogError::Mcap {
+            path: part.display().to_string(),
+            source,
+        };
         let mut sync_handle = file.try_clone().map_err(io)?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))

@@ -45,13 +45,14 @@ fn metadata(ctx: &ProcessContext) -> BTreeMap<String, String> {
 }
 
 /// Starts a recording named for the instance and the UTC start time
-/// (`-2`, `-3`, ... when a restarted logger starts within the same second).
+/// (`-2`, `-3`, ... when a restarted logger starts within the same second);
+/// on an error, also the name it tried.
 fn start_recording(
     ctx: &ProcessContext,
     dir: &std::path::Path,
     metadata: &BTreeMap<String, String>,
     offset: i128,
-) -> Result<McapLog, LogError> {
+) -> Result<McapLog, (LogError, String)> {
     let started = metadata.get("started_utc").map_or("", String::as_str);
     let base = format!(
         "{}-{}",
@@ -71,7 +72,7 @@ fn start_recording(
             {
                 n += 1;
             }
-            r => return r,
+            r => return r.map_err(|e| (e, name)),
         }
     }
 }
@@ -103,22 +104,27 @@ fn start_writer(ctx: &ProcessContext, dir: &std::path::Path, delay: Duration) ->
     // comparable across parts.
     let offset = wall_offset_ns();
     let metadata = metadata(ctx);
-    let first = match start_recording(ctx, dir, &metadata, offset) {
-        Ok(rec) => rec,
-        Err(e) => {
+    let (first, base) = match start_recording(ctx, dir, &metadata, offset) {
+        Ok(rec) => {
+            tracing::info!(
+                "recording every topic to {} (.part until it is finished)",
+                rec.path().display()
+            );
+            let base = rec
+                .path()
+                .file_stem()
+                .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+            (Some(rec), base)
+        }
+        // A full disk at the start: the writer looks for space like after
+        // any full disk, and starts the first part when there is some.
+        Err((e, name)) if e.is_disk_full() => (None, name),
+        Err((e, _)) => {
             tracing::error!("cannot record: {e}; counting only");
             return None;
         }
     };
-    tracing::info!(
-        "recording every topic to {} (.part until it is finished)",
-        first.path().display()
-    );
     let cfg = ctx.config();
-    let base = first
-        .path()
-        .file_stem()
-        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
     let rate = cfg.cell.rate_hz.max(1) as usize;
     let wcfg = WriterConfig {
         dir: dir.to_path_buf(),

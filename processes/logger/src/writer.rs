@@ -135,7 +135,8 @@ impl WriterStatus {
         WriterState::from_code(self.state.load(Ordering::Relaxed))
     }
 
-    /// The part being written (or last written), from 1.
+    /// The part being written (or last written), from 1 (0: none yet, the
+    /// disk was full at the start).
     pub fn part(&self) -> u32 {
         self.part.load(Ordering::Relaxed)
     }
@@ -222,14 +223,30 @@ pub struct Writer {
 
 impl Writer {
     /// Starts the writer thread on the first part, `first` (created by the
-    /// caller, so a recording that cannot start is reported at once).
-    pub fn start(cfg: WriterConfig, mut first: McapLog) -> std::io::Result<Self> {
+    /// caller, so a recording that cannot start is reported at once), or
+    /// with none when the disk was full: then it looks for space and
+    /// starts part 1 (named `cfg.base`) when there is some.
+    pub fn start(cfg: WriterConfig, mut first: Option<McapLog>) -> std::io::Result<Self> {
         let (tx, rx) = crossbeam_channel::bounded(cfg.capacity.max(1));
         let status = Arc::new(WriterStatus::default());
-        status.part.store(1, Ordering::Relaxed);
-        first.set_sync_delay(cfg.sync_delay);
+        match &mut first {
+            Some(f) => {
+                status.part.store(1, Ordering::Relaxed);
+                f.set_sync_delay(cfg.sync_delay);
+            }
+            None => {
+                tracing::warn!(
+                    "disk full: cannot start {}; looking for space every {} ms",
+                    cfg.base,
+                    cfg.probe_every.as_millis()
+                );
+                status.faults.store(1, Ordering::Relaxed);
+                status.disk_full_episodes.store(1, Ordering::Relaxed);
+                status.set_state(WriterState::DiskFull);
+            }
+        }
         let mut t = Thread {
-            rec: Some(first),
+            rec: first,
             status: status.clone(),
             done: [0; 4],
             next_probe: Instant::now(),
@@ -605,7 +622,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cfg = config(dir.path(), 16 * 1024);
         let first = McapLog::create(dir.path(), "rec", BTreeMap::new(), 0).unwrap();
-        let mut w = Writer::start(cfg, first).unwrap();
+        let mut w = Writer::start(cfg, Some(first)).unwrap();
         feed(&w, 1..=6000);
         w.finish();
         let st = w.status();
@@ -683,7 +700,7 @@ mod tests {
         // Leaves ~200 KiB: a few thousand states fill it.
         std::fs::write(dir.join("filler"), vec![1u8; 800 * 1024]).unwrap();
         let first = McapLog::create(&dir, "rec", BTreeMap::new(), 0).unwrap();
-        let mut w = Writer::start(config(&dir, 64 << 20), first).unwrap();
+        let mut w = Writer::start(config(&dir, 64 << 20), Some(first)).unwrap();
         let mut next = 1;
         while w.status().state() != WriterState::DiskFull {
             assert!(next < 100_000, "the disk never filled");
@@ -725,5 +742,48 @@ mod tests {
         assert_eq!(seqs2, (resumed..next).collect::<Vec<u64>>());
         assert_eq!(st.recorded()[0], kept + 500);
         assert_eq!(st.lost()[0], resumed - 1 - kept);
+    }
+
+    #[test]
+    fn a_full_disk_at_the_start_is_waited_out() {
+        let fs = match Tmpfs::mount("256k") {
+            Ok(fs) => fs,
+            Err(why) => {
+                println!("skipped: cannot mount a tmpfs ({why})");
+                return;
+            }
+        };
+        let dir = fs.0.join("rec");
+        std::fs::create_dir(&dir).unwrap();
+        // Fills the disk to the last byte.
+        let mut f = std::fs::File::create(fs.0.join("filler")).unwrap();
+        let chunk = vec![3u8; 4096];
+        while std::io::Write::write_all(&mut f, &chunk).is_ok() {}
+        drop(f);
+        let e = McapLog::create(&dir, "rec", BTreeMap::new(), 0)
+            .err()
+            .expect("no room for a start");
+        assert!(e.is_disk_full(), "{e}");
+        assert_eq!(
+            std::fs::read_dir(&dir).unwrap().count(),
+            0,
+            "nothing left behind"
+        );
+
+        let mut w = Writer::start(config(&dir, 64 << 20), None).unwrap();
+        let st = w.status();
+        assert_eq!(st.state(), WriterState::DiskFull);
+        assert_eq!((st.part(), st.disk_full_episodes(), st.faults()), (0, 1, 1));
+        feed(&w, 1..=100);
+        wait_for("counted as lost", || st.lost()[0] == 100);
+        std::fs::remove_file(fs.0.join("filler")).unwrap();
+        wait_for("recording", || st.state() == WriterState::Recording);
+        assert_eq!(st.part(), 1);
+        feed(&w, 101..=300);
+        w.finish();
+        let (seqs, summary) = seqs_of(&dir.join("rec.mcap"));
+        assert!(summary.is_some());
+        assert_eq!(seqs, (101..=300).collect::<Vec<u64>>());
+        assert_eq!(w.status().recorded()[0], 200);
     }
 }
