@@ -80,7 +80,7 @@ impl Cell {
         let dir = tempfile::tempdir().expect("temp dir");
         let cfg_path = dir.path().join("cell.toml");
         std::fs::write(&cfg_path, config).expect("write config");
-        Self::launch(instance, dir, &cfg_path, duration, None)
+        Self::launch(instance, dir, &cfg_path, duration, None, &[])
     }
 
     /// As [`Cell::start`], with the cell directory `run_dir`
@@ -90,14 +90,27 @@ impl Cell {
         let dir = tempfile::tempdir().expect("temp dir");
         let cfg_path = dir.path().join("cell.toml");
         std::fs::write(&cfg_path, config).expect("write config");
-        Self::launch(instance, dir, &cfg_path, duration, Some(run_dir))
+        Self::launch(instance, dir, &cfg_path, duration, Some(run_dir), &[])
+    }
+
+    /// [`Cell::start`] with `env` set for the launcher and its processes.
+    pub fn start_with_env(
+        instance: &str,
+        config: &str,
+        duration: Option<&str>,
+        env: &[(&str, &str)],
+    ) -> Cell {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let cfg_path = dir.path().join("cell.toml");
+        std::fs::write(&cfg_path, config).expect("write config");
+        Self::launch(instance, dir, &cfg_path, duration, None, env)
     }
 
     /// Starts `snapcell up` with the config file at `path` (its relative
     /// paths resolve beside it).
     pub fn start_file(instance: &str, path: &Path, duration: Option<&str>) -> Cell {
         let dir = tempfile::tempdir().expect("temp dir");
-        Self::launch(instance, dir, path, duration, None)
+        Self::launch(instance, dir, path, duration, None, &[])
     }
 
     fn launch(
@@ -106,8 +119,10 @@ impl Cell {
         cfg_path: &Path,
         duration: Option<&str>,
         run_dir: Option<&Path>,
+        env: &[(&str, &str)],
     ) -> Cell {
         let mut cmd = Command::new(bin("snapcell"));
+        cmd.envs(env.iter().copied());
         if let Some(r) = run_dir {
             cmd.env(runtime::cell_dir::RUN_DIR_ENV, r);
         }

@@ -82,6 +82,9 @@ pub struct Proc {
     pub n_inputs: u32,
     /// What its last heartbeat said it refused or lost, per topic it reads.
     pub inputs: [InputCount; MAX_INPUTS],
+    /// Whether its last heartbeat said it runs in a named fault (the
+    /// logger with a full disk): entering and leaving it are events.
+    pub(super) faulted: bool,
     /// CPU time of instances that ended (s).
     pub cpu_done_s: f64,
     /// CPU time of the running instance so far (s).
@@ -117,6 +120,7 @@ impl Proc {
             detail: FixedStr::empty(),
             n_inputs: 0,
             inputs: [InputCount::default(); MAX_INPUTS],
+            faulted: false,
             cpu_done_s: 0.0,
             cpu_live_s: 0.0,
             unresponsive: 0,
