@@ -696,3 +696,75 @@ fn small_parts_are_each_readable_and_together_hold_every_sample_in_order() {
     );
     assert!(all.len() >= 1000, "{} states", all.len());
 }
+
+/// The gaps in a run of sequence numbers: how many are missing between
+/// consecutive ones.
+fn missing(seqs: &[u64]) -> u64 {
+    seqs.windows(2).map(|w| w[1].saturating_sub(w[0] + 1)).sum()
+}
+
+/// Issue 10, item 8: a logger stopped for 2 s (500 states at 250 Hz) loses
+/// what its 256-sample buffer could not hold; it says how many per topic,
+/// and the recording's gaps are exactly that many.
+#[test]
+fn a_stopped_logger_reports_the_states_its_buffer_could_not_hold_and_the_recording_agrees() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let inst = unique_instance("mcap-stop");
+    // A stopped logger is not killed as hung within the 2 s.
+    let config = recording_config(
+        &rec,
+        &[("# hung_timeout_ms = 2000", "hung_timeout_ms = 6000")],
+    );
+    let mut cell = Cell::start(&inst, &config, Some("7s"));
+    cell.wait_running(Duration::from_secs(20));
+    std::thread::sleep(Duration::from_secs(2));
+    let logger = cell.pid_of("logger");
+    signal(logger, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(2));
+    signal(logger, libc::SIGCONT);
+    assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
+    let report = cell.report();
+    cell.assert_no_misses(&report);
+    let lr = logger_report(&report);
+    assert_eq!(
+        lr.restarts, 0,
+        "the stopped logger was restarted: {:?}",
+        report.events
+    );
+    let input = lr
+        .inputs
+        .iter()
+        .find(|i| i.topic == "joint_state")
+        .unwrap_or_else(|| panic!("the logger reports no joint_state counts: {:?}", lr.inputs));
+    println!("logger: {}; joint_state {input:?}", lr.detail);
+    // 2 s of states less the 256 its buffer held (less what it had drained
+    // of the last 100 ms before the stop, and the timing of the signals).
+    assert!(
+        (200..=300).contains(&input.dropped),
+        "{} states dropped in a 2 s stop with a 256-sample buffer",
+        input.dropped
+    );
+    assert_eq!(input.foreign, 0);
+    // The logger's own account agrees.
+    assert_eq!(
+        counts(&lr.detail, "drop")[0],
+        input.dropped,
+        "{}",
+        lr.detail
+    );
+    // The recording's gaps are those drops: every other state is there.
+    let mut states = Vec::new();
+    for f in files(&rec) {
+        let d = read_mcap(&f, false);
+        states.extend(seqs(d["messages"]["/joint_state"].as_array().unwrap()));
+    }
+    states.sort_unstable();
+    assert_eq!(
+        missing(&states),
+        input.dropped,
+        "the recording misses {} states, the logger reported {} dropped",
+        missing(&states),
+        input.dropped
+    );
+}
