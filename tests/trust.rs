@@ -278,3 +278,40 @@ fn a_second_command_server_cannot_join_a_running_cell() {
     let v: serde_json::Value = serde_json::from_str(&out).expect("status JSON");
     assert_eq!(v["launcher_pid"].as_u64(), Some(cell.launcher_pid() as u64));
 }
+
+#[test]
+fn ctl_refuses_an_answer_from_a_server_that_is_not_the_instances_launcher() {
+    let inst = unique_instance("rogue-ans");
+    // No cell runs; a rogue sets up the command service and answers "ok".
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s = stop.clone();
+    let name = inst.clone();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let server = std::thread::spawn(move || {
+        let node = CellNode::new(&name, "rogue").expect("rogue node");
+        let srv = node.command_server().expect("rogue server");
+        tx.send(()).unwrap();
+        let mut answered = 0;
+        while !s.load(std::sync::atomic::Ordering::SeqCst) {
+            answered += srv.serve(|_| shared_types::CommandResponse {
+                ok: 1,
+                generation: 0,
+                message: FixedStr::new("done"),
+                cell: CellStatus::default(),
+            });
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        answered
+    });
+    rx.recv().unwrap();
+    let (code, out, err) = snapcell(&["ctl", "--instance", &inst, "stop"], None);
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let answered = server.join().unwrap();
+    assert_eq!(answered, 1, "the rogue got no request");
+    assert_ne!(code, 0, "ctl took the rogue's answer: {out}");
+    let me = std::process::id();
+    assert!(
+        err.contains(&format!("pid {me}")) && err.contains("not the launcher"),
+        "{err}"
+    );
+}

@@ -113,6 +113,7 @@ pub fn quiet_iceoryx_logs() {
 pub struct CellNode {
     node: Node<Svc>,
     instance: String,
+    dir: std::path::PathBuf,
 }
 
 impl Debug for CellNode {
@@ -149,6 +150,7 @@ impl CellNode {
         Ok(Self {
             node,
             instance: instance.into(),
+            dir: dir.to_path_buf(),
         })
     }
 
@@ -354,7 +356,11 @@ impl CellNode {
                 service: COMMAND_SERVICE.into(),
                 reason: format!("{e:?}"),
             })?;
-        Ok(CommandClient { client })
+        Ok(CommandClient {
+            client,
+            dir: self.dir.clone(),
+            instance: self.instance.clone(),
+        })
     }
 }
 
@@ -640,6 +646,8 @@ impl CommandServer {
 /// The client side of the command channel.
 pub struct CommandClient {
     client: iceoryx2::port::client::Client<Svc, CommandRequest, (), CommandResponse, ()>,
+    dir: std::path::PathBuf,
+    instance: String,
 }
 
 impl CommandClient {
@@ -666,7 +674,24 @@ impl CommandClient {
         let deadline = std::time::Instant::now() + timeout;
         loop {
             match pending.receive() {
-                Ok(Some(response)) => return Ok(*response.payload()),
+                Ok(Some(response)) => {
+                    // Only the launcher that holds the instance's lock
+                    // answers for the cell (runtime::trust).
+                    let from = origin_pid(response.header().node_id());
+                    let holder =
+                        crate::instance_lock::InstanceLock::holder(&self.dir, &self.instance);
+                    if holder != Some(from) {
+                        return Err(err(format!(
+                            "the answer came from pid {from}, which is not the launcher of instance '{}' ({}): refused",
+                            self.instance,
+                            holder.map_or_else(
+                                || "no launcher holds the instance's lock".to_string(),
+                                |h| format!("the lock is held by pid {h}")
+                            )
+                        )));
+                    }
+                    return Ok(*response.payload());
+                }
                 Ok(None) => {}
                 Err(e) => return Err(err(format!("cannot receive: {e:?}"))),
             }
