@@ -236,7 +236,7 @@ fn a_coworker_holds_and_pushes_the_arm_from_the_console_and_it_recovers() {
         None,
     );
     assert_eq!(code, 2);
-    assert!(err.contains("joint 9 does not exist"), "{err}");
+    assert!(err.contains("joint 9 is out of range 0..=6"), "{err}");
     assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
     let (states, refs) = (states.finish(), refs.finish());
     cell.assert_no_misses(&cell.report());

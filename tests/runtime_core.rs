@@ -370,6 +370,18 @@ fn bad_configs_exit_2_naming_file_and_key_and_start_nothing() {
             "backoff.toml",
             "processes.controller.backoff_ms",
         ),
+        (
+            "position_min = [-2.9, -2.9, -2.9, -2.9,",
+            "position_min = [-2.9, -2.9, -2.9, -1.0,",
+            "limits.toml",
+            "robot.initial_position[3]",
+        ),
+        (
+            "position_max = [2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9]",
+            "position_max = [2.9, 2.9]",
+            "limitlen.toml",
+            "robot.position_max",
+        ),
     ];
     for (old, new, file, key) in cases {
         expect_config_error(Some(&config_with(&[(old, new)])), file, key);
@@ -583,6 +595,14 @@ fn a_six_joint_cell_runs() {
         (
             "initial_position = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3, 0.7]",
             "initial_position = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3]",
+        ),
+        (
+            "position_min = [-2.9, -2.9, -2.9, -2.9, -2.9, -2.9, -2.9]",
+            "position_min = [-2.9, -2.9, -2.9, -2.9, -2.9, -2.9]",
+        ),
+        (
+            "position_max = [2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9]",
+            "position_max = [2.9, 2.9, 2.9, 2.9, 2.9, 2.9]",
         ),
         ("mode = \"hold\"", "mode = \"sine\""),
     ]);

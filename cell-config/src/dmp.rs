@@ -120,6 +120,18 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
                 return bad(key, format!("has {} values for {n} joints", g.len()));
             }
             check_finite(g, &key, None)?;
+            let (min, max) = cfg.robot.position_limits();
+            for (j, q) in g.iter().enumerate() {
+                if !(min[j]..=max[j]).contains(q) {
+                    return bad(
+                        format!("{key}[{j}]"),
+                        format!(
+                            "{q} rad is outside the joint's position limits [{}, {}] (robot.position_min, robot.position_max)",
+                            min[j], max[j]
+                        ),
+                    );
+                }
+            }
         }
     }
     for (key, v) in [
@@ -152,6 +164,24 @@ pub(crate) fn validate_sine(cfg: &CellConfig) -> Result<(), Invalid> {
         cfg.robot.joints as usize,
         None,
     )?;
+    if d.mode == DmpMode::Sine {
+        let r = &cfg.robot;
+        let (min, max) = r.position_limits();
+        let amplitude = crate::RobotSection::per_joint(&d.sine_amplitude, r.joints);
+        for j in 0..r.joints as usize {
+            let q = r.initial_position.get(j).copied().unwrap_or(0.0);
+            let a = amplitude[j].abs();
+            if q - a < min[j] || q + a > max[j] {
+                return bad(
+                    format!("dmp.sine_amplitude[{j}]"),
+                    format!(
+                        "the jog of {a} rad about the start {q} rad leaves the joint's position limits [{}, {}]",
+                        min[j], max[j]
+                    ),
+                );
+            }
+        }
+    }
     if !(d.sine_period_s.is_finite() && d.sine_period_s >= 0.1) {
         return bad(
             "dmp.sine_period_s",
@@ -195,6 +225,11 @@ mod tests {
                 "dmp.tasks[0].goal[1]",
                 "not finite",
             ),
+            (
+                tasks("goal = [1.0, -3.0]"),
+                "dmp.tasks[0].goal[1]",
+                "-3 rad is outside the joint's position limits [-2.9, 2.9]",
+            ),
             (with("[dmp]\nalpha_e = -1.0"), "dmp.alpha_e", ">= 0"),
             (with("[dmp]\nk_c = nan"), "dmp.k_c", ">= 0"),
             (with("[dmp]\nk_t = -1.0"), "dmp.k_t", ">= 0"),
@@ -212,6 +247,11 @@ mod tests {
                 with("[dmp]\nsine_amplitude = [nan]"),
                 "dmp.sine_amplitude[0]",
                 "not finite",
+            ),
+            (
+                with("[dmp]\nmode = \"sine\"\nsine_amplitude = [0.5, 3.0]"),
+                "dmp.sine_amplitude[1]",
+                "the jog of 3 rad about the start 0 rad leaves the joint's position limits [-2.9, 2.9]",
             ),
             (
                 with("[dmp]\nsine_period_s = 0.05"),

@@ -39,6 +39,14 @@ pub struct RobotSection {
     /// Initial joint positions (rad); missing joints start at 0.
     #[serde(default)]
     pub initial_position: Vec<f64>,
+    /// Lowest position per joint (rad), one value per joint; empty:
+    /// [`DEFAULT_POSITION_LIMIT`] below 0 for every joint.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub position_min: Vec<f64>,
+    /// Highest position per joint (rad), one value per joint; empty:
+    /// [`DEFAULT_POSITION_LIMIT`] for every joint.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub position_max: Vec<f64>,
     /// Velocity limit per joint (rad/s); one value applies to all.
     pub max_velocity: Vec<f64>,
     /// Acceleration limit per joint (rad/s²); one value applies to all.
@@ -148,7 +156,33 @@ pub struct PerturbationConfig {
     pub knots: Vec<Vec<f64>>,
 }
 
+/// The position limit of a joint without `robot.position_min` /
+/// `robot.position_max` (rad): ±2.9 rad, about ±166°, inside the range of
+/// every joint of the common 6- and 7-axis arms.
+pub const DEFAULT_POSITION_LIMIT: f64 = 2.9;
+
 impl RobotSection {
+    /// The position limits per joint (rad): `(min, max)`, the defaults
+    /// where the config gives none (entries beyond `joints` are 0).
+    pub fn position_limits(&self) -> ([f64; MAX_JOINTS], [f64; MAX_JOINTS]) {
+        let n = (self.joints as usize).min(MAX_JOINTS);
+        let mut min = [0.0; MAX_JOINTS];
+        let mut max = [0.0; MAX_JOINTS];
+        for j in 0..n {
+            min[j] = self
+                .position_min
+                .get(j)
+                .copied()
+                .unwrap_or(-DEFAULT_POSITION_LIMIT);
+            max[j] = self
+                .position_max
+                .get(j)
+                .copied()
+                .unwrap_or(DEFAULT_POSITION_LIMIT);
+        }
+        (min, max)
+    }
+
     /// `values` expanded to one entry per joint (a single value applies to all).
     pub fn per_joint(values: &[f64], joints: u32) -> [f64; MAX_JOINTS] {
         let mut out = [0.0; MAX_JOINTS];
@@ -197,6 +231,7 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
         );
     }
     check_finite(&r.initial_position, "robot.initial_position", None)?;
+    validate_position_limits(r)?;
     for (key, values) in [
         ("robot.max_velocity", &r.max_velocity),
         ("robot.max_acceleration", &r.max_acceleration),
@@ -211,6 +246,49 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
         Some(|v: f64| v >= 0.0),
     )?;
     check_non_negative("robot.torque_noise", r.torque_noise)
+}
+
+/// The position limits: one finite value per joint each, min below max,
+/// the start pose (`robot.initial_position`, missing joints at 0) inside.
+fn validate_position_limits(r: &RobotSection) -> Result<(), Invalid> {
+    let n = r.joints as usize;
+    for (key, values) in [
+        ("robot.position_min", &r.position_min),
+        ("robot.position_max", &r.position_max),
+    ] {
+        if !values.is_empty() && values.len() != n {
+            return bad(
+                key,
+                format!("has {} values for {n} joints (one per joint)", values.len()),
+            );
+        }
+        check_finite(values, key, None)?;
+    }
+    let (min, max) = r.position_limits();
+    for j in 0..n {
+        if min[j] >= max[j] {
+            return bad(
+                format!("robot.position_max[{j}]"),
+                format!(
+                    "{} must be above robot.position_min[{j}] = {}",
+                    max[j], min[j]
+                ),
+            );
+        }
+    }
+    for j in 0..n {
+        let q = r.initial_position.get(j).copied().unwrap_or(0.0);
+        if !(min[j]..=max[j]).contains(&q) {
+            return bad(
+                format!("robot.initial_position[{j}]"),
+                format!(
+                    "{q} rad is outside the joint's position limits [{}, {}] (robot.position_min, robot.position_max)",
+                    min[j], max[j]
+                ),
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The rules of `[robot.conditions]` and `[[robot.perturbations]]`.
@@ -322,6 +400,49 @@ mod tests {
                 with("[robot]\ninitial_position = [0.0, nan]"),
                 "robot.initial_position[1]",
                 "not finite",
+            ),
+            (
+                with("[robot]\nposition_min = [-1.0]"),
+                "robot.position_min",
+                "has 1 values for 2 joints",
+            ),
+            (
+                with("[robot]\nposition_max = [1.0, 1.0, 1.0]"),
+                "robot.position_max",
+                "has 3 values for 2 joints",
+            ),
+            (
+                with("[robot]\nposition_max = [1.0, inf]"),
+                "robot.position_max[1]",
+                "not finite",
+            ),
+            (
+                with("[robot]\nposition_min = [nan, -1.0]"),
+                "robot.position_min[0]",
+                "not finite",
+            ),
+            (
+                with("[robot]\nposition_min = [-1.0, 1.0]\nposition_max = [1.0, 1.0]"),
+                "robot.position_max[1]",
+                "1 must be above robot.position_min[1] = 1",
+            ),
+            (
+                with("[robot]\nposition_min = [-1.0, 3.0]"),
+                "robot.position_max[1]",
+                "2.9 must be above robot.position_min[1] = 3",
+            ),
+            (
+                with("[robot]\ninitial_position = [0.0, 3.0]"),
+                "robot.initial_position[1]",
+                "3 rad is outside the joint's position limits [-2.9, 2.9]",
+            ),
+            (
+                // A joint the start pose leaves out starts at 0.
+                with(
+                    "[robot]\ninitial_position = [0.5]\nposition_min = [0.0, 0.5]\nposition_max = [1.0, 1.0]",
+                ),
+                "robot.initial_position[1]",
+                "0 rad is outside the joint's position limits [0.5, 1]",
             ),
             (
                 with("[robot]\nmax_velocity = [1.0, 2.0, 3.0]"),
@@ -452,6 +573,25 @@ mod tests {
             assert!(text.contains(kind.as_str()));
         }
         assert_eq!(accepted(crate::testing::BASE).robot.backend, Backend::Sim);
+    }
+
+    #[test]
+    fn position_limits_default_to_2_9_rad_and_round_trip() {
+        let c = accepted(crate::testing::BASE);
+        let (min, max) = c.robot.position_limits();
+        assert_eq!(&min[..3], &[-2.9, -2.9, 0.0]);
+        assert_eq!(&max[..3], &[2.9, 2.9, 0.0]);
+        assert!(
+            !c.to_toml().contains("position_m"),
+            "defaults are not written"
+        );
+        let c = accepted(&with(
+            "[robot]\ninitial_position = [0.5, -0.5]\nposition_min = [0.5, -1.0]\nposition_max = [1.0, 2.0]",
+        ));
+        assert_eq!(c.robot.position_limits().0[..2], [0.5, -1.0]);
+        assert_eq!(c.robot.position_limits().1[..2], [1.0, 2.0]);
+        let again = crate::CellConfig::parse(&c.to_toml(), "again.toml").unwrap();
+        assert_eq!(again.robot, c.robot);
     }
 
     #[test]

@@ -90,6 +90,16 @@ fn the_end_to_end_table_of_bad_configs_names_the_same_keys() {
             "backoff_ms = 0",
             "processes.controller.backoff_ms",
         ),
+        (
+            "position_min = [-2.9, -2.9, -2.9, -2.9,",
+            "position_min = [-2.9, -2.9, -2.9, -1.0,",
+            "robot.initial_position[3]",
+        ),
+        (
+            "position_max = [2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9]",
+            "position_max = [2.9, 2.9]",
+            "robot.position_max",
+        ),
     ] {
         assert!(base.contains(old), "{old}");
         let text = base.replacen(old, new, 1);

@@ -97,8 +97,9 @@ pub enum Cmd {
         /// Instance name.
         #[arg(long, default_value = "default")]
         instance: String,
-        /// The command and its arguments.
-        #[arg(required = true, num_args = 1..)]
+        /// The command and its arguments (a negative number is an
+        /// argument too: `perturb move -0.5 1 3`).
+        #[arg(required = true, num_args = 1.., allow_negative_numbers = true)]
         words: Vec<String>,
     },
     /// (internal) Run the built-in program of ROLE in this process; the

@@ -124,11 +124,21 @@ pub fn swap(instance: &str, model: &Path, timeout: Duration) -> ExitCode {
     ExitCode::from(1)
 }
 
+/// The longest command line a request carries (bytes).
+const MAX_LINE: usize = 256;
+
 /// Sends `line` to the cell `instance` and `show`s an accepted answer; a
 /// refusal exits 2, a cell that cannot be reached 1.
 fn ctl(instance: &str, line: &str, show: impl FnOnce(&shared_types::CommandResponse)) -> ExitCode {
     if let Err(m) = shared_types::services::validate_instance(instance) {
         return crate::usage(&format!("--instance: {m}"));
+    }
+    // The request holds 256 bytes; a longer line would arrive cut.
+    if line.len() > MAX_LINE {
+        return crate::usage(&format!(
+            "the command is {} bytes long, out of range 1..={MAX_LINE} bytes",
+            line.len()
+        ));
     }
     let result = console::Console::connect(instance).and_then(|c| c.call(line));
     match result {

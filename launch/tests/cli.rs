@@ -45,6 +45,39 @@ fn usage_errors_exit_2() {
 }
 
 #[test]
+fn ctl_takes_negative_numbers_and_refuses_a_line_longer_than_a_request() {
+    // No cell of this instance runs: a parsed command fails to connect
+    // (exit 1), where a usage error would be exit 2.
+    let out = Command::new(BIN)
+        .args([
+            "ctl",
+            "--instance",
+            "t-no-such-cell",
+            "perturb",
+            "move",
+            "-0.5",
+            "1",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(!err.contains("unexpected argument"), "{err}");
+    let long = "f".repeat(300);
+    let out = Command::new(BIN)
+        .args(["ctl", "--instance", "t-no-such-cell", "restart", &long])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("the command is 308 bytes long, out of range 1..=256 bytes"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_six_joint_config_is_accepted() {
     let text = std::fs::read_to_string(CONFIG)
         .unwrap()
@@ -52,6 +85,14 @@ fn a_six_joint_config_is_accepted() {
         .replace(
             "initial_position = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3, 0.7]",
             "initial_position = [0.0, -0.5, 0.0, -1.8, 0.0, 1.3]",
+        )
+        .replace(
+            "[-2.9, -2.9, -2.9, -2.9, -2.9, -2.9, -2.9]",
+            "[-2.9, -2.9, -2.9, -2.9, -2.9, -2.9]",
+        )
+        .replace(
+            "[2.9, 2.9, 2.9, 2.9, 2.9, 2.9, 2.9]",
+            "[2.9, 2.9, 2.9, 2.9, 2.9, 2.9]",
         );
     let dir = std::env::temp_dir().join(format!("snapcell-6j-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -27,6 +27,15 @@
 //!
 //! Perturbations act like a human co-worker on the arm, see [`Perturbation`].
 //! [`Plant::step`] does not allocate.
+//!
+//! Joint position limits ([`Plant::set_position_limits`], none unless set)
+//! are the robot's own: after the perturbations, each joint's velocity
+//! towards a limit is capped at [`stoppable_velocity`] of the distance left,
+//! the fastest from which braking at the joint's acceleration limit still
+//! comes to rest at the limit. A joint pushed towards a limit therefore
+//! brakes within its acceleration limit and stops at it, never past it
+//! (and the position is clamped to the limit against rounding). Far from
+//! the limits nothing changes.
 
 use crate::rng::Rng;
 use crate::{Joints, MAX_JOINTS};
@@ -179,6 +188,48 @@ pub struct Measurement {
     pub yd: Joints,
 }
 
+/// Joint position limits and the deceleration with which a joint is
+/// stopped at them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionLimits {
+    /// Lowest position per joint.
+    pub min: Joints,
+    /// Highest position per joint.
+    pub max: Joints,
+    /// Deceleration per joint (> 0) of the stop at a limit: the joint's
+    /// acceleration limit.
+    pub brake: Joints,
+}
+
+/// The fastest velocity a joint may have for one step of `dt` towards a
+/// limit `distance` away such that braking at `brake` afterwards (one step
+/// of `brake·dt` less per step, as the safe-stop brake does) comes to rest
+/// at the limit at the latest: the largest `v` with
+/// `dt·Σₖ max(v − k·brake·dt, 0) ≤ distance`. Following it step by step
+/// slows the joint by exactly `brake·dt` per step. 0 for no distance left.
+pub fn stoppable_velocity(distance: f64, brake: f64, dt: f64) -> f64 {
+    if distance.is_nan() || distance <= 0.0 {
+        return 0.0;
+    }
+    let step = brake * dt; // velocity given up per step
+    let u = distance / (step * dt); // the distance in units of brake·dt²
+    if !u.is_finite() {
+        return f64::INFINITY;
+    }
+    // m whole steps of `step`, then f of one: v = (m + f)·step covers
+    // (m + 1)(m/2 + f)·step·dt; m is the largest with m(m + 1)/2 <= u.
+    let mut m = ((1.0 + 8.0 * u).sqrt() - 1.0) / 2.0;
+    m = m.floor();
+    while m > 0.0 && m * (m + 1.0) / 2.0 > u {
+        m -= 1.0;
+    }
+    while (m + 1.0) * (m + 2.0) / 2.0 <= u {
+        m += 1.0;
+    }
+    let f = (u / (m + 1.0) - m / 2.0).clamp(0.0, 1.0);
+    (m + f) * step
+}
+
 /// True (noise-free, undelayed) plant state.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct TrueState {
@@ -222,6 +273,7 @@ pub struct Plant {
     head: usize,
     pushed: usize,
     perturbations: Vec<Perturbation>,
+    limits: Option<PositionLimits>,
 }
 
 impl Plant {
@@ -259,6 +311,7 @@ impl Plant {
             head: 0,
             pushed: 0,
             perturbations: Vec::new(),
+            limits: None,
         };
         p.reset(&[0.0; MAX_JOINTS]);
         Ok(p)
@@ -273,6 +326,16 @@ impl Plant {
     /// Adds a perturbation.
     pub fn add_perturbation(&mut self, p: Perturbation) {
         self.perturbations.push(p);
+    }
+
+    /// Sets the joints' position limits (see the module's documentation).
+    pub fn set_position_limits(&mut self, limits: PositionLimits) {
+        self.limits = Some(limits);
+    }
+
+    /// The position limits, if set.
+    pub fn position_limits(&self) -> Option<&PositionLimits> {
+        self.limits.as_ref()
     }
 
     /// Puts the arm at rest at `y0` at time 0 and restarts the measurement
@@ -344,8 +407,21 @@ impl Plant {
                 }
             }
         }
+        if let Some(l) = &self.limits {
+            for j in 0..n {
+                let y = self.state.y[j];
+                let up = stoppable_velocity(l.max[j] - y, l.brake[j], dt);
+                let down = stoppable_velocity(y - l.min[j], l.brake[j], dt);
+                self.state.yd[j] = self.state.yd[j].min(up).max(-down);
+            }
+        }
         for j in 0..n {
             self.state.y[j] += self.state.yd[j] * dt;
+        }
+        if let Some(l) = &self.limits {
+            for j in 0..n {
+                self.state.y[j] = self.state.y[j].clamp(l.min[j], l.max[j]);
+            }
         }
         self.state.t = t_new;
         let phi = (-dt / self.cond.slow_error_tau).exp();
@@ -380,5 +456,114 @@ impl Plant {
     /// Conditions.
     pub fn conditions(&self) -> &Conditions {
         &self.cond
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The distance braking at `brake` covers from moving at `v` for one
+    /// step (the sum the cap is defined by).
+    fn distance_to_rest(v: f64, brake: f64, dt: f64) -> f64 {
+        let mut d = 0.0;
+        let mut v = v;
+        while v > 0.0 {
+            d += v * dt;
+            v -= brake * dt;
+        }
+        d
+    }
+
+    #[test]
+    fn stoppable_velocity_is_the_fastest_that_still_stops_in_time() {
+        let (brake, dt) = (10.0, 0.004);
+        assert_eq!(stoppable_velocity(0.0, brake, dt), 0.0);
+        assert_eq!(stoppable_velocity(-1.0, brake, dt), 0.0);
+        assert_eq!(stoppable_velocity(f64::NAN, brake, dt), 0.0);
+        // Whole steps: 3 steps of 0.04 rad/s cover (3 + 2 + 1)·0.04·dt.
+        let d = 6.0 * 0.04 * dt;
+        assert!((stoppable_velocity(d, brake, dt) - 0.12).abs() < 1e-12);
+        for i in 1..2000 {
+            let d = i as f64 * 1.7e-4;
+            let v = stoppable_velocity(d, brake, dt);
+            assert!(
+                distance_to_rest(v, brake, dt) <= d * (1.0 + 1e-9),
+                "d = {d}"
+            );
+            assert!(
+                distance_to_rest(v * 1.001 + 1e-9, brake, dt) > d,
+                "d = {d}: a faster joint would pass"
+            );
+        }
+    }
+
+    fn limited(n: usize) -> Plant {
+        let mut p = Plant::new(n, Conditions::ideal(), 1).unwrap();
+        p.set_position_limits(PositionLimits {
+            min: [-1.0; MAX_JOINTS],
+            max: [0.5; MAX_JOINTS],
+            brake: [10.0; MAX_JOINTS],
+        });
+        p
+    }
+
+    #[test]
+    fn a_push_towards_a_limit_brakes_within_the_limit_and_stops_at_it() {
+        let dt = 0.004;
+        for push in [1.5, 1e30, f64::MAX] {
+            let mut p = limited(2).with_perturbation(Perturbation::Move {
+                t0: 0.0,
+                t1: 2.0,
+                velocity: [push, -push, 0.0, 0.0, 0.0, 0.0, 0.0],
+                joints: 0b11,
+            });
+            let mut last = *p.true_state();
+            for k in 0..500 {
+                p.step(&[0.0; MAX_JOINTS], dt);
+                let s = *p.true_state();
+                for j in 0..2 {
+                    assert!(
+                        (-1.0..=0.5).contains(&s.y[j]),
+                        "push {push}, step {k}: {:?}",
+                        s.y
+                    );
+                    assert!(s.yd[j].is_finite());
+                }
+                if k > 0 {
+                    // After the first step (the push's own jump), the arm's
+                    // braking never exceeds its acceleration limit.
+                    for j in 0..2 {
+                        let a = (s.yd[j] - last.yd[j]).abs() / dt;
+                        assert!(a <= 10.0 * (1.0 + 1e-9), "push {push}, step {k}: {a}");
+                    }
+                }
+                last = s;
+            }
+            // Pushed for 2 s: at rest at the limits.
+            let s = p.true_state();
+            assert_eq!((s.y[0], s.yd[0]), (0.5, 0.0), "push {push}");
+            assert_eq!((s.y[1], s.yd[1]), (-1.0, 0.0), "push {push}");
+        }
+    }
+
+    #[test]
+    fn a_push_at_moderate_speed_is_unchanged_far_from_the_limits() {
+        let push = Perturbation::Move {
+            t0: 0.0,
+            t1: 0.2,
+            velocity: [0.5; MAX_JOINTS],
+            joints: 0b1,
+        };
+        let mut free = Plant::new(1, Conditions::ideal(), 1)
+            .unwrap()
+            .with_perturbation(push.clone());
+        let mut bounded = limited(1).with_perturbation(push);
+        for _ in 0..50 {
+            free.step(&[0.0; MAX_JOINTS], 0.004);
+            bounded.step(&[0.0; MAX_JOINTS], 0.004);
+            assert_eq!(free.true_state(), bounded.true_state());
+        }
+        assert!((bounded.true_state().y[0] - 0.1).abs() < 1e-9);
     }
 }

@@ -70,6 +70,23 @@ pub const HELP: &[(&str, &str)] = &[
     ),
 ];
 
+/// The longest perturbation `ctl perturb` asks for (s).
+pub const MAX_PERTURB_SECONDS: f64 = 600.0;
+/// The longest file path or process name a command takes (bytes).
+pub const MAX_ARGUMENT_BYTES: usize = 256;
+/// Joints a command can name (the most an arm has).
+const MAX_JOINTS: u32 = shared_types::MAX_JOINTS as u32;
+
+/// A number for messages: plain when short, in exponent form when huge or tiny.
+pub fn show(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && !(1e-4..1e6).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 fn number(word: &str, what: &str) -> Result<f64, String> {
     match word.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
@@ -78,21 +95,46 @@ fn number(word: &str, what: &str) -> Result<f64, String> {
 }
 
 fn joints(words: &[&str]) -> Result<Vec<u32>, String> {
-    words
-        .iter()
-        .map(|w| {
-            w.parse::<u32>()
-                .map_err(|_| format!("joint '{w}' is not a joint number"))
-        })
-        .collect()
+    let mut out: Vec<u32> = Vec::with_capacity(words.len());
+    for w in words {
+        let j = w
+            .parse::<u32>()
+            .map_err(|_| format!("joint '{w}' is not a joint number"))?;
+        if j >= MAX_JOINTS {
+            return Err(format!(
+                "joint {j} is out of range 0..={} (an arm has at most {MAX_JOINTS} joints)",
+                MAX_JOINTS - 1
+            ));
+        }
+        if out.contains(&j) {
+            return Err(format!("joint {j} is named twice"));
+        }
+        out.push(j);
+    }
+    Ok(out)
 }
 
 fn seconds(word: &str) -> Result<f64, String> {
     let s = number(word, "duration")?;
-    if s > 0.0 && s <= 600.0 {
+    if s > 0.0 && s <= MAX_PERTURB_SECONDS {
         Ok(s)
     } else {
-        Err(format!("duration {s} s is out of range (0, 600]"))
+        Err(format!(
+            "duration {} s is out of range (0, {MAX_PERTURB_SECONDS}] s",
+            show(s)
+        ))
+    }
+}
+
+/// A file path or process name, at most [`MAX_ARGUMENT_BYTES`] long.
+fn argument(word: &str, what: &str) -> Result<String, String> {
+    if word.len() > MAX_ARGUMENT_BYTES {
+        Err(format!(
+            "{what} is {} bytes long, out of range 1..={MAX_ARGUMENT_BYTES} bytes",
+            word.len()
+        ))
+    } else {
+        Ok(word.to_string())
     }
 }
 
@@ -118,16 +160,16 @@ pub fn parse(line: &str) -> Result<CellCommand, String> {
                 .into(),
         ),
         ["dmp", "run", file] => Ok(CellCommand::DmpRun {
-            file: (*file).to_string(),
+            file: argument(file, "FILE")?,
         }),
         ["dmp", ..] => Err("usage: dmp run FILE".into()),
         ["swap", process, file] => Ok(CellCommand::Swap {
-            process: (*process).to_string(),
-            file: (*file).to_string(),
+            process: argument(process, "the process")?,
+            file: argument(file, "MODEL")?,
         }),
         ["swap", ..] => Err("usage: swap classifier MODEL".into()),
         ["restart", process] => Ok(CellCommand::Restart {
-            process: (*process).to_string(),
+            process: argument(process, "NAME")?,
         }),
         ["restart", ..] => Err("usage: restart NAME".into()),
         [c @ ("status" | "stop"), extra @ ..] => Err(format!(
@@ -172,6 +214,61 @@ mod tests {
                 .contains("'x' is not a finite number")
         );
         assert!(parse("perturb stop 1 q").unwrap_err().contains("joint 'q'"));
+    }
+
+    #[test]
+    fn every_argument_is_bounded_and_a_refusal_names_it_its_value_and_the_range() {
+        let refused = |line: &str, why: &str| {
+            let e = parse(line).unwrap_err();
+            assert_eq!(e, why, "{line}");
+        };
+        refused("perturb stop 0", "duration 0 s is out of range (0, 600] s");
+        refused(
+            "perturb move 0.1 601 0",
+            "duration 601 s is out of range (0, 600] s",
+        );
+        refused(
+            "perturb move 0.1 1e30",
+            "duration 1e30 s is out of range (0, 600] s",
+        );
+        refused(
+            "perturb move 1e999 1",
+            "velocity '1e999' is not a finite number",
+        );
+        refused(
+            "perturb move nan 1",
+            "velocity 'nan' is not a finite number",
+        );
+        refused(
+            "perturb stop 1 7",
+            "joint 7 is out of range 0..=6 (an arm has at most 7 joints)",
+        );
+        refused(
+            "perturb stop 1 4294967296",
+            "joint '4294967296' is not a joint number",
+        );
+        refused("perturb stop 1 2 2", "joint 2 is named twice");
+        let long = "f".repeat(257);
+        refused(
+            &format!("dmp run {long}"),
+            "FILE is 257 bytes long, out of range 1..=256 bytes",
+        );
+        refused(
+            &format!("swap classifier {long}"),
+            "MODEL is 257 bytes long, out of range 1..=256 bytes",
+        );
+        refused(
+            &format!("restart {long}"),
+            "NAME is 257 bytes long, out of range 1..=256 bytes",
+        );
+        // At the bounds: accepted.
+        assert!(parse("perturb stop 600 0 1 2 3 4 5 6").is_ok());
+        assert!(parse(&format!("dmp run {}", "f".repeat(256))).is_ok());
+        // The velocity is bounded by the arm's limits (the core's check).
+        assert!(parse("perturb move 1e30 1").is_ok());
+        assert_eq!(show(1e30), "1e30");
+        assert_eq!(show(-2.5), "-2.5");
+        assert_eq!(show(0.0), "0");
         assert!(parse("perturb hop").unwrap_err().contains("usage: perturb"));
         assert_eq!(
             parse("swap classifier m.toml"),

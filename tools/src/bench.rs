@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use controller::Tracker;
 use dmp_process::generator::{Generator, Mode};
-use robot_io::core::{RobotCore, classify};
+use robot_io::core::RobotCore;
 use runtime::clock::{monotonic_ns, sleep_until_ns};
 use runtime::config::{CellConfig, Role};
 use runtime::stats::Histogram;
@@ -209,7 +209,6 @@ pub fn in_process(cfg: &CellConfig, cycles: usize) -> Result<Histogram, String> 
     let mut robot = RobotCore::from_config(cfg)?;
     let mut generator = Generator::new(Mode::from_config(cfg, prims));
     let mut tracker = Tracker::new(cfg)?;
-    let n = cfg.robot.joints;
     let mut h = Histogram::new();
     let period = cfg.period_ns();
     let mut due = monotonic_ns() + period;
@@ -221,7 +220,7 @@ pub fn in_process(cfg: &CellConfig, cycles: usize) -> Result<Histogram, String> 
         let reference = generator.step(&state);
         let command = tracker.step(&reference, &state);
         let t1 = monotonic_ns();
-        robot.end_cycle(classify(&command, n), CellMode::Running);
+        robot.end_cycle(robot.outcome(&command), CellMode::Running);
         h.record(t1 - t0);
     }
     Ok(h)

@@ -10,7 +10,7 @@ use controller::Tracker;
 use dmp_process::generator::{Generator, Mode};
 use dmp_process::sequencer::Primitive;
 use motion::paper2::{self, PerturbationKind, Row};
-use robot_io::core::{RobotCore, classify};
+use robot_io::core::RobotCore;
 use runtime::config::{CellConfig, ControlLaw};
 use serde::Serialize;
 use shared_types::CellMode;
@@ -83,7 +83,7 @@ pub fn run(
         let state = robot.begin_cycle(CellMode::Running);
         let reference = generator.step(&state);
         let command = tracker.step(&reference, &state);
-        robot.end_cycle(classify(&command, n), CellMode::Running);
+        robot.end_cycle(robot.outcome(&command), CellMode::Running);
         let (y_u, ydd_u) = match &uncoupled {
             Some(u) => (u[k].y[joint], u[k].ydd[joint]),
             None => (reference.y[joint], reference.ydd[joint]),

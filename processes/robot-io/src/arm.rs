@@ -6,8 +6,16 @@
 //! What the cell sees ([`SimArm::q`], [`SimArm::qd`]) is the plant's
 //! measurement; limits and the safe-stop brake act on the true state, as a
 //! robot's own joint controllers do.
+//!
+//! Joint position limits: the arm itself never passes one. Whatever moves
+//! it (a command, a co-worker's push), a joint's velocity towards a limit
+//! is capped so that braking at its acceleration limit stops it at the
+//! limit ([`motion::plant::stoppable_velocity`]). A command that would need
+//! that cap ([`SimArm::limit_breach`]) is the caller's to refuse.
 
-use motion::plant::{Conditions, Perturbation, Plant, PlantError};
+use motion::plant::{
+    Conditions, Perturbation, Plant, PlantError, PositionLimits, stoppable_velocity,
+};
 use motion::rng::Rng;
 use shared_types::{Joints, MAX_JOINTS};
 
@@ -20,6 +28,10 @@ pub struct ArmParams {
     pub max_velocity: Joints,
     /// Acceleration limit per joint.
     pub max_acceleration: Joints,
+    /// Lowest position per joint (rad).
+    pub position_min: Joints,
+    /// Highest position per joint (rad).
+    pub position_max: Joints,
     /// Link inertia per joint (torque model).
     pub inertia: Joints,
     /// Viscous friction per joint (torque model).
@@ -30,6 +42,29 @@ pub struct ArmParams {
     pub seed: u64,
     /// Measurement conditions.
     pub conditions: Conditions,
+}
+
+/// A command that would take a joint past its position limit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LimitBreach {
+    /// The joint.
+    pub joint: usize,
+    /// Its position after the command's step (rad).
+    pub position: f64,
+    /// Its velocity after the step (rad/s).
+    pub velocity: f64,
+    /// The limit it would pass or could no longer stop before (rad).
+    pub limit: f64,
+}
+
+impl std::fmt::Display for LimitBreach {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "joint {} would reach {:.4} rad at {:.3} rad/s, past or unable to stop before its limit {} rad",
+            self.joint, self.position, self.velocity, self.limit
+        )
+    }
 }
 
 /// The simulated arm's state.
@@ -45,6 +80,11 @@ impl SimArm {
     /// An arm at rest at `q0`.
     pub fn new(params: ArmParams, q0: Joints) -> Result<Self, PlantError> {
         let mut plant = Plant::new(params.n, params.conditions, params.seed)?;
+        plant.set_position_limits(PositionLimits {
+            min: params.position_min,
+            max: params.position_max,
+            brake: params.max_acceleration,
+        });
         plant.reset(&q0);
         // The torque noise has its own stream, so that it never shifts the
         // plant's noise (the numbers the paper's scenario depends on).
@@ -124,6 +164,37 @@ impl SimArm {
         a
     }
 
+    /// Whether the (already limited) acceleration `accel` for a step of
+    /// `dt` drives a joint towards a position limit it would then pass, or
+    /// approach so fast that braking within the acceleration limit could no
+    /// longer stop it there: the first such joint. (The arm would cap that
+    /// joint's velocity; a command is to be refused before that.) Only an
+    /// acceleration towards the limit counts: a joint that something else
+    /// (a co-worker's push) drives towards it is the arm's to stop, and a
+    /// command that holds or slows it is not refused for that.
+    pub fn limit_breach(&self, accel: &Joints, dt: f64) -> Option<LimitBreach> {
+        let (q, qd) = (self.true_q(), self.true_qd());
+        let p = &self.params;
+        (0..p.n).find_map(|j| {
+            let v = qd[j] + accel[j] * dt;
+            let up = stoppable_velocity(p.position_max[j] - q[j], p.max_acceleration[j], dt);
+            let down = stoppable_velocity(q[j] - p.position_min[j], p.max_acceleration[j], dt);
+            let limit = if v > up && accel[j] > 0.0 {
+                p.position_max[j]
+            } else if v < -down && accel[j] < 0.0 {
+                p.position_min[j]
+            } else {
+                return None;
+            };
+            Some(LimitBreach {
+                joint: j,
+                position: q[j] + v * dt,
+                velocity: v,
+                limit,
+            })
+        })
+    }
+
     /// The acceleration that brings the arm to rest fastest within the
     /// acceleration limit (zero at rest): the safe-stop brake.
     pub fn brake(&self, dt: f64) -> Joints {
@@ -160,6 +231,8 @@ pub(crate) fn uniform_params(n: usize, vmax: f64, amax: f64, inertia: f64, seed:
         n,
         max_velocity: [vmax; MAX_JOINTS],
         max_acceleration: [amax; MAX_JOINTS],
+        position_min: [-100.0; MAX_JOINTS],
+        position_max: [100.0; MAX_JOINTS],
         inertia: [inertia; MAX_JOINTS],
         viscous_friction: [0.0; MAX_JOINTS],
         torque_noise: 0.0,
@@ -219,6 +292,57 @@ mod tests {
         }
         // v0 / amax = 0.1 s = 25 cycles
         assert_eq!(cycles, 25);
+    }
+
+    #[test]
+    fn the_arm_stops_at_its_limit_and_names_a_command_that_would_pass_it() {
+        let mut p = params();
+        p.position_max = [0.3; MAX_JOINTS];
+        p.position_min = [-0.3; MAX_JOINTS];
+        let mut arm = SimArm::new(p, [0.0; MAX_JOINTS]).unwrap();
+        let dt = 0.004;
+        // Commanded at full acceleration towards +0.3: followed while the
+        // arm could still stop before the limit, then named.
+        let mut up = [0.0; MAX_JOINTS];
+        up[0] = 10.0;
+        let mut steps = 0;
+        let breach = loop {
+            let a = arm.limit(&up, dt);
+            if let Some(b) = arm.limit_breach(&a, dt) {
+                break b;
+            }
+            arm.step(&a, dt);
+            steps += 1;
+            assert!(steps < 500);
+        };
+        assert_eq!((breach.joint, breach.limit), (0, 0.3));
+        assert!(
+            breach.to_string().contains("joint 0 would reach"),
+            "{breach}"
+        );
+        // Braking from there stops inside the limit, within the acceleration limit.
+        assert!(arm.true_q()[0] < 0.3);
+        while !arm.at_rest(1e-9) {
+            let b = arm.brake(dt);
+            assert!(b[0].abs() <= 10.0 + 1e-12);
+            arm.step(&b, dt);
+            assert!(arm.true_q()[0] <= 0.3, "{}", arm.true_q()[0]);
+        }
+        // Moving away from a limit is never a breach; a pushed arm stops at it.
+        let mut down = [0.0; MAX_JOINTS];
+        down[0] = -10.0;
+        assert_eq!(arm.limit_breach(&arm.limit(&down, dt), dt), None);
+        arm.add_perturbation(Perturbation::Move {
+            t0: 0.0,
+            t1: 10.0,
+            velocity: [1e30; MAX_JOINTS],
+            joints: 0b11,
+        });
+        for _ in 0..200 {
+            arm.step(&[0.0; MAX_JOINTS], dt);
+            assert!(arm.true_q()[..2].iter().all(|q| q.abs() <= 0.3));
+        }
+        assert_eq!(arm.true_q()[..2], [0.3, 0.3]);
     }
 
     #[test]

@@ -5,7 +5,7 @@ use motion::plant::{ALL_JOINTS, Conditions, Knot, Perturbation};
 use runtime::config::{CellConfig, PerturbationConfig, PerturbationKind, RobotSection};
 use shared_types::{CellMode, JointCommand, JointState, Joints, MAX_JOINTS};
 
-use crate::arm::{ArmParams, SimArm};
+use crate::arm::{ArmParams, LimitBreach, SimArm};
 use crate::gate::{Gate, Outcome, REST_EPS};
 
 /// Cycles a stopping robot-io brakes beyond what its limits need before it
@@ -20,6 +20,93 @@ pub struct RobotCore {
     n: u32,
     dt: f64,
     seq: u64,
+    measurement_margin: f64,
+}
+
+/// How far beyond a position limit a *measured* position may lie before
+/// robot-io takes its own state as faulty (rad), besides
+/// [`MEASUREMENT_SIGMAS`] standard deviations of the configured measurement
+/// errors: the true position never passes a limit, its measurement may by
+/// its noise.
+pub const MEASUREMENT_MARGIN: f64 = 0.01;
+/// Standard deviations of the measurement noise (white plus slow) allowed
+/// beyond a limit.
+pub const MEASUREMENT_SIGMAS: f64 = 10.0;
+
+/// Why robot-io refused a command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Refusal {
+    /// It is for another number of joints.
+    JointCount {
+        /// The command's.
+        got: u32,
+        /// The arm's.
+        joints: u32,
+    },
+    /// A field is not finite.
+    NotFinite,
+    /// It would take a joint past its position limit.
+    PassesLimit(LimitBreach),
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::JointCount { got, joints } => {
+                write!(f, "it is for {got} joints, the arm has {joints}")
+            }
+            Refusal::NotFinite => write!(f, "a field is not finite"),
+            Refusal::PassesLimit(b) => write!(f, "{b}"),
+        }
+    }
+}
+
+/// What is wrong with a joint state robot-io was about to publish.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StateFault {
+    /// A field is not finite.
+    NotFinite {
+        /// The field (`q`, `qd`, `tau`, `sim_time`).
+        field: &'static str,
+        /// The joint (0 for `sim_time`).
+        joint: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// A position lies outside its joint's limits (the measured position by
+    /// more than the measurement margin; the true one at all).
+    OutOfLimits {
+        /// `q` (measured) or `true q`.
+        field: &'static str,
+        /// The joint.
+        joint: usize,
+        /// Its value (rad).
+        value: f64,
+        /// The range it must lie in (rad).
+        range: (f64, f64),
+    },
+}
+
+impl std::fmt::Display for StateFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StateFault::NotFinite {
+                field,
+                joint,
+                value,
+            } => write!(f, "{field}[{joint}] = {value} is not finite"),
+            StateFault::OutOfLimits {
+                field,
+                joint,
+                value,
+                range,
+            } => write!(
+                f,
+                "{field}[{joint}] = {value} rad is outside [{}, {}]",
+                range.0, range.1
+            ),
+        }
+    }
 }
 
 /// Converts a configured perturbation to the plant's.
@@ -67,10 +154,13 @@ impl RobotCore {
         let r = &cfg.robot;
         let n = r.joints;
         let c = &r.conditions;
+        let (position_min, position_max) = r.position_limits();
         let params = ArmParams {
             n: n as usize,
             max_velocity: RobotSection::per_joint(&r.max_velocity, n),
             max_acceleration: RobotSection::per_joint(&r.max_acceleration, n),
+            position_min,
+            position_max,
             inertia: RobotSection::per_joint(&r.inertia, n),
             viscous_friction: RobotSection::per_joint(&r.viscous_friction, n),
             torque_noise: r.torque_noise,
@@ -91,12 +181,15 @@ impl RobotCore {
         for p in &r.perturbations {
             arm.add_perturbation(perturbation(p, n));
         }
+        let measurement_margin =
+            MEASUREMENT_MARGIN + MEASUREMENT_SIGMAS * (c.position_noise + c.slow_error);
         Ok(Self {
             arm,
             gate: Gate::new(cfg.cell.hold_cycles),
             n,
             dt: cfg.dt(),
             seq: 0,
+            measurement_margin,
         })
     }
 
@@ -128,6 +221,77 @@ impl RobotCore {
             .map(|j| qd[j].abs().max(p.max_velocity[j]) / p.max_acceleration[j])
             .fold(0.0f64, f64::max);
         (seconds / self.dt).ceil() as u64 + EXIT_MARGIN_CYCLES
+    }
+
+    /// What a received command means for the gate, or why it is refused:
+    /// one for another arm, with a non-finite field, or one that would take
+    /// a joint past its position limit (or so fast towards it that the
+    /// brake could no longer stop it there) is refused. The limit is
+    /// checked on the acceleration the arm would really get (clamped to
+    /// its limits) from its true state.
+    pub fn classify(&self, cmd: &JointCommand) -> Result<Outcome, Refusal> {
+        if cmd.n_joints != self.n {
+            return Err(Refusal::JointCount {
+                got: cmd.n_joints,
+                joints: self.n,
+            });
+        }
+        if !cmd.is_valid() {
+            return Err(Refusal::NotFinite);
+        }
+        if cmd.safe_stop != 0 {
+            return Ok(Outcome::SafeStopRequested);
+        }
+        let accel = self.arm.limit(&cmd.qdd, self.dt);
+        match self.arm.limit_breach(&accel, self.dt) {
+            Some(b) => Err(Refusal::PassesLimit(b)),
+            None => Ok(Outcome::Command(cmd.qdd)),
+        }
+    }
+
+    /// [`RobotCore::classify`] as the gate takes it: a refusal is
+    /// [`Outcome::Rejected`].
+    pub fn outcome(&self, cmd: &JointCommand) -> Outcome {
+        self.classify(cmd).unwrap_or(Outcome::Rejected)
+    }
+
+    /// Checks a state before it is published: every field finite, each
+    /// measured position within its limits widened by the measurement
+    /// margin, and the arm's true position within its limits.
+    pub fn check_state(&self, state: &JointState) -> Result<(), StateFault> {
+        let n = self.n as usize;
+        let p = self.arm.params();
+        if !state.sim_time.is_finite() {
+            return Err(StateFault::NotFinite {
+                field: "sim_time",
+                joint: 0,
+                value: state.sim_time,
+            });
+        }
+        for (field, values) in [("q", &state.q), ("qd", &state.qd), ("tau", &state.tau)] {
+            if let Some(j) = (0..n).find(|&j| !values[j].is_finite()) {
+                return Err(StateFault::NotFinite {
+                    field,
+                    joint: j,
+                    value: values[j],
+                });
+            }
+        }
+        let m = self.measurement_margin;
+        for (field, values, margin) in [("q", &state.q, m), ("true q", self.arm.true_q(), 0.0)] {
+            for j in 0..n {
+                let range = (p.position_min[j] - margin, p.position_max[j] + margin);
+                if !(range.0..=range.1).contains(&values[j]) {
+                    return Err(StateFault::OutOfLimits {
+                        field,
+                        joint: j,
+                        value: values[j],
+                        range,
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Adds a perturbation starting `after_s` from now (a command at run time).
@@ -173,7 +337,9 @@ impl RobotCore {
     }
 }
 
-/// What a received command means for the gate.
+/// What a received command means for the gate, by its shape alone (joint
+/// count, finite fields); [`RobotCore::classify`] checks the position
+/// limits too.
 pub fn classify(cmd: &JointCommand, n: u32) -> Outcome {
     if cmd.n_joints != n || !cmd.is_valid() {
         Outcome::Rejected
@@ -267,5 +433,166 @@ mod tests {
         assert_eq!(bound, 100 + EXIT_MARGIN_CYCLES);
         assert_eq!(brake_to_exit(&mut c), bound);
         assert!(!c.at_rest());
+    }
+
+    fn joint_command(seq: u64, a0: f64, a1: f64) -> JointCommand {
+        let mut c = JointCommand {
+            state_seq: seq,
+            n_joints: 2,
+            safe_stop: 0,
+            qdd: [0.0; MAX_JOINTS],
+            faults: 0,
+            trace: Default::default(),
+        };
+        c.qdd[0] = a0;
+        c.qdd[1] = a1;
+        c
+    }
+
+    #[test]
+    fn a_command_that_would_pass_a_position_limit_is_refused_like_a_non_finite_one() {
+        // Joint 0 starts 0.1 rad below its limit of 0.5.
+        let mut c = core(
+            "initial_position = [0.4, 0.0]\nposition_min = [-0.5, -1.0]\nposition_max = [0.5, 1.0]\n",
+        );
+        let s = c.begin_cycle(CellMode::Running);
+        // Shape first: a wrong joint count or a non-finite field.
+        let mut wrong = joint_command(s.seq, 0.0, 0.0);
+        wrong.n_joints = 3;
+        assert_eq!(
+            c.classify(&wrong),
+            Err(Refusal::JointCount { got: 3, joints: 2 })
+        );
+        assert_eq!(
+            c.classify(&joint_command(s.seq, f64::NAN, 0.0)),
+            Err(Refusal::NotFinite)
+        );
+        // Full acceleration towards the limit is followed while the arm can
+        // still stop before it: 0.1 rad at 10 rad/s² allows 1 rad/s.
+        let mut followed = 0;
+        let refusal = loop {
+            match c.classify(&joint_command(0, 10.0, 0.0)) {
+                Ok(o) => {
+                    assert_eq!(o, command(10.0, 0.0));
+                    c.end_cycle(o, CellMode::Running);
+                    c.begin_cycle(CellMode::Running);
+                    followed += 1;
+                    assert!(followed < 100, "never refused");
+                }
+                Err(r) => break r,
+            }
+        };
+        let Refusal::PassesLimit(b) = refusal else {
+            panic!("{refusal:?}")
+        };
+        assert_eq!((b.joint, b.limit), (0, 0.5));
+        assert!(
+            refusal
+                .to_string()
+                .contains("past or unable to stop before its limit 0.5 rad")
+        );
+        // The arm moves at most at the stoppable speed (1 rad/s here, about 25 cycles in).
+        assert!((20..30).contains(&followed), "{followed} commands followed");
+        // Refused: a safe stop that brakes inside the limit.
+        assert_eq!(c.outcome(&joint_command(0, 10.0, 0.0)), Outcome::Rejected);
+        c.end_cycle(Outcome::Rejected, CellMode::Running);
+        assert_eq!(c.gate().mode(), RobotMode::SafeStopping);
+        assert_eq!(c.gate().safe_stops(), 1);
+        for _ in 0..100 {
+            let s = c.begin_cycle(CellMode::Running);
+            assert!(c.check_state(&s).is_ok());
+            assert!(c.arm().true_q()[0] <= 0.5);
+            c.end_cycle(Outcome::Missing, CellMode::Running);
+        }
+        assert!(c.at_rest());
+        assert!(c.arm().true_q()[0] < 0.5);
+        // Away from the limit is fine; towards it, from rest so close, is not.
+        assert!(c.classify(&joint_command(0, -10.0, 0.0)).is_ok());
+        assert!(c.classify(&joint_command(0, 0.0, 5.0)).is_ok());
+    }
+
+    #[test]
+    fn a_push_past_a_limit_stops_the_joint_at_it_within_the_acceleration_limit() {
+        // A co-worker pushes joint 1 at 1e30 rad/s (or 1.5) towards -1.0 for 2 s.
+        for push in ["1e30", "-1.5"] {
+            let mut c = core(&format!(
+                "position_min = [-1.0, -1.0]\nposition_max = [1.0, 1.0]\n[[robot.perturbations]]\nkind = \"move\"\nt0 = 0.5\nt1 = 2.5\nvelocity = [{}]\njoints = [1]\n",
+                if push == "1e30" { "-1e30" } else { push }
+            ));
+            let mut last_qd = 0.0f64;
+            let mut pushed = 0;
+            for k in 0..1000 {
+                let s = c.begin_cycle(CellMode::Running);
+                c.check_state(&s)
+                    .unwrap_or_else(|e| panic!("{push}, cycle {k}: {e}"));
+                assert!(s.q[1] >= -1.0 && s.q[1] <= 1.0, "{push}: q = {}", s.q[1]);
+                let qd = c.arm().true_qd()[1];
+                if s.q[1] <= -1.0 + 1e-12 {
+                    pushed += 1;
+                }
+                // Once at speed, the arm slows within its limit (5 rad/s²)
+                // for the stop (the push itself sets the speed at its start).
+                if qd.abs() < last_qd.abs() {
+                    assert!(
+                        (qd - last_qd).abs() / 0.004 <= 5.0 * (1.0 + 1e-9),
+                        "{push}, cycle {k}"
+                    );
+                }
+                last_qd = qd;
+                let o = c.outcome(&joint_command(s.seq, 0.0, 0.0));
+                c.end_cycle(o, CellMode::Running);
+            }
+            assert!(
+                pushed > 100,
+                "{push}: held at the limit for {pushed} cycles"
+            );
+            assert_eq!(
+                c.gate().safe_stops(),
+                0,
+                "{push}: holding still is never refused"
+            );
+        }
+    }
+
+    #[test]
+    fn a_state_with_a_bad_field_is_not_for_publishing() {
+        let mut c = core("position_min = [-1.0, -1.0]\nposition_max = [1.0, 1.0]\n");
+        let good = c.begin_cycle(CellMode::Running);
+        assert_eq!(c.check_state(&good), Ok(()));
+        let mut s = good;
+        s.qd[1] = f64::INFINITY;
+        assert_eq!(
+            c.check_state(&s).unwrap_err().to_string(),
+            "qd[1] = inf is not finite"
+        );
+        let mut s = good;
+        s.tau[0] = f64::NAN;
+        assert!(
+            c.check_state(&s)
+                .unwrap_err()
+                .to_string()
+                .starts_with("tau[0] = NaN")
+        );
+        let mut s = good;
+        s.sim_time = f64::NAN;
+        assert!(c.check_state(&s).is_err());
+        // A measured position may lie beyond a limit by its noise, not more.
+        let mut s = good;
+        s.q[0] = 1.009;
+        assert_eq!(c.check_state(&s), Ok(()));
+        s.q[0] = -1.02;
+        assert_eq!(
+            c.check_state(&s).unwrap_err().to_string(),
+            "q[0] = -1.02 rad is outside [-1.01, 1.01]"
+        );
+        // Noisy measurements of an arm resting at its limit are fine.
+        let mut c = core(
+            "initial_position = [1.0, -1.0]\nposition_min = [-1.0, -1.0]\nposition_max = [1.0, 1.0]\n[robot.conditions]\nposition_noise = 0.01\nslow_error = 0.01\n",
+        );
+        for _ in 0..2000 {
+            let s = c.begin_cycle(CellMode::Running);
+            assert_eq!(c.check_state(&s), Ok(()));
+            c.end_cycle(Outcome::Missing, CellMode::Running);
+        }
     }
 }

@@ -8,7 +8,7 @@ use std::fmt::Write;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use crate::core::{RobotCore, classify};
+use crate::core::RobotCore;
 use crate::cycle_stats::CycleStatsCollector;
 use crate::gate::Outcome;
 use crate::status_watch::{Change, StatusWatch};
@@ -55,6 +55,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
     let mut watch = StatusWatch::new(u64::from(cfg.cell.status_timeout_ms) * 1_000_000);
     let mut late = LateLog::default();
+    // Rate-limited reports of refused commands and of states not published.
+    let mut refused = RateLog::default();
+    let mut bad_states = RateLog::default();
     // Once a stop is asked (SIGTERM; the launcher's death, by the parent-death
     // signal it set): the cycles left to brake the arm to rest before exiting.
     let mut exit_brake: Option<u64> = None;
@@ -123,7 +126,25 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         let mut state = robot.begin_cycle(cell_mode);
         let seq = state.seq;
         state.stamp_ns = monotonic_ns();
-        states.send(&state);
+        // robot-io's own output is checked like its input: a state with a
+        // non-finite field or a position out of its limits is not published,
+        // and the arm is brought to a safe stop (the gate takes the cycle as
+        // a refused one).
+        let state_fault = robot.check_state(&state).err();
+        match state_fault {
+            None => {
+                states.send(&state);
+            }
+            Some(why) => {
+                if bad_states.report() {
+                    tracing::error!(
+                        "state {seq} not published (#{}): {why}; safe stop",
+                        bad_states.count
+                    );
+                }
+                ctx.fault();
+            }
+        }
         // Stopping: the state just published shows the arm at rest (or the
         // brake's bound is spent): exit.
         if let Some(left) = exit_brake.as_mut() {
@@ -133,11 +154,15 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             *left -= 1;
         }
 
-        // Wait for the command answering this state, within the budget.
-        let expected = cell_mode == CellMode::Running;
+        // Wait for the command answering this state, within the budget
+        // (none is expected for a state that was not published).
+        let expected = cell_mode == CellMode::Running && state_fault.is_none();
         let deadline = state.stamp_ns + budget;
         let mut outcome = Outcome::Missing;
-        loop {
+        if state_fault.is_some() {
+            outcome = Outcome::Rejected;
+        }
+        while state_fault.is_none() {
             if let Some(cmd) = newest_answer(&commands, seq, &mut late) {
                 let rx = monotonic_ns();
                 stats.on_command(&cmd.trace, rx);
@@ -149,7 +174,18 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     rx
                 };
                 if sent <= deadline {
-                    outcome = classify(&cmd, n);
+                    outcome = match robot.classify(&cmd) {
+                        Ok(o) => o,
+                        Err(why) => {
+                            if refused.report() {
+                                tracing::warn!(
+                                    "command for state {seq} refused (#{}): {why}; safe stop",
+                                    refused.count
+                                );
+                            }
+                            Outcome::Rejected
+                        }
+                    };
                 } else {
                     late.report(&cmd);
                 }
@@ -219,13 +255,15 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             // Formatted in place: no allocation in the 250 Hz loop.
             let _ = write!(
                 detail,
-                "mode={} cycles={} misses={} overruns={} safe_stops={} status_timeouts={}",
+                "mode={} cycles={} misses={} overruns={} safe_stops={} status_timeouts={} rejected={} unpublished_states={}",
                 robot.gate().mode(),
                 s.cycles,
                 s.misses,
                 s.overruns,
                 safe_stops,
-                watch.timeouts()
+                watch.timeouts(),
+                s.rejected,
+                bad_states.count
             );
             ctx.send_heartbeat();
         }
@@ -301,6 +339,20 @@ impl LateLog {
                 us(t.ctl_tx_ns, t.ctl_rx_ns),
             );
         }
+    }
+}
+
+/// Counts events and says which to log: the first 10, then every 100th.
+#[derive(Default)]
+struct RateLog {
+    count: u64,
+}
+
+impl RateLog {
+    /// Counts one; whether to log it.
+    fn report(&mut self) -> bool {
+        self.count += 1;
+        self.count <= 10 || self.count.is_multiple_of(100)
     }
 }
 

@@ -141,6 +141,8 @@ struct PendingSend {
 pub struct Core {
     timing: Timing,
     joints: u32,
+    /// The arm's velocity limit per joint (bounds `perturb move`).
+    max_velocity: [f64; shared_types::MAX_JOINTS],
     /// The config runs a task sequence (a restarted generator resumes it).
     task_sequence: bool,
     launcher_pid: u32,
@@ -184,6 +186,10 @@ impl Core {
         Self {
             timing: Timing::of(cfg),
             joints: cfg.robot.joints,
+            max_velocity: runtime::config::RobotSection::per_joint(
+                &cfg.robot.max_velocity,
+                cfg.robot.joints,
+            ),
             task_sequence: cfg.dmp.mode == runtime::config::DmpMode::Tasks,
             launcher_pid,
             procs,

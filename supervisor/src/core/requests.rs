@@ -54,6 +54,41 @@ pub enum Request {
 }
 
 impl Core {
+    /// A perturbation's joints must exist on this arm, and a push's
+    /// velocity lie within the velocity limit of every joint it pushes.
+    fn perturb_check(
+        &self,
+        kind: CommandKind,
+        velocity: f64,
+        joints: &[u32],
+    ) -> Result<(), String> {
+        if let Some(j) = joints.iter().find(|&&j| j >= self.joints) {
+            return Err(format!(
+                "joint {j} is out of range 0..={} (the arm has {} joints)",
+                self.joints - 1,
+                self.joints
+            ));
+        }
+        if kind != CommandKind::PerturbMove {
+            return Ok(());
+        }
+        let all: Vec<u32> = (0..self.joints).collect();
+        let pushed = if joints.is_empty() { &all[..] } else { joints };
+        let vmax = pushed
+            .iter()
+            .map(|&j| self.max_velocity[j as usize])
+            .fold(f64::INFINITY, f64::min);
+        if velocity.is_finite() && velocity.abs() <= vmax {
+            Ok(())
+        } else {
+            let v = crate::commands::show(vmax);
+            Err(format!(
+                "velocity {} rad/s is out of range [-{v}, {v}] rad/s (robot.max_velocity of the pushed joints)",
+                crate::commands::show(velocity)
+            ))
+        }
+    }
+
     pub(super) fn request(&mut self, line: &str, request: Request) {
         let result = match request {
             Request::Status => Ok(match self.last_swap_text() {
@@ -69,12 +104,9 @@ impl Core {
                 seconds,
                 velocity,
                 joints,
-            } => match joints.iter().find(|&&j| j >= self.joints) {
-                Some(j) => Err(format!(
-                    "joint {j} does not exist (the arm has {} joints)",
-                    self.joints
-                )),
-                None => {
+            } => match self.perturb_check(kind, velocity, &joints) {
+                Err(e) => Err(e),
+                Ok(()) => {
                     let ok = if kind == CommandKind::PerturbMove {
                         format!("pushing the arm at {velocity} for {seconds} s")
                     } else {

@@ -941,9 +941,32 @@ fn commands_are_checked_against_the_cell() {
     );
     assert_eq!(
         (r.ok, r.message.as_str()),
-        (0, "joint 7 does not exist (the arm has 7 joints)")
+        (0, "joint 7 is out of range 0..=6 (the arm has 7 joints)")
     );
     assert!(c.sent.is_empty());
+    // A push beyond the arm's velocity limit (2 rad/s) is refused, naming
+    // the value and the range; at the limit it is taken.
+    for v in [1e30, -2.001, f64::NAN] {
+        let r = c.command(
+            "perturb move V 1",
+            Request::Perturb {
+                kind: CommandKind::PerturbMove,
+                seconds: 1.0,
+                velocity: v,
+                joints: vec![3],
+            },
+        );
+        assert_eq!(r.ok, 0, "{v}");
+        assert!(
+            r.message.as_str().ends_with(
+                "rad/s is out of range [-2, 2] rad/s (robot.max_velocity of the pushed joints)"
+            ),
+            "{}",
+            r.message
+        );
+    }
+    assert!(c.sent.is_empty());
+    assert!(c.logged("velocity 1e30 rad/s is out of range [-2, 2] rad/s"));
     let r = c.command(
         "perturb move 0.1 2 0 2",
         Request::Perturb {
