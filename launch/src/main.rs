@@ -22,7 +22,14 @@ const EXIT_USAGE: u8 = runtime::process::EXIT_USAGE;
 
 fn main() -> ExitCode {
     runtime::process::init_tracing();
-    match Cli::parse().command {
+    let code = run(Cli::parse().command);
+    // The log lines still queued go out now, if the output takes them in time.
+    runtime::log_output::flush(runtime::log_output::EXIT_FLUSH);
+    code
+}
+
+fn run(command: Cmd) -> ExitCode {
+    match command {
         Cmd::Up(args) => up::run(args),
         Cmd::Sim(args) => sim_cmd::run(args),
         Cmd::Bench(args) => bench_cmd::run(args),

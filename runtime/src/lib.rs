@@ -3,8 +3,9 @@
 //! What a user needs to write a process of the cell (their own detector, say):
 //! [`ipc`] ports with safe QoS, the event-driven cycle loop with heartbeat and
 //! readiness in [`process`], termination handling in [`signals`], real-time
-//! options in [`rt`], the cell config in [`config`], and the clock and
-//! latency statistics the 250 Hz path uses.
+//! options in [`rt`], the cell config in [`config`], log output that never
+//! blocks in [`log_output`], and the clock and latency statistics the 250 Hz
+//! path uses.
 
 pub mod cleanup;
 pub mod clock;
@@ -13,6 +14,7 @@ pub mod clock;
 pub use cell_config as config;
 pub mod handover;
 pub mod ipc;
+pub mod log_output;
 pub mod process;
 pub mod rt;
 pub mod signals;

@@ -232,13 +232,15 @@ impl core::fmt::Debug for ProcessContext {
     }
 }
 
-/// Initialises tracing (stderr, filter from `SNAPCELL_LOG`, default `info`).
+/// Initialises tracing (stderr, filter from `SNAPCELL_LOG`, default `info`)
+/// through the non-blocking queue of [`crate::log_output`]: a line that
+/// the output cannot take is dropped and counted, never waited for.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("SNAPCELL_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(crate::log_output::install())
         .with_target(false)
         .try_init();
 }
@@ -255,15 +257,18 @@ pub fn main(
         ctx.farewell(r.as_ref().err());
         r
     });
-    match result {
+    let code = match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{default_name}: {e}");
-            eprintln!("{default_name}: error: {e}");
+            crate::log_output::write_line(&format!("{default_name}: error: {e}"));
             leave_exit_note(&e.to_string());
             e.exit_code()
         }
-    }
+    };
+    // What is still queued goes out now, if the output takes it in time.
+    crate::log_output::flush(crate::log_output::EXIT_FLUSH);
+    code
 }
 
 impl ProcessContext {
@@ -427,6 +432,7 @@ impl ProcessContext {
             processed: self.processed,
             faults: self.faults,
             detail: self.detail,
+            log_dropped: crate::log_output::dropped(),
         };
         self.heartbeat.send(&hb);
     }

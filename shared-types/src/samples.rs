@@ -392,7 +392,7 @@ pub struct PathMiss {
 /// A liveness and readiness report, sent by every process a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.Heartbeat.v1")]
+#[type_name("snapcell.Heartbeat.v2")]
 pub struct Heartbeat {
     /// The process's name in the cell config.
     pub process: FixedStr<32>,
@@ -410,6 +410,9 @@ pub struct Heartbeat {
     pub faults: u64,
     /// One line of process-specific status.
     pub detail: FixedStr<160>,
+    /// Log lines dropped so far because the process's output (its stderr)
+    /// did not take them (`runtime::log_output`).
+    pub log_dropped: u64,
 }
 
 impl Heartbeat {
@@ -422,7 +425,7 @@ impl Heartbeat {
 /// The launcher's record of one supervised process.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.ProcessStatus.v2")]
+#[type_name("snapcell.ProcessStatus.v3")]
 pub struct ProcessStatus {
     /// Name in the cell config.
     pub name: FixedStr<32>,
@@ -447,6 +450,9 @@ pub struct ProcessStatus {
     /// The process's own status line from its last heartbeat; while it is
     /// down (failed or refused), the launcher's account of why.
     pub detail: FixedStr<160>,
+    /// Log lines the process dropped because its output did not take them
+    /// (from its last heartbeat).
+    pub log_dropped: u64,
 }
 
 impl ProcessStatus {
@@ -505,7 +511,7 @@ impl SwapStatus {
 /// The state of the whole cell, published by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellStatus.v2")]
+#[type_name("snapcell.CellStatus.v3")]
 pub struct CellStatus {
     /// Publication counter.
     pub seq: u64,
@@ -523,6 +529,9 @@ pub struct CellStatus {
     pub last_swap: SwapStatus,
     /// One entry per configured process, in start order.
     pub processes: [ProcessStatus; MAX_PROCESSES],
+    /// Log lines the launcher itself dropped because its output did not
+    /// take them.
+    pub launcher_log_dropped: u64,
 }
 
 impl Default for CellStatus {
@@ -536,6 +545,7 @@ impl Default for CellStatus {
             reserved: 0,
             last_swap: SwapStatus::default(),
             processes: [ProcessStatus::default(); MAX_PROCESSES],
+            launcher_log_dropped: 0,
         }
     }
 }
@@ -564,7 +574,7 @@ pub struct CommandRequest {
 /// The cell's answer to a [`CommandRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CommandResponse.v2")]
+#[type_name("snapcell.CommandResponse.v3")]
 pub struct CommandResponse {
     /// 1 when the command was understood and carried out.
     pub ok: u32,

@@ -85,6 +85,10 @@ pub struct ProcessReport {
     pub processed: u64,
     /// Faults it reported.
     pub faults: u64,
+    /// Log lines it dropped because its output (stderr) did not take them
+    /// (its last instance's count).
+    #[serde(default)]
+    pub log_dropped: u64,
     /// Times it was reported unresponsive.
     pub unresponsive: u32,
     /// Scheduling the OS granted it ("SCHED_FIFO 60, CPUs 0-1", ...).
@@ -192,6 +196,10 @@ pub struct RunReport {
     /// over CPUs (ms; from /proc/stat). Non-zero on a shared virtual machine:
     /// a steal of a few ms that hits the path is a miss nobody in the cell caused.
     pub steal_ms: f64,
+    /// Log lines the launcher itself dropped because its output did not
+    /// take them (each process's own count is in `processes`).
+    #[serde(default)]
+    pub launcher_log_dropped: u64,
     /// Supervisor events.
     pub events: Vec<Event>,
     /// True when the cell ran and shut down as asked; false when a critical

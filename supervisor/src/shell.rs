@@ -235,6 +235,7 @@ impl Supervisor {
                 }
                 Action::PublishStatus(mut s) => {
                     s.stamp_ns = monotonic_ns();
+                    s.launcher_log_dropped = runtime::log_output::dropped();
                     self.status.send(&s);
                     None
                 }
@@ -259,7 +260,8 @@ impl Supervisor {
                         taken: reached.is_some_and(|n| n > 0),
                     })
                 }
-                Action::Answer(r) => {
+                Action::Answer(mut r) => {
+                    r.cell.launcher_log_dropped = runtime::log_output::dropped();
                     answer = Some(*r);
                     None
                 }
@@ -368,6 +370,7 @@ impl Supervisor {
                 processed: hb.processed,
                 faults: hb.faults,
                 detail: hb.detail,
+                log_dropped: hb.log_dropped,
             }));
         }
         if self.cpu_sampled.elapsed() >= CPU_SAMPLE {
@@ -583,6 +586,7 @@ impl Supervisor {
             config: self.config_file.clone(),
             rate_hz: self.cfg.cell.rate_hz,
             duration_s: wall,
+            launcher_log_dropped: runtime::log_output::dropped(),
             events: self.events.clone(),
             ok: self.core.fatal().is_none(),
             ended_by: self
@@ -617,6 +621,7 @@ impl Supervisor {
                 cpu_percent: 100.0 * cpu / total,
                 processed: p.processed,
                 faults: p.faults,
+                log_dropped: p.log_dropped,
                 unresponsive: p.unresponsive,
                 scheduling: self.scheduling.get(i).cloned().unwrap_or_default(),
                 generation: p.generation,

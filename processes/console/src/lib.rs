@@ -57,6 +57,8 @@ pub struct ProcessView {
     pub processed: u64,
     /// Faults it reported.
     pub faults: u64,
+    /// Log lines it dropped because its output did not take them.
+    pub log_dropped: u64,
     /// Why it last exited.
     pub last_exit: String,
     /// Its own status line.
@@ -70,6 +72,8 @@ pub struct CellView {
     pub mode: String,
     /// Launcher pid.
     pub launcher_pid: u32,
+    /// Log lines the launcher dropped because its output did not take them.
+    pub launcher_log_dropped: u64,
     /// Processes in start order.
     pub processes: Vec<ProcessView>,
 }
@@ -81,6 +85,7 @@ impl From<&CellStatus> for CellView {
                 .cell_mode()
                 .map_or_else(|| format!("unknown({})", s.mode), |m| m.to_string()),
             launcher_pid: s.launcher_pid,
+            launcher_log_dropped: s.launcher_log_dropped,
             processes: s
                 .processes()
                 .iter()
@@ -96,6 +101,7 @@ impl From<&CellStatus> for CellView {
                         .then_some(p.heartbeat_age_ms),
                     processed: p.processed,
                     faults: p.faults,
+                    log_dropped: p.log_dropped,
                     last_exit: p.last_exit.to_string(),
                     detail: p.detail.to_string(),
                 })

@@ -134,6 +134,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         match state_fault {
             None => {
                 states.send(&state);
+                // One line per cycle under `SNAPCELL_LOG=info,robot_io=trace`
+                // (off by default): a test's way of producing lots of output.
+                tracing::trace!("cycle {seq}: state sent, mode {cell_mode}");
             }
             Some(why) => {
                 if bad_states.report() {

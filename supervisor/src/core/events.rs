@@ -43,6 +43,8 @@ pub struct Beat<'a> {
     pub faults: u64,
     /// Its status line.
     pub detail: FixedStr<160>,
+    /// Log lines it dropped because its output did not take them.
+    pub log_dropped: u64,
 }
 
 /// What happened in the world.

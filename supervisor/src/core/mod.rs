@@ -428,6 +428,7 @@ impl Core {
         p.last_hb = Some(now);
         p.processed = b.processed;
         p.faults = b.faults;
+        p.log_dropped = b.log_dropped;
         p.detail = b.detail;
         let ready = matches!(
             b.state,

@@ -76,6 +76,8 @@ pub struct Proc {
     pub processed: u64,
     /// Faults it reported.
     pub faults: u64,
+    /// Log lines it reported dropped (its output did not take them).
+    pub log_dropped: u64,
     /// Its last status line.
     pub detail: FixedStr<160>,
     /// CPU time of instances that ended (s).
@@ -110,6 +112,7 @@ impl Proc {
             down_reason: String::new(),
             processed: 0,
             faults: 0,
+            log_dropped: 0,
             detail: FixedStr::empty(),
             cpu_done_s: 0.0,
             cpu_live_s: 0.0,
@@ -158,6 +161,7 @@ impl Proc {
             generation: self.generation,
             processed: self.processed,
             faults: self.faults,
+            log_dropped: self.log_dropped,
             last_exit: FixedStr::new(&self.last_exit),
             detail: if self.down_reason.is_empty() {
                 self.detail

@@ -158,6 +158,7 @@ impl Cell {
             processed,
             faults: 0,
             detail: FixedStr::new("detail"),
+            log_dropped: processed / 10,
         }));
     }
 
@@ -1411,4 +1412,25 @@ fn a_dmp_that_is_handed_no_motion_starts_with_an_empty_queue() {
     c.run(300);
     assert!(c.spawns.last().unwrap().2.motion.is_none());
     assert!(c.core.queued().is_empty(), "the new dmp knows none of them");
+}
+
+#[test]
+fn a_process_s_dropped_log_lines_travel_from_its_heartbeat_to_the_status() {
+    let mut c = Cell::new();
+    c.start();
+    let pid = c.pid("robot-io");
+    // The test heartbeats report a tenth of `processed` as dropped lines.
+    c.beat_pid("robot-io", pid, ProcessState::Running, 1230);
+    let s = c.core.status();
+    let p = s
+        .processes()
+        .iter()
+        .find(|p| p.name.as_str() == "robot-io")
+        .unwrap();
+    assert_eq!((p.processed, p.log_dropped), (1230, 123));
+    let i = c.idx("robot-io");
+    assert_eq!(c.core.procs()[i].log_dropped, 123);
+    // A heartbeat of another pid (an earlier instance) changes nothing.
+    c.beat_pid("robot-io", pid + 1, ProcessState::Running, 5000);
+    assert_eq!(c.core.status().processes()[i].log_dropped, 123);
 }
