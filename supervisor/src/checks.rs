@@ -99,9 +99,26 @@ fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
     }
     let text = read_small_file(Path::new(&abs), MAX_DMP_FILE, "a DMP file")
         .map_err(|e| format!("dmp file '{abs}': {e}"))?;
-    motion::file::parse_expecting(&text, &abs, cfg.robot.joints as usize)
+    let dmp = motion::file::parse_expecting(&text, &abs, cfg.robot.joints as usize)
         .map_err(|e| e.to_string())?;
+    goal_within_limits(dmp.goal(), cfg).map_err(|e| format!("dmp file '{abs}': {e}"))?;
     Ok(abs)
+}
+
+/// A primitive's goal must lie within the arm's position limits: the arm
+/// would be stopped at the limit short of it, and the commands that drive
+/// it there refused.
+fn goal_within_limits(goal: &[f64], cfg: &CellConfig) -> Result<(), String> {
+    let (min, max) = cfg.robot.position_limits();
+    for j in 0..cfg.robot.joints as usize {
+        if !(min[j]..=max[j]).contains(&goal[j]) {
+            return Err(format!(
+                "goal[{j}] = {} rad is outside the joint's position limits [{}, {}] (robot.position_min, robot.position_max)",
+                goal[j], min[j], max[j]
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Reads and checks the model file of a swap: a classifier's must load for
@@ -121,4 +138,21 @@ fn model_file(file: &str, cfg: &CellConfig, role: Role) -> Result<SwappedModel, 
         )?;
     }
     Ok(SwappedModel { path: abs, text })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_dmp_goal_outside_the_position_limits_is_refused_naming_joint_value_and_range() {
+        let cfg = CellConfig::parse(include_str!("../../config/cell.toml"), "cell.toml").unwrap();
+        let mut goal = [0.4, -0.2, -0.3, -1.4, 0.25, 1.0, 0.9];
+        assert_eq!(goal_within_limits(&goal, &cfg), Ok(()));
+        goal[5] = 3.1;
+        assert_eq!(
+            goal_within_limits(&goal, &cfg),
+            Err("goal[5] = 3.1 rad is outside the joint's position limits [-2.9, 2.9] (robot.position_min, robot.position_max)".into())
+        );
+    }
 }
