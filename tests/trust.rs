@@ -219,6 +219,7 @@ fn a_forged_heartbeat_does_not_keep_a_hung_process_alive() {
             processed: classifier.processed + seq,
             faults: 0,
             detail: FixedStr::new("all is well"),
+            log_dropped: 0,
             n_inputs: 0,
             reserved: 0,
             inputs: [Default::default(); MAX_INPUTS],

@@ -410,6 +410,9 @@ pub struct Heartbeat {
     pub faults: u64,
     /// One line of process-specific status.
     pub detail: FixedStr<160>,
+    /// Log lines dropped so far because the process's output (its stderr)
+    /// did not take them (`runtime::log_output`).
+    pub log_dropped: u64,
     /// Valid entries in `inputs`.
     pub n_inputs: u32,
     /// Reserved, zero.
@@ -482,6 +485,9 @@ pub struct ProcessStatus {
     /// The process's own status line from its last heartbeat; while it is
     /// down (failed or refused), the launcher's account of why.
     pub detail: FixedStr<160>,
+    /// Log lines the process dropped because its output did not take them
+    /// (from its last heartbeat).
+    pub log_dropped: u64,
     /// Another instance of this process that may publish for its role (0:
     /// none): a hot swap's successor while it runs beside this one, or the
     /// instance a swap replaced until it has exited.
@@ -577,6 +583,9 @@ pub struct CellStatus {
     pub last_swap: SwapStatus,
     /// One entry per configured process, in start order.
     pub processes: [ProcessStatus; MAX_PROCESSES],
+    /// Log lines the launcher itself dropped because its output did not
+    /// take them.
+    pub launcher_log_dropped: u64,
 }
 
 impl Default for CellStatus {
@@ -591,6 +600,7 @@ impl Default for CellStatus {
             foreign_samples: 0,
             last_swap: SwapStatus::default(),
             processes: [ProcessStatus::default(); MAX_PROCESSES],
+            launcher_log_dropped: 0,
         }
     }
 }
@@ -619,7 +629,7 @@ pub struct CommandRequest {
 /// The cell's answer to a [`CommandRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CommandResponse.v2")]
+#[type_name("snapcell.CommandResponse.v3")]
 pub struct CommandResponse {
     /// 1 when the command was understood and carried out.
     pub ok: u32,

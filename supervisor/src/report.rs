@@ -89,6 +89,10 @@ pub struct ProcessReport {
     /// per-topic counts of received, dropped and lost samples).
     #[serde(default)]
     pub detail: String,
+    /// Log lines it dropped because its output (stderr) did not take them
+    /// (its last instance's count).
+    #[serde(default)]
+    pub log_dropped: u64,
     /// Times it was reported unresponsive.
     pub unresponsive: u32,
     /// Scheduling the OS granted it ("SCHED_FIFO 60, CPUs 0-1", ...).
@@ -208,6 +212,10 @@ pub struct RunReport {
     /// P)"): each was an alarm.
     #[serde(default)]
     pub unknown_nodes: Vec<String>,
+    /// Log lines the launcher itself dropped because its output did not
+    /// take them (each process's own count is in `processes`).
+    #[serde(default)]
+    pub launcher_log_dropped: u64,
     /// Supervisor events.
     pub events: Vec<Event>,
     /// True when the cell ran and shut down as asked; false when a critical

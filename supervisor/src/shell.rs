@@ -304,6 +304,7 @@ impl Supervisor {
                 }
                 Action::PublishStatus(mut s) => {
                     s.stamp_ns = monotonic_ns();
+                    s.launcher_log_dropped = runtime::log_output::dropped();
                     self.status.send(&s);
                     None
                 }
@@ -328,7 +329,8 @@ impl Supervisor {
                         taken: reached.is_some_and(|n| n > 0),
                     })
                 }
-                Action::Answer(r) => {
+                Action::Answer(mut r) => {
+                    r.cell.launcher_log_dropped = runtime::log_output::dropped();
                     answer = Some(*r);
                     None
                 }
@@ -461,6 +463,7 @@ impl Supervisor {
                 faults: hb.faults,
                 detail: hb.detail,
                 inputs: hb.inputs(),
+                log_dropped: hb.log_dropped,
             }));
         }
         self.on_foreign(&foreign);
@@ -752,6 +755,7 @@ impl Supervisor {
             config: self.config_file.clone(),
             rate_hz: self.cfg.cell.rate_hz,
             duration_s: wall,
+            launcher_log_dropped: runtime::log_output::dropped(),
             events: self.events.clone(),
             foreign_samples: self.foreign_samples,
             unknown_nodes: self.nodes_ever.clone(),
@@ -789,6 +793,7 @@ impl Supervisor {
                 processed: p.processed,
                 faults: p.faults,
                 detail: p.detail.to_string(),
+                log_dropped: p.log_dropped,
                 unresponsive: p.unresponsive,
                 scheduling: self.scheduling.get(i).cloned().unwrap_or_default(),
                 generation: p.generation,

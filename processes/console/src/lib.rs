@@ -63,6 +63,8 @@ pub struct ProcessView {
     pub processed: u64,
     /// Faults it reported.
     pub faults: u64,
+    /// Log lines it dropped because its output did not take them.
+    pub log_dropped: u64,
     /// Why it last exited.
     pub last_exit: String,
     /// Its own status line.
@@ -88,6 +90,8 @@ pub struct CellView {
     pub unknown_nodes: u32,
     /// Samples the launcher refused for their publisher.
     pub foreign_samples: u64,
+    /// Log lines the launcher dropped because its output did not take them.
+    pub launcher_log_dropped: u64,
     /// Processes in start order.
     pub processes: Vec<ProcessView>,
 }
@@ -102,6 +106,7 @@ impl From<&CellStatus> for CellView {
             launcher_pid: s.launcher_pid,
             unknown_nodes: s.unknown_nodes,
             foreign_samples: s.foreign_samples,
+            launcher_log_dropped: s.launcher_log_dropped,
             processes: s
                 .processes()
                 .iter()
@@ -117,6 +122,7 @@ impl From<&CellStatus> for CellView {
                         .then_some(p.heartbeat_age_ms),
                     processed: p.processed,
                     faults: p.faults,
+                    log_dropped: p.log_dropped,
                     last_exit: p.last_exit.to_string(),
                     detail: p.detail.to_string(),
                     overlap_pid: p.overlap_pid,

@@ -46,6 +46,8 @@ pub struct Beat<'a> {
     pub detail: FixedStr<160>,
     /// What it refused or lost of each topic it reads.
     pub inputs: &'a [InputCount],
+    /// Log lines it dropped because its output did not take them.
+    pub log_dropped: u64,
 }
 
 /// What happened in the world.

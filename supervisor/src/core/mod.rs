@@ -142,6 +142,8 @@ struct PendingSend {
 pub struct Core {
     timing: Timing,
     joints: u32,
+    /// The arm's velocity limit per joint (bounds `perturb move`).
+    max_velocity: [f64; shared_types::MAX_JOINTS],
     /// The config runs a task sequence (a restarted generator resumes it).
     task_sequence: bool,
     launcher_pid: u32,
@@ -187,6 +189,10 @@ impl Core {
         Self {
             timing: Timing::of(cfg),
             joints: cfg.robot.joints,
+            max_velocity: runtime::config::RobotSection::per_joint(
+                &cfg.robot.max_velocity,
+                cfg.robot.joints,
+            ),
             task_sequence: cfg.dmp.mode == runtime::config::DmpMode::Tasks,
             launcher_pid,
             procs,
@@ -438,6 +444,7 @@ impl Core {
         }
         p.processed = b.processed;
         p.faults = b.faults;
+        p.log_dropped = b.log_dropped;
         p.detail = b.detail;
         let ready = matches!(
             b.state,

@@ -159,6 +159,7 @@ impl Cell {
             faults: 0,
             detail: FixedStr::new("detail"),
             inputs: &[],
+            log_dropped: processed / 10,
         }));
     }
 
@@ -942,9 +943,32 @@ fn commands_are_checked_against_the_cell() {
     );
     assert_eq!(
         (r.ok, r.message.as_str()),
-        (0, "joint 7 does not exist (the arm has 7 joints)")
+        (0, "joint 7 is out of range 0..=6 (the arm has 7 joints)")
     );
     assert!(c.sent.is_empty());
+    // A push beyond the arm's velocity limit (2 rad/s) is refused, naming
+    // the value and the range; at the limit it is taken.
+    for v in [1e30, -2.001, f64::NAN] {
+        let r = c.command(
+            "perturb move V 1",
+            Request::Perturb {
+                kind: CommandKind::PerturbMove,
+                seconds: 1.0,
+                velocity: v,
+                joints: vec![3],
+            },
+        );
+        assert_eq!(r.ok, 0, "{v}");
+        assert!(
+            r.message.as_str().ends_with(
+                "rad/s is out of range [-2, 2] rad/s (robot.max_velocity of the pushed joints)"
+            ),
+            "{}",
+            r.message
+        );
+    }
+    assert!(c.sent.is_empty());
+    assert!(c.logged("velocity 1e30 rad/s is out of range [-2, 2] rad/s"));
     let r = c.command(
         "perturb move 0.1 2 0 2",
         Request::Perturb {
@@ -1405,6 +1429,7 @@ fn a_process_running_in_a_fault_is_an_event_and_so_is_its_end() {
             faults: 1,
             detail: FixedStr::new(detail),
             inputs: &[],
+            log_dropped: 0,
         }));
     };
     beat(&mut c, ProcessState::Faulted, "disk-full part=1");
@@ -1424,4 +1449,25 @@ fn a_process_running_in_a_fault_is_an_event_and_so_is_its_end() {
         events[1].contains("fault cleared: recording part=2"),
         "{events:?}"
     );
+}
+
+#[test]
+fn a_process_s_dropped_log_lines_travel_from_its_heartbeat_to_the_status() {
+    let mut c = Cell::new();
+    c.start();
+    let pid = c.pid("robot-io");
+    // The test heartbeats report a tenth of `processed` as dropped lines.
+    c.beat_pid("robot-io", pid, ProcessState::Running, 1230);
+    let s = c.core.status();
+    let p = s
+        .processes()
+        .iter()
+        .find(|p| p.name.as_str() == "robot-io")
+        .unwrap();
+    assert_eq!((p.processed, p.log_dropped), (1230, 123));
+    let i = c.idx("robot-io");
+    assert_eq!(c.core.procs()[i].log_dropped, 123);
+    // A heartbeat of another pid (an earlier instance) changes nothing.
+    c.beat_pid("robot-io", pid + 1, ProcessState::Running, 5000);
+    assert_eq!(c.core.status().processes()[i].log_dropped, 123);
 }
