@@ -78,11 +78,13 @@ fn a_miss_the_host_did_not_cause_is_the_cells() {
         best.len() >= 5,
         "a 100 ms stop costs many cycles' commands: {j:?}"
     );
-    // A host stall may overlap one or two of them; it cannot explain a stop
-    // of 100 ms on a CPU the canary found free.
+    // A host stall may overlap some of them (each excused one is backed by a
+    // stall the canary saw in its window: once in CI a burst of six stalls
+    // of 0.5-3.6 ms came 8-34 ms into the stop); it cannot explain a stop of
+    // 100 ms: most of its misses stay the cell's.
     let excused = best.iter().filter(|m| m.excused_by.is_some()).count();
     assert!(
-        excused <= 2,
+        excused * 3 <= best.len(),
         "the canary excused misses the host did not cause: {best:?}\ncanary: {:?}",
         r.canary
     );

@@ -514,6 +514,68 @@ fn status_and_ctl_talk_to_a_running_cell() {
     assert!(r.ok);
 }
 
+/// Item 5 of issue 10: a file a client names is read off the supervision
+/// thread. A read that a stalled file system holds for 2.5 s (injected)
+/// refuses that command after 1.5 s, and the launcher answers every other
+/// command meanwhile.
+#[test]
+fn a_file_that_takes_long_to_read_stalls_only_its_own_command() {
+    let inst = unique_instance("slow-file");
+    let mut cell = Cell::start_with_env(
+        &inst,
+        DEFAULT_CONFIG,
+        Some("20s"),
+        &[("SNAPCELL_CLIENT_FILE_DELAY_MS", "2500")],
+    );
+    cell.wait_running(Duration::from_secs(20));
+    let dmp = repo_file("config/dmp/reach7.json");
+    let t = std::time::Instant::now();
+    let slow = std::process::Command::new(bin("snapcell"))
+        .args(["ctl", "--instance", &inst, "dmp", "run"])
+        .arg(&dmp)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("snapcell ctl");
+    // While the file is being read, the launcher answers at once.
+    std::thread::sleep(Duration::from_millis(200));
+    for _ in 0..5 {
+        let asked = std::time::Instant::now();
+        let (code, _, err) = snapcell(&["status", "--instance", &inst], None);
+        assert_eq!(code, 0, "status while a file is read: {err}");
+        assert!(
+            asked.elapsed() < Duration::from_millis(900),
+            "status took {:?} while a file was read",
+            asked.elapsed()
+        );
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    let out = slow.wait_with_output().expect("ctl ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "the slow dmp run was taken");
+    assert!(
+        err.contains("took longer than 1500 ms") && err.contains("reach7.json"),
+        "{err}"
+    );
+    assert!(
+        (Duration::from_millis(1400)..Duration::from_millis(2400)).contains(&t.elapsed()),
+        "refused after {:?}",
+        t.elapsed()
+    );
+    let (code, out, _) = snapcell(&["ctl", "--instance", &inst, "stop"], None);
+    assert_eq!(code, 0, "{out}");
+    assert!(cell.wait_exit(RUN).success());
+    let r = cell.report();
+    cell.assert_no_misses(&r);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.what.contains("took longer than 1500 ms")),
+        "{:?}",
+        r.events
+    );
+}
+
 #[test]
 fn a_process_written_with_the_sdk_joins_the_cell() {
     let example = bin_dir().join("examples").join("torque_monitor");

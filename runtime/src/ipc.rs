@@ -629,7 +629,34 @@ pub struct CommandServer {
     server: iceoryx2::port::server::Server<Svc, CommandRequest, (), CommandResponse, ()>,
 }
 
+/// A request taken from the command channel, to be answered later (when the
+/// files it names have been read off the supervision thread, say). Dropped
+/// unanswered, the client gets no answer and times out.
+pub struct PendingRequest {
+    request: iceoryx2::active_request::ActiveRequest<Svc, CommandRequest, (), CommandResponse, ()>,
+}
+
+impl PendingRequest {
+    /// The command line.
+    pub fn line(&self) -> &str {
+        self.request.payload().line.as_str()
+    }
+
+    /// Sends the answer; never blocks.
+    pub fn answer(self, response: CommandResponse) {
+        let _ = self.request.send_copy(response);
+    }
+}
+
 impl CommandServer {
+    /// The next request, if one is waiting; never blocks.
+    pub fn take(&self) -> Option<PendingRequest> {
+        match self.server.receive() {
+            Ok(Some(request)) => Some(PendingRequest { request }),
+            _ => None,
+        }
+    }
+
     /// Answers every pending request with `answer(line)`; never blocks.
     pub fn serve(&self, mut answer: impl FnMut(&str) -> CommandResponse) -> usize {
         let mut n = 0;

@@ -53,13 +53,82 @@ fn absolute(file: &str) -> String {
         .unwrap_or(file.to_string())
 }
 
-/// The request of command `line` in the cell `cfg` as `core` stands.
-pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
-    let r = match commands::parse(line) {
-        Err(e) => Err(e),
-        Ok(CellCommand::Status) => Ok(Request::Status),
-        Ok(CellCommand::Stop) => Ok(Request::Stop),
-        Ok(CellCommand::PerturbStop { seconds, joints }) => Ok(Request::Perturb {
+/// What it takes to turn a command line into a [`Request`].
+#[derive(Debug)]
+pub enum Plan {
+    /// Nothing to read: the request as it stands.
+    Now(Request),
+    /// A file to read and check first (off the supervision thread: a file
+    /// system may stall a read for as long as it likes).
+    Read(FileJob),
+}
+
+/// A file a command names, to be read and checked.
+#[derive(Debug, Clone)]
+pub enum FileJob {
+    /// `dmp run FILE`.
+    Dmp {
+        /// The file as the client named it.
+        file: String,
+    },
+    /// `swap PROCESS FILE`.
+    Model {
+        /// The process to swap.
+        target: String,
+        /// Its role.
+        role: Role,
+        /// The file as the client named it.
+        file: String,
+    },
+}
+
+/// The environment variable that delays every read of a file a client
+/// names by that many milliseconds (fault injection: a stalled file system).
+pub const READ_DELAY_ENV: &str = "SNAPCELL_CLIENT_FILE_DELAY_MS";
+
+impl FileJob {
+    /// The file it reads (as named).
+    pub fn file(&self) -> &str {
+        match self {
+            FileJob::Dmp { file } | FileJob::Model { file, .. } => file,
+        }
+    }
+
+    /// Reads and checks the file: the request for the core.
+    pub fn run(self, cfg: &CellConfig) -> Request {
+        if let Some(ms) = std::env::var(READ_DELAY_ENV)
+            .ok()
+            .and_then(|v| v.trim().parse::<u64>().ok())
+        {
+            std::thread::sleep(std::time::Duration::from_millis(ms));
+        }
+        let r = match self {
+            FileJob::Dmp { file } => dmp_file(&file, cfg).map(|file| Request::DmpRun { file }),
+            FileJob::Model { target, role, file } => {
+                model_file(&file, cfg, role).map(|model| Request::Swap { target, model })
+            }
+        };
+        r.unwrap_or_else(Request::Refused)
+    }
+}
+
+/// How to get the request of command `line` as `core` stands: at once, or
+/// by reading a file first.
+pub fn plan(line: &str, core: &Core) -> Plan {
+    match commands::parse(line) {
+        Err(e) => Plan::Now(Request::Refused(e)),
+        Ok(CellCommand::DmpRun { file }) => Plan::Read(FileJob::Dmp { file }),
+        Ok(CellCommand::Swap { process, file }) => match core.swap_target(&process) {
+            Ok((i, _)) => Plan::Read(FileJob::Model {
+                target: process,
+                role: core.procs()[i].cfg.role,
+                file,
+            }),
+            Err(e) => Plan::Now(Request::Refused(e)),
+        },
+        Ok(CellCommand::Status) => Plan::Now(Request::Status),
+        Ok(CellCommand::Stop) => Plan::Now(Request::Stop),
+        Ok(CellCommand::PerturbStop { seconds, joints }) => Plan::Now(Request::Perturb {
             kind: CommandKind::PerturbStop,
             seconds,
             velocity: 0.0,
@@ -69,25 +138,23 @@ pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
             velocity,
             seconds,
             joints,
-        }) => Ok(Request::Perturb {
+        }) => Plan::Now(Request::Perturb {
             kind: CommandKind::PerturbMove,
             seconds,
             velocity,
             joints,
         }),
-        Ok(CellCommand::DmpRun { file }) => {
-            dmp_file(&file, cfg).map(|file| Request::DmpRun { file })
-        }
-        Ok(CellCommand::Restart { process }) => Ok(Request::Restart { target: process }),
-        Ok(CellCommand::Swap { process, file }) => core
-            .swap_target(&process)
-            .and_then(|(i, _)| model_file(&file, cfg, core.procs()[i].cfg.role))
-            .map(|model| Request::Swap {
-                target: process,
-                model,
-            }),
-    };
-    r.unwrap_or_else(Request::Refused)
+        Ok(CellCommand::Restart { process }) => Plan::Now(Request::Restart { target: process }),
+    }
+}
+
+/// The request of command `line` in the cell `cfg` as `core` stands,
+/// reading the files it names on this thread (tests, tools).
+pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
+    match plan(line, core) {
+        Plan::Now(r) => r,
+        Plan::Read(job) => job.run(cfg),
+    }
 }
 
 /// Checks a DMP file for `dmp run`: its field named if it is bad, so the

@@ -12,7 +12,7 @@ use runtime::clock::monotonic_ns;
 use runtime::config::{CellConfig, ConfigError, Role};
 use runtime::handover::{HANDOVER_FD_ENV, Handover};
 use runtime::instance_lock::InstanceLock;
-use runtime::ipc::{CellNode, CommandServer, Pub, Sub};
+use runtime::ipc::{CellNode, CommandServer, PendingRequest, Pub, Sub};
 use runtime::process::{CONFIG_ENV, EXIT_NOTE_FD_ENV};
 use runtime::signals;
 use shared_types::services::{
@@ -25,6 +25,7 @@ use shared_types::{
 };
 
 use crate::canary::{Canary, CanaryPlan, LATE_BUCKETS_US, Stall};
+use crate::checks::Plan;
 
 use crate::child::{self, Child, Program};
 use crate::core::{Action, Beat, Core, Event, Phase, Slot};
@@ -33,6 +34,21 @@ use crate::up::{UpError, UpOptions};
 
 /// The supervisor's tick.
 const TICK: Duration = Duration::from_millis(10);
+/// How long a file a client names may take to read before the command is
+/// refused (below the clients' 2 s wait for an answer).
+const READ_TIMEOUT: Duration = Duration::from_millis(1500);
+/// Files being read at once for clients' commands, at most.
+const MAX_READING: usize = 4;
+
+/// A command waiting for the file it names to be read.
+struct Reading {
+    line: String,
+    file: String,
+    pending: PendingRequest,
+    result: std::sync::mpsc::Receiver<crate::core::Request>,
+    since: Instant,
+}
+
 /// How often the instance's nodes are listed for unknown ones.
 const NODE_SCAN: Duration = Duration::from_secs(1);
 
@@ -124,6 +140,8 @@ pub struct Supervisor {
     nodes_scanned: Instant,
     /// Every unknown node seen during the run.
     nodes_ever: Vec<String>,
+    /// Commands waiting for the files they name.
+    reading: Vec<Reading>,
     /// robot-io's pid, kept after it exited (its last samples count).
     last_robot_pid: Option<u32>,
     /// The instance's lock, held for the launcher's life (dropped last:
@@ -261,6 +279,7 @@ impl Supervisor {
             unknown_nodes: Vec::new(),
             nodes_scanned: Instant::now(),
             last_robot_pid: None,
+            reading: Vec::new(),
             nodes_ever: Vec::new(),
         };
         if found.removed > 0 {
@@ -409,14 +428,7 @@ impl Supervisor {
     /// One pass of supervision: commands, the cell's topics, heartbeats,
     /// CPU, exits, then the core's tick.
     fn tick(&mut self) {
-        if let Some(server) = self.server.take() {
-            server.serve(|line| {
-                let request = crate::checks::request(line, &self.cfg, &self.core);
-                self.dispatch(Event::Request { line, request })
-                    .unwrap_or_else(|| refused(&self.core, "the cell gave no answer"))
-            });
-            self.server = Some(server);
-        }
+        self.serve_commands();
         // What robot-io and dmp publish counts only from the instances the
         // launcher started (runtime::trust); the rest is refused and counted.
         let robot = self.role_pid(Role::RobotIo).or(self.last_robot_pid);
@@ -475,6 +487,89 @@ impl Supervisor {
         }
         self.reap();
         self.dispatch(Event::Tick);
+    }
+
+    /// Takes the clients' commands. One that names a file is answered once
+    /// a reader thread has read and checked the file (a stalled file system
+    /// stalls that thread, never supervision), or refused after
+    /// [`READ_TIMEOUT`]; the rest are answered at once.
+    fn serve_commands(&mut self) {
+        let Some(server) = self.server.take() else {
+            return;
+        };
+        while let Some(pending) = server.take() {
+            let line = pending.line().to_string();
+            match crate::checks::plan(&line, &self.core) {
+                Plan::Now(request) => {
+                    let answer = self.answer(&line, request);
+                    pending.answer(answer);
+                }
+                Plan::Read(_) if self.reading.len() >= MAX_READING => {
+                    let why = format!(
+                        "{MAX_READING} files named by earlier commands are still being read: refused"
+                    );
+                    pending.answer(refused(&self.core, &why));
+                }
+                Plan::Read(job) => {
+                    let (tx, rx) = std::sync::mpsc::channel();
+                    let cfg = self.cfg.clone();
+                    let file = job.file().to_string();
+                    let spawned =
+                        std::thread::Builder::new()
+                            .name("file-check".into())
+                            .spawn(move || {
+                                let _ = tx.send(job.run(&cfg));
+                            });
+                    match spawned {
+                        Ok(_) => self.reading.push(Reading {
+                            line,
+                            file,
+                            pending,
+                            result: rx,
+                            since: Instant::now(),
+                        }),
+                        Err(e) => {
+                            let why = format!("cannot start a reader for '{file}': {e}");
+                            pending.answer(refused(&self.core, &why));
+                        }
+                    }
+                }
+            }
+        }
+        self.server = Some(server);
+        // The files read since, or given up on.
+        let mut i = 0;
+        while i < self.reading.len() {
+            let r = &self.reading[i];
+            let request = match r.result.try_recv() {
+                Ok(request) => Some(request),
+                Err(std::sync::mpsc::TryRecvError::Empty) if r.since.elapsed() < READ_TIMEOUT => {
+                    i += 1;
+                    continue;
+                }
+                _ => None,
+            };
+            let r = self.reading.swap_remove(i);
+            let answer = match request {
+                Some(request) => self.answer(&r.line, request),
+                None => {
+                    let why = format!(
+                        "reading '{}' took longer than {} ms (a stalled file system?): refused",
+                        r.file,
+                        READ_TIMEOUT.as_millis()
+                    );
+                    self.log("cell", why.clone());
+                    refused(&self.core, &why)
+                }
+            };
+            r.pending.answer(answer);
+        }
+    }
+
+    /// The core's answer to `request`.
+    fn answer(&mut self, line: &str, request: crate::core::Request) -> CommandResponse {
+        self.dispatch(Event::Request { line, request })
+            .unwrap_or_else(|| refused(&self.core, "the cell gave no answer"))
     }
 
     /// The pid of the running instance of `role`.
