@@ -26,18 +26,37 @@ fn sim_rows(csv: &str) -> Vec<(f64, f64)> {
 #[test]
 fn live_cell_and_simulator_give_identical_sequences() {
     let scenario = repo_file("config/scenarios/paper2.toml");
-    let inst = unique_instance("live-sim");
-    // Subscribed before the cell starts: joining a running path costs it a connection set-up.
-    let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
-    let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
-    let mut cell = Cell::start_file(&inst, &scenario, Some("9s"));
-    cell.wait_running(Duration::from_secs(20));
-    // The recorders join within the first cycles of the run; the comparison
-    // starts at the first running state they saw, which both runs share.
-    assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
-    let (states, refs) = (states.finish(), refs.finish());
-    let report = cell.report();
-    cell.assert_no_misses(&report); // the comparison needs a run without a missed cycle
+    // The comparison needs a run without a missed cycle (a miss holds the
+    // arm). A miss the canary does not explain fails at once; a run whose
+    // every miss the canary saw the host cause (printed) is run again, at
+    // most three times.
+    let mut attempt = 0;
+    let (cell, states, refs) = loop {
+        attempt += 1;
+        let inst = unique_instance("live-sim");
+        // Subscribed before the cell starts: joining a running path costs it a connection set-up.
+        let states = Recorder::<JointState>::start(&inst, JOINT_STATE);
+        let refs = Recorder::<MotionReference>::start(&inst, MOTION_REFERENCE);
+        let mut cell = Cell::start_file(&inst, &scenario, Some("9s"));
+        cell.wait_running(Duration::from_secs(20));
+        // The recorders join within the first cycles of the run; the comparison
+        // starts at the first running state they saw, which both runs share.
+        assert!(cell.wait_exit(RUN).success(), "{}", cell.stderr());
+        let (states, refs) = (states.finish(), refs.finish());
+        let report = cell.report();
+        cell.assert_no_misses(&report);
+        if report.misses == 0 {
+            break (cell, states, refs);
+        }
+        assert!(
+            attempt < 3,
+            "{attempt} runs in a row had misses the host caused: no run to compare"
+        );
+        println!(
+            "run {attempt}: {} miss(es), all excused by the host's stalls: running again",
+            report.misses
+        );
+    };
 
     let out = cell.dir.path().join("sim.csv");
     let (code, _, err) = snapcell(

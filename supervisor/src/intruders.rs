@@ -48,6 +48,51 @@ pub fn unknown_nodes(instance: &str, known: &[u32]) -> Vec<NodeSeen> {
     out
 }
 
+/// Lists the instance's nodes every second on a thread of its own at nice 10
+/// (listing opens a file per node: milliseconds the supervision tick must
+/// not wait for), against the pids the shell says are the cell's.
+pub struct NodeScanner {
+    known: std::sync::Arc<std::sync::Mutex<Vec<u32>>>,
+    found: std::sync::mpsc::Receiver<Vec<NodeSeen>>,
+}
+
+impl NodeScanner {
+    /// Starts scanning `instance` (the thread ends with the scanner).
+    pub fn start(instance: &str) -> std::io::Result<Self> {
+        let known = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let (tx, found) = std::sync::mpsc::channel();
+        let instance = instance.to_string();
+        let k = known.clone();
+        std::thread::Builder::new()
+            .name("node-scan".into())
+            .spawn(move || {
+                // SAFETY: plain syscall on the calling thread (who = 0).
+                unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
+                loop {
+                    std::thread::sleep(std::time::Duration::from_secs(1));
+                    let known = k.lock().map(|v| v.clone()).unwrap_or_default();
+                    if tx.send(unknown_nodes(&instance, &known)).is_err() {
+                        return;
+                    }
+                }
+            })?;
+        Ok(Self { known, found })
+    }
+
+    /// The pids that are the cell's (the launcher's, its children's).
+    pub fn set_known(&self, pids: impl IntoIterator<Item = u32>) {
+        if let Ok(mut k) = self.known.lock() {
+            k.clear();
+            k.extend(pids);
+        }
+    }
+
+    /// The newest scan's unknown nodes, if a scan ended since the last call.
+    pub fn take(&self) -> Option<Vec<NodeSeen>> {
+        self.found.try_iter().last()
+    }
+}
+
 /// What `/proc` says of `pid`: its command name, or that it is gone.
 pub fn describe_pid(pid: u32) -> String {
     match std::fs::read_to_string(format!("/proc/{pid}/comm")) {

@@ -49,9 +49,6 @@ struct Reading {
     since: Instant,
 }
 
-/// How often the instance's nodes are listed for unknown ones.
-const NODE_SCAN: Duration = Duration::from_secs(1);
-
 /// What the launcher refused in one tick.
 #[derive(Default)]
 struct Foreign {
@@ -137,7 +134,8 @@ pub struct Supervisor {
     intruders: std::collections::HashSet<u32>,
     /// Unknown nodes now in the instance.
     unknown_nodes: Vec<crate::intruders::NodeSeen>,
-    nodes_scanned: Instant,
+    /// The scan of the instance's nodes (none if its thread could not start).
+    node_scan: Option<crate::intruders::NodeScanner>,
     /// Every unknown node seen during the run.
     nodes_ever: Vec<String>,
     /// Commands waiting for the files they name.
@@ -277,7 +275,9 @@ impl Supervisor {
             foreign_samples: 0,
             intruders: std::collections::HashSet::new(),
             unknown_nodes: Vec::new(),
-            nodes_scanned: Instant::now(),
+            node_scan: crate::intruders::NodeScanner::start(&instance)
+                .map_err(|e| tracing::warn!("no scan for unknown nodes: {e}"))
+                .ok(),
             last_robot_pid: None,
             reading: Vec::new(),
             nodes_ever: Vec::new(),
@@ -479,9 +479,7 @@ impl Supervisor {
             }));
         }
         self.on_foreign(&foreign);
-        if self.nodes_scanned.elapsed() >= NODE_SCAN {
-            self.scan_nodes();
-        }
+        self.take_node_scan();
         if self.cpu_sampled.elapsed() >= CPU_SAMPLE {
             self.sample_cpu();
         }
@@ -607,12 +605,15 @@ impl Supervisor {
     /// Looks for nodes in the instance that are neither the cell's nor a
     /// known client's: each new one is an alarm in the log and counted in
     /// the cell status while it lives.
-    fn scan_nodes(&mut self) {
-        self.nodes_scanned = Instant::now();
-        let mut known: Vec<u32> = self.core.live_pids().iter().map(|&p| p as u32).collect();
-        known.push(std::process::id());
-        let instance = self.cfg.cell.instance.clone();
-        let unknown = crate::intruders::unknown_nodes(&instance, &known);
+    fn take_node_scan(&mut self) {
+        let Some(scanner) = &self.node_scan else {
+            return;
+        };
+        let live = self.core.live_pids();
+        scanner.set_known(live.iter().map(|&p| p as u32).chain([std::process::id()]));
+        let Some(unknown) = scanner.take() else {
+            return;
+        };
         let before = self.unknown_nodes.len();
         for node in &unknown {
             if !self.unknown_nodes.iter().any(|n| n == node) {
