@@ -100,15 +100,25 @@ fn a_cpu_taken_from_the_path_excuses_the_misses_it_causes() {
     cell.wait_running(Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(500));
     // For one second, something above the whole cell takes CPU 1 for 2.6 ms
-    // of every 3 ms: the path's states go out in the gaps, their commands
-    // are due while CPU 1 is taken.
+    // right after each state robot-io publishes: the state is out, its
+    // command is due while CPU 1 is taken. (A hog on its own clock, 2.6 ms
+    // of every 3, let the path answer in the gaps once robot-io waited
+    // precisely: 0 misses in one run.)
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
+    let instance = cell.instance.clone();
     let hog = on_cpu_at_top_priority(1, move || {
+        let node =
+            runtime::CellNode::new(&instance, &format!("recorder-hog-{}", std::process::id()))
+                .expect("hog node");
+        let states = node
+            .subscriber(shared_types::services::JOINT_STATE)
+            .expect("hog subscriber");
         let end = Instant::now() + Duration::from_secs(1);
         while Instant::now() < end && !s.load(Ordering::Relaxed) {
-            spin_until(Instant::now() + Duration::from_micros(2600));
-            std::thread::sleep(Duration::from_micros(400));
+            if states.wait_wakeup(Duration::from_millis(10)) && states.latest().is_some() {
+                spin_until(Instant::now() + Duration::from_micros(2600));
+            }
         }
     });
     let Some(hog) = hog else {
