@@ -22,9 +22,13 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("test") => test(&args[1..]),
+        Some("deps") => match prerequisites() {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(code) => code,
+        },
         _ => {
             eprintln!(
-                "usage: cargo xtask test [ARGS...]\n  installs what the tests need, then runs `cargo nextest run --workspace --release ARGS...`"
+                "usage: cargo xtask test [ARGS...] | cargo xtask deps\n  test: installs what the tests need, then runs `cargo nextest run --workspace --release ARGS...`\n  deps: only installs what the tests need"
             );
             ExitCode::from(2)
         }
@@ -39,6 +43,15 @@ type Missing = String;
 type Check = fn() -> Result<String, Missing>;
 
 fn test(extra: &[String]) -> ExitCode {
+    if let Err(code) = prerequisites() {
+        return code;
+    }
+    run_tests(extra)
+}
+
+/// Checks (and installs what it can of) what the suite needs beyond Rust:
+/// `cargo xtask deps` alone, as `.ci/run` calls it before the test command.
+fn prerequisites() -> Result<(), ExitCode> {
     let checks: [(&str, Check); 3] = [
         ("cargo-nextest", nextest),
         ("python mcap", mcap),
@@ -56,8 +69,12 @@ fn test(extra: &[String]) -> ExitCode {
     }
     if missing > 0 {
         eprintln!("xtask: {missing} prerequisite(s) missing (above); not running the tests");
-        return ExitCode::from(1);
+        return Err(ExitCode::from(1));
     }
+    Ok(())
+}
+
+fn run_tests(extra: &[String]) -> ExitCode {
     println!(
         "xtask: running cargo nextest run --workspace --release {}",
         extra.join(" ")
