@@ -161,6 +161,25 @@ fn a_hot_swap_hands_over_without_a_gap_and_costs_the_path_nothing() {
     cell.assert_no_misses(&r);
     let c = r.processes.iter().find(|p| p.name == "classifier").unwrap();
     assert_eq!((c.generation, c.restarts), (1, 0));
+    // 0 detection drops, as the cell counts them: the logger (reading every
+    // detection of both generations) found no state without a decision,
+    // the new generation lost no state, and no decision failed to leave.
+    let logger = r.processes.iter().find(|p| p.name == "logger").unwrap();
+    let det = logger
+        .inputs
+        .iter()
+        .find(|i| i.topic == "snap_detection")
+        .unwrap_or_else(|| panic!("logger inputs: {:?}", logger.inputs));
+    assert!(det.accepted > 1000, "{det:?}");
+    assert_eq!((det.dropped, det.foreign), (0, 0), "{det:?}");
+    let states = c.inputs.iter().find(|i| i.topic == "joint_state").unwrap();
+    assert_eq!(states.dropped, 0, "{states:?}");
+    let out = c
+        .outputs
+        .iter()
+        .find(|o| o.topic == "snap_detection")
+        .unwrap();
+    assert!(out.sent > 200 && out.failed == 0, "{out:?}");
     assert_eq!(c.model.as_deref(), Some(model.to_str().unwrap()));
     assert_eq!(c.last_exit, "exit status 0");
     let events: Vec<&str> = r.events.iter().map(|e| e.what.as_str()).collect();

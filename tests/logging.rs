@@ -704,8 +704,9 @@ fn missing(seqs: &[u64]) -> u64 {
 }
 
 /// Issue 10, item 8: a logger stopped for 2 s (500 states at 250 Hz) loses
-/// what its 256-sample buffer could not hold; it says how many per topic,
-/// and the recording's gaps are exactly that many.
+/// what its 256-sample buffers could not hold; it says how many per topic
+/// (states and each kind of answer), and the recording's gaps are exactly
+/// that many.
 #[test]
 fn a_stopped_logger_reports_the_states_its_buffer_could_not_hold_and_the_recording_agrees() {
     let dir = tempfile::tempdir().unwrap();
@@ -732,39 +733,66 @@ fn a_stopped_logger_reports_the_states_its_buffer_could_not_hold_and_the_recordi
         "the stopped logger was restarted: {:?}",
         report.events
     );
-    let input = lr
-        .inputs
-        .iter()
-        .find(|i| i.topic == "joint_state")
-        .unwrap_or_else(|| panic!("the logger reports no joint_state counts: {:?}", lr.inputs));
-    println!("logger: {}; joint_state {input:?}", lr.detail);
-    // 2 s of states less the 256 its buffer held (less what it had drained
-    // of the last 100 ms before the stop, and the timing of the signals).
-    assert!(
-        (200..=300).contains(&input.dropped),
-        "{} states dropped in a 2 s stop with a 256-sample buffer",
-        input.dropped
-    );
-    assert_eq!(input.foreign, 0);
-    // The logger's own account agrees.
-    assert_eq!(
-        counts(&lr.detail, "drop")[0],
-        input.dropped,
-        "{}",
-        lr.detail
-    );
-    // The recording's gaps are those drops: every other state is there.
-    let mut states = Vec::new();
-    for f in files(&rec) {
-        let d = read_mcap(&f, false);
-        states.extend(seqs(d["messages"]["/joint_state"].as_array().unwrap()));
+    // Every topic the logger reads: the states by their own numbers, the
+    // answers (references, commands, detections) by the state they answer.
+    let detail_drops = counts(&lr.detail, "drop");
+    for (t, topic) in mcap_topics().iter().enumerate() {
+        let name = topic.trim_start_matches('/');
+        let input = lr
+            .inputs
+            .iter()
+            .find(|i| i.topic == name)
+            .unwrap_or_else(|| panic!("the logger reports no {name} counts: {:?}", lr.inputs));
+        println!("logger: {name} {input:?}");
+        // 2 s of states less the 256 its buffer held (less what it had
+        // drained of the last 100 ms before the stop, and the timing of the
+        // signals).
+        assert!(
+            (200..=300).contains(&input.dropped),
+            "{name}: {} dropped in a 2 s stop with a 256-sample buffer",
+            input.dropped
+        );
+        assert_eq!((input.foreign, input.receive_errors), (0, 0), "{name}");
+        // The logger's own account agrees.
+        assert_eq!(detail_drops[t], input.dropped, "{name}: {}", lr.detail);
+        // The recording's gaps are those drops: every other sample is there.
+        let key = if t == 0 { "seq" } else { "state_seq" };
+        let mut numbers = Vec::new();
+        for f in files(&rec) {
+            let d = read_mcap(&f, false);
+            numbers.extend(
+                d["messages"][*topic]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|m| m[key].as_u64().unwrap()),
+            );
+        }
+        numbers.sort_unstable();
+        numbers.dedup();
+        assert_eq!(
+            missing(&numbers),
+            input.dropped,
+            "{name}: the recording misses {}, the logger reported {} dropped",
+            missing(&numbers),
+            input.dropped
+        );
     }
-    states.sort_unstable();
-    assert_eq!(
-        missing(&states),
-        input.dropped,
-        "the recording misses {} states, the logger reported {} dropped",
-        missing(&states),
-        input.dropped
-    );
+    // Nothing failed to leave its publisher meanwhile.
+    for p in &report.processes {
+        for o in &p.outputs {
+            assert_eq!(o.failed, 0, "{}: {o:?}", p.name);
+        }
+    }
+    let robot_io = report
+        .processes
+        .iter()
+        .find(|p| p.name == "robot-io")
+        .unwrap();
+    let states_sent = robot_io
+        .outputs
+        .iter()
+        .find(|o| o.topic == "joint_state")
+        .unwrap_or_else(|| panic!("robot-io reports no joint_state output: {robot_io:?}"));
+    assert!(states_sent.sent > 1000, "{states_sent:?}");
 }

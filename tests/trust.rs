@@ -223,6 +223,9 @@ fn a_forged_heartbeat_does_not_keep_a_hung_process_alive() {
             n_inputs: 0,
             reserved: 0,
             inputs: [Default::default(); MAX_INPUTS],
+            n_outputs: 0,
+            reserved2: 0,
+            outputs: Default::default(),
         });
         let p = cell.process("classifier");
         if p.pid != classifier.pid && p.pid != 0 {

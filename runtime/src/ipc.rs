@@ -22,7 +22,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe, request_response
 use shared_types::services::{self, COMMAND_MAX_CLIENTS, COMMAND_SERVICE};
 use shared_types::{CommandRequest, CommandResponse, Topic};
 
-use crate::trust::{InputCounters, Peers, Source};
+use crate::trust::{InputCounters, OutputCounters, Peers, Source};
 
 type CommandFactory = request_response::PortFactory<Svc, CommandRequest, (), CommandResponse, ()>;
 
@@ -245,8 +245,7 @@ impl CellNode {
         Ok(Pub {
             publisher,
             notifier,
-            sent: Cell::new(0),
-            failed: Cell::new(0),
+            counts: Rc::new(OutputCounters::new(topic.name)),
         })
     }
 
@@ -368,8 +367,7 @@ impl CellNode {
 pub struct Pub<T: ZeroCopySend + Debug + Copy + 'static> {
     publisher: Publisher<Svc, T, ()>,
     notifier: Option<Notifier<Svc>>,
-    sent: Cell<u64>,
-    failed: Cell<u64>,
+    counts: Rc<OutputCounters>,
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
@@ -387,15 +385,14 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
             Ok(sample) => sample.write_payload(*value).send().ok(),
             Err(_) => None,
         };
-        let ok = reached.is_some();
-        if ok {
-            self.sent.set(self.sent.get() + 1);
+        if reached.is_some() {
+            self.counts.on_sent();
             if let Some(n) = &self.notifier {
                 // A full event buffer means the listener is already woken.
                 let _ = n.notify();
             }
         } else {
-            self.failed.set(self.failed.get() + 1);
+            self.counts.on_failed();
         }
         reached
     }
@@ -413,12 +410,19 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
 
     /// Samples sent.
     pub fn sent(&self) -> u64 {
-        self.sent.get()
+        self.counts.sent()
     }
 
-    /// Sends that failed.
+    /// Sends that failed (reported in heartbeats when the publisher was
+    /// made by `ProcessContext::publisher` or registered with
+    /// `ProcessContext::report_output`).
     pub fn failed(&self) -> u64 {
-        self.failed.get()
+        self.counts.failed()
+    }
+
+    /// What this publisher sent and failed to send.
+    pub fn counters(&self) -> &Rc<OutputCounters> {
+        &self.counts
     }
 }
 
@@ -450,6 +454,18 @@ struct Gaps<T> {
     last: Cell<Option<u64>>,
 }
 
+/// The newest sequence number after one more sample numbered `seq`, and how
+/// many were lost before it: numbers at or below the newest so far (a
+/// second publisher of the same numbers during a hot swap, a restarted
+/// publisher counting again) neither open nor close a gap.
+fn gap(newest: Option<u64>, seq: u64) -> (u64, u64) {
+    match newest {
+        Some(last) if seq <= last => (last, 0),
+        Some(last) => (seq, seq - last - 1),
+        None => (seq, 0),
+    }
+}
+
 /// The pid of the process whose node sent a sample (0 when it cannot be told).
 fn origin_pid(node: iceoryx2::identifiers::UniqueNodeId) -> u32 {
     node.pid::<Svc>().map_or(0, |p| p.value() as u32)
@@ -472,8 +488,11 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
     }
 
     /// Counts samples lost before they could be taken: a jump of more than
-    /// one in `seq_of` between two accepted samples (a consumer that takes
-    /// every sample of a publisher that numbers them one by one).
+    /// one in `seq_of` past the newest number accepted so far (a consumer
+    /// that takes every sample of a publisher that numbers them one by one,
+    /// or of answers to every state). Numbers at or below the newest (a
+    /// hot swap's two publishers answering the same states, a restarted
+    /// publisher counting again) open no gap.
     pub fn count_gaps(mut self, seq_of: fn(&T) -> u64) -> Self {
         self.gaps = Some(Gaps {
             seq_of,
@@ -504,6 +523,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
                 Ok(Some(s)) => s,
                 Ok(None) => return None,
                 Err(e) => {
+                    self.counts.on_receive_error();
                     tracing::warn!("receive from '{}' failed: {e:?}", self.counts.topic());
                     return None;
                 }
@@ -517,13 +537,11 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
             let value = *sample.payload();
             self.counts.on_accepted();
             if let Some(g) = &self.gaps {
-                let seq = (g.seq_of)(&value);
-                if let Some(last) = g.last.get()
-                    && seq > last + 1
-                {
-                    self.counts.on_dropped(seq - last - 1);
+                let (newest, lost) = gap(g.last.get(), (g.seq_of)(&value));
+                g.last.set(Some(newest));
+                if lost > 0 {
+                    self.counts.on_dropped(lost);
                 }
-                g.last.set(Some(seq));
             }
             return Some((pid, value));
         }
@@ -730,5 +748,35 @@ impl CommandClient {
             }
             std::thread::sleep(core::time::Duration::from_millis(2));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gap;
+
+    /// Feeds `seqs` through [`gap`]: the total lost.
+    fn lost(seqs: &[u64]) -> u64 {
+        let mut newest = None;
+        let mut total = 0;
+        for &s in seqs {
+            let (n, l) = gap(newest, s);
+            newest = Some(n);
+            total += l;
+        }
+        total
+    }
+
+    #[test]
+    fn a_jump_is_a_loss_and_numbers_already_seen_are_not() {
+        assert_eq!(lost(&[1, 2, 3, 6, 7]), 2);
+        // A restarted publisher counting again from 1: no loss, and no
+        // false one when it passes the old newest.
+        assert_eq!(lost(&[1, 2, 3, 6, 7, 1, 2, 3, 8]), 2);
+        // Two publishers answering the same states (a hot swap's overlap),
+        // interleaved: nothing lost.
+        assert_eq!(lost(&[10, 11, 10, 12, 11, 13, 12, 13, 14]), 0);
+        // The old one stops at 13, the new one goes on from 15: one lost.
+        assert_eq!(lost(&[12, 12, 13, 13, 15, 16]), 1);
     }
 }

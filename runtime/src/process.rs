@@ -32,7 +32,9 @@ use iceoryx2::prelude::*;
 use std::rc::Rc;
 
 use shared_types::services::{CELL_STATUS, HEARTBEAT};
-use shared_types::{FixedStr, Heartbeat, InputCount, MAX_INPUTS, ProcessState, Topic};
+use shared_types::{
+    FixedStr, Heartbeat, InputCount, MAX_INPUTS, MAX_OUTPUTS, OutputCount, ProcessState, Topic,
+};
 
 use crate::clock::monotonic_ns;
 use crate::config::{CellConfig, ConfigError};
@@ -40,7 +42,7 @@ use crate::handover::Handover;
 use crate::ipc::{CellNode, IpcError, Pub, Sub, Svc, Trigger};
 use crate::rt::{self, RealtimeGrant};
 use crate::signals;
-use crate::trust::{self, InputCounters, Peers, Source};
+use crate::trust::{self, InputCounters, OutputCounters, Peers, Source};
 
 /// Environment variable through which the launcher hands every child the
 /// validated config (TOML text), so a restarted child runs with the same
@@ -229,6 +231,7 @@ pub struct ProcessContext {
     handover: Handover,
     peers: Rc<Peers>,
     inputs: Vec<Rc<InputCounters>>,
+    outputs: Vec<Rc<OutputCounters>>,
 }
 
 impl core::fmt::Debug for ProcessContext {
@@ -335,6 +338,7 @@ impl ProcessContext {
         };
         let node = CellNode::new(&config.cell.instance, name)?;
         let heartbeat = node.publisher(HEARTBEAT)?;
+        let heartbeat_counts = Rc::clone(heartbeat.counters());
         let launcher = trust::launcher_pid();
         let status = node.subscriber(CELL_STATUS)?.trust_only(launcher);
         let status_counts = Rc::clone(status.counters());
@@ -354,6 +358,7 @@ impl ProcessContext {
             handover: Handover::default(),
             peers,
             inputs: vec![status_counts],
+            outputs: vec![heartbeat_counts],
         };
         ctx.send_heartbeat();
         tracing::info!(
@@ -416,6 +421,23 @@ impl ProcessContext {
     /// [`MAX_INPUTS`] registered are reported).
     pub fn report_input(&mut self, counters: &Rc<InputCounters>) {
         self.inputs.push(Rc::clone(counters));
+    }
+
+    /// A publisher of `topic` whose sends and failed sends this process's
+    /// heartbeats report (see [`ProcessContext::report_output`]).
+    pub fn publisher<T: ZeroCopySend + core::fmt::Debug + Copy + 'static>(
+        &mut self,
+        topic: Topic<T>,
+    ) -> Result<Pub<T>, IpcError> {
+        let p = self.node.publisher(topic)?;
+        self.report_output(p.counters());
+        Ok(p)
+    }
+
+    /// Reports `counters` in this process's heartbeats (the first
+    /// [`MAX_OUTPUTS`] registered are reported).
+    pub fn report_output(&mut self, counters: &Rc<OutputCounters>) {
+        self.outputs.push(Rc::clone(counters));
     }
 
     /// The launcher's processes as its newest status says: whom this
@@ -485,8 +507,14 @@ impl ProcessContext {
             reserved: 0,
             inputs: [InputCount::default(); MAX_INPUTS],
             log_dropped: crate::log_output::dropped(),
+            n_outputs: self.outputs.len().min(MAX_OUTPUTS) as u32,
+            reserved2: 0,
+            outputs: [OutputCount::default(); MAX_OUTPUTS],
         };
         for (slot, c) in hb.inputs.iter_mut().zip(&self.inputs) {
+            *slot = c.to_wire();
+        }
+        for (slot, c) in hb.outputs.iter_mut().zip(&self.outputs) {
             *slot = c.to_wire();
         }
         self.heartbeat.send(&hb);

@@ -14,7 +14,7 @@
 use core::cell::{Cell, RefCell};
 
 use cell_config::{CellConfig, Role};
-use shared_types::{CellStatus, FixedStr, InputCount};
+use shared_types::{CellStatus, FixedStr, InputCount, OutputCount};
 
 use crate::ipc::Sub;
 
@@ -38,6 +38,7 @@ pub struct InputCounters {
     foreign: Cell<u64>,
     dropped: Cell<u64>,
     last_foreign_pid: Cell<u32>,
+    receive_errors: Cell<u32>,
 }
 
 impl InputCounters {
@@ -49,6 +50,7 @@ impl InputCounters {
             foreign: Cell::new(0),
             dropped: Cell::new(0),
             last_foreign_pid: Cell::new(0),
+            receive_errors: Cell::new(0),
         }
     }
 
@@ -90,6 +92,16 @@ impl InputCounters {
         self.dropped.set(self.dropped.get() + n);
     }
 
+    /// Receives that failed.
+    pub fn receive_errors(&self) -> u32 {
+        self.receive_errors.get()
+    }
+
+    pub(crate) fn on_receive_error(&self) {
+        self.receive_errors
+            .set(self.receive_errors.get().saturating_add(1));
+    }
+
     /// The counts as they travel in a heartbeat.
     pub fn to_wire(&self) -> InputCount {
         InputCount {
@@ -98,7 +110,59 @@ impl InputCounters {
             foreign: self.foreign(),
             dropped: self.dropped(),
             last_foreign_pid: self.last_foreign_pid(),
-            reserved: 0,
+            receive_errors: self.receive_errors(),
+        }
+    }
+}
+
+/// What one publisher of a process sent of its topic, and failed to send
+/// (shared by the [`crate::ipc::Pub`] and the heartbeats that report it).
+#[derive(Debug)]
+pub struct OutputCounters {
+    topic: &'static str,
+    sent: Cell<u64>,
+    failed: Cell<u64>,
+}
+
+impl OutputCounters {
+    /// Fresh counters of `topic`.
+    pub fn new(topic: &'static str) -> Self {
+        Self {
+            topic,
+            sent: Cell::new(0),
+            failed: Cell::new(0),
+        }
+    }
+
+    /// The topic's name.
+    pub fn topic(&self) -> &'static str {
+        self.topic
+    }
+
+    /// Samples sent.
+    pub fn sent(&self) -> u64 {
+        self.sent.get()
+    }
+
+    /// Sends that failed.
+    pub fn failed(&self) -> u64 {
+        self.failed.get()
+    }
+
+    pub(crate) fn on_sent(&self) {
+        self.sent.set(self.sent.get() + 1);
+    }
+
+    pub(crate) fn on_failed(&self) {
+        self.failed.set(self.failed.get() + 1);
+    }
+
+    /// The counts as they travel in a heartbeat.
+    pub fn to_wire(&self) -> OutputCount {
+        OutputCount {
+            topic: FixedStr::new(self.topic),
+            sent: self.sent(),
+            failed: self.failed(),
         }
     }
 }
@@ -270,6 +334,9 @@ pub struct InputSummary {
     pub dropped: u64,
     /// The pid of the last refused publisher (0: none).
     pub last_foreign_pid: u32,
+    /// Receives that failed.
+    #[serde(default)]
+    pub receive_errors: u32,
 }
 
 impl From<&InputCount> for InputSummary {
@@ -280,6 +347,7 @@ impl From<&InputCount> for InputSummary {
             foreign: c.foreign,
             dropped: c.dropped,
             last_foreign_pid: c.last_foreign_pid,
+            receive_errors: c.receive_errors,
         }
     }
 }
@@ -287,4 +355,31 @@ impl From<&InputCount> for InputSummary {
 /// The summaries of `inputs`.
 pub fn summaries(inputs: &[InputCount]) -> Vec<InputSummary> {
     inputs.iter().map(InputSummary::from).collect()
+}
+
+/// One publisher's counts of one topic, as `snapcell status --json` and the
+/// run report show them.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct OutputSummary {
+    /// The topic.
+    pub topic: String,
+    /// Samples sent.
+    pub sent: u64,
+    /// Sends that failed: samples that never left the process.
+    pub failed: u64,
+}
+
+impl From<&OutputCount> for OutputSummary {
+    fn from(c: &OutputCount) -> Self {
+        Self {
+            topic: c.topic.to_string(),
+            sent: c.sent,
+            failed: c.failed,
+        }
+    }
+}
+
+/// The summaries of `outputs`.
+pub fn output_summaries(outputs: &[OutputCount]) -> Vec<OutputSummary> {
+    outputs.iter().map(OutputSummary::from).collect()
 }

@@ -392,7 +392,7 @@ pub struct PathMiss {
 /// A liveness and readiness report, sent by every process a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.Heartbeat.v2")]
+#[type_name("snapcell.Heartbeat.v3")]
 pub struct Heartbeat {
     /// The process's name in the cell config.
     pub process: FixedStr<32>,
@@ -419,10 +419,32 @@ pub struct Heartbeat {
     pub reserved: u32,
     /// What this process refused or lost of each topic it reads.
     pub inputs: [InputCount; MAX_INPUTS],
+    /// Valid entries in `outputs`.
+    pub n_outputs: u32,
+    /// Reserved, zero.
+    pub reserved2: u32,
+    /// What this process sent, and failed to send, of each topic it writes.
+    pub outputs: [OutputCount; MAX_OUTPUTS],
 }
 
 /// The most topics a process reports in [`Heartbeat::inputs`].
 pub const MAX_INPUTS: usize = 8;
+
+/// The most topics a process reports in [`Heartbeat::outputs`].
+pub const MAX_OUTPUTS: usize = 6;
+
+/// What one publisher sent of one topic.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct OutputCount {
+    /// The topic's name (`joint_state`, ...).
+    pub topic: FixedStr<24>,
+    /// Samples sent.
+    pub sent: u64,
+    /// Sends that failed (no sample could be loaned or the send failed):
+    /// samples that never left the process.
+    pub failed: u64,
+}
 
 /// What one consumer refused or lost of one topic it reads.
 #[repr(C)]
@@ -441,14 +463,19 @@ pub struct InputCount {
     pub dropped: u64,
     /// The pid of the last foreign publisher (0: none yet).
     pub last_foreign_pid: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Receives that failed (the drain of that call ended there).
+    pub receive_errors: u32,
 }
 
 impl Heartbeat {
     /// The valid input counts.
     pub fn inputs(&self) -> &[InputCount] {
         &self.inputs[..(self.n_inputs as usize).min(MAX_INPUTS)]
+    }
+
+    /// The valid output counts.
+    pub fn outputs(&self) -> &[OutputCount] {
+        &self.outputs[..(self.n_outputs as usize).min(MAX_OUTPUTS)]
     }
 
     /// The decoded state.
@@ -460,7 +487,7 @@ impl Heartbeat {
 /// The launcher's record of one supervised process.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.ProcessStatus.v3")]
+#[type_name("snapcell.ProcessStatus.v4")]
 pub struct ProcessStatus {
     /// Name in the cell config.
     pub name: FixedStr<32>,
@@ -497,12 +524,24 @@ pub struct ProcessStatus {
     /// What the process refused or lost of each topic it reads (from its
     /// last heartbeat).
     pub inputs: [InputCount; MAX_INPUTS],
+    /// Valid entries in `outputs`.
+    pub n_outputs: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// What the process sent, and failed to send, of each topic it writes
+    /// (from its last heartbeat).
+    pub outputs: [OutputCount; MAX_OUTPUTS],
 }
 
 impl ProcessStatus {
     /// The valid input counts.
     pub fn inputs(&self) -> &[InputCount] {
         &self.inputs[..(self.n_inputs as usize).min(MAX_INPUTS)]
+    }
+
+    /// The valid output counts.
+    pub fn outputs(&self) -> &[OutputCount] {
+        &self.outputs[..(self.n_outputs as usize).min(MAX_OUTPUTS)]
     }
 
     /// The decoded supervised state.
@@ -560,7 +599,7 @@ impl SwapStatus {
 /// The state of the whole cell, published by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellStatus.v3")]
+#[type_name("snapcell.CellStatus.v4")]
 pub struct CellStatus {
     /// Publication counter.
     pub seq: u64,

@@ -108,6 +108,10 @@ pub struct ProcessReport {
     /// of each topic it reads, from its last heartbeat.
     #[serde(default)]
     pub inputs: Vec<runtime::trust::InputSummary>,
+    /// What it sent and failed to send of each topic it writes, from its
+    /// last heartbeat.
+    #[serde(default)]
+    pub outputs: Vec<runtime::trust::OutputSummary>,
 }
 
 /// One bucket of the canary's wake-up lateness.

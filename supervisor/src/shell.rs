@@ -475,6 +475,7 @@ impl Supervisor {
                 faults: hb.faults,
                 detail: hb.detail,
                 inputs: hb.inputs(),
+                outputs: hb.outputs(),
                 log_dropped: hb.log_dropped,
             }));
         }
@@ -895,6 +896,7 @@ impl Supervisor {
                 generation: p.generation,
                 model: p.model.as_ref().map(|m| m.path.clone()),
                 inputs: runtime::trust::summaries(&p.inputs[..p.n_inputs as usize]),
+                outputs: runtime::trust::output_summaries(&p.outputs[..p.n_outputs as usize]),
             });
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();

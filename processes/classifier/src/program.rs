@@ -54,7 +54,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let states = ctx
         .subscriber_from_with_buffer(JOINT_STATE, Source::Role(Role::RobotIo), 16)?
         .count_gaps(|s| s.seq);
-    let detections = ctx.node().publisher(SNAP_DETECTION)?;
+    let detections = ctx.publisher(SNAP_DETECTION)?;
     ctx.ready();
     ctx.run(&[&states], |ctx, wake| {
         if wake == Wake::Input {

@@ -73,6 +73,8 @@ pub struct ProcessView {
     pub overlap_pid: u32,
     /// What it refused or lost of each topic it reads.
     pub inputs: Vec<runtime::trust::InputSummary>,
+    /// What it sent and failed to send of each topic it writes.
+    pub outputs: Vec<runtime::trust::OutputSummary>,
 }
 
 /// The cell as shown by `snapcell status --json`.
@@ -127,6 +129,7 @@ impl From<&CellStatus> for CellView {
                     detail: p.detail.to_string(),
                     overlap_pid: p.overlap_pid,
                     inputs: runtime::trust::summaries(p.inputs()),
+                    outputs: runtime::trust::output_summaries(p.outputs()),
                 })
                 .collect(),
         }

@@ -21,7 +21,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let mut tracker = Tracker::new(ctx.config()).map_err(ProcessError::Other)?;
     let references = ctx.subscriber_from(MOTION_REFERENCE, Source::Role(Role::Dmp))?;
     let states = ctx.subscriber_from(JOINT_STATE, Source::Role(Role::RobotIo))?;
-    let commands = ctx.node().publisher(JOINT_COMMAND)?;
+    let commands = ctx.publisher(JOINT_COMMAND)?;
     let mut last_state: Option<JointState> = None;
     let mut was_following = false;
     ctx.ready();

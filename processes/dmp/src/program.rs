@@ -35,7 +35,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     }
     let mut generator = Generator::new(mode);
     let states = ctx.subscriber_from(JOINT_STATE, Source::Role(Role::RobotIo))?;
-    let references = ctx.node().publisher(MOTION_REFERENCE)?;
+    let references = ctx.publisher(MOTION_REFERENCE)?;
     let commands = ctx.subscriber_from(CELL_COMMAND, Source::Launcher)?;
     let cell = ctx.config().clone();
     let (to_loader, from_loader) = spawn_loader(cell.robot.joints as usize);

@@ -6,13 +6,13 @@
 
 use std::collections::BTreeMap;
 use std::process::ExitCode;
+use std::rc::Rc;
 use std::time::Duration;
 
-use crate::SeqCounter;
 use crate::mcap_log::{LogError, McapLog, PartLimits, TOPICS, wall_offset_ns};
 use crate::writer::{Msg, Sample, Writer, WriterConfig, WriterState};
 use runtime::config::Role;
-use runtime::trust::Source;
+use runtime::trust::{InputCounters, Source};
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::ProcessState;
 use shared_types::services::{JOINT_COMMAND, JOINT_STATE, MOTION_REFERENCE, SNAP_DETECTION};
@@ -155,9 +155,10 @@ fn start_writer(ctx: &ProcessContext, dir: &std::path::Path, delay: Duration) ->
 /// The drain thread's counters.
 #[derive(Default)]
 struct Counts {
-    /// Per topic: received, and gaps in their sequence numbers (the
-    /// subscriber's buffer overflowed, or a publisher lost them).
-    seq: [SeqCounter; 4],
+    /// Per topic: accepted, and gaps in their sequence numbers (the
+    /// subscriber's buffer overflowed, or a publisher lost them), as the
+    /// subscribers count them (and the heartbeat's `inputs` report them).
+    topics: Vec<Rc<InputCounters>>,
     /// Per topic: dropped because the writer's channel was full.
     busy: [u64; 4],
     /// Writer faults already counted in the heartbeat.
@@ -199,8 +200,17 @@ fn report(ctx: &mut ProcessContext, c: &mut Counts, writer: Option<&Writer>) {
     if let Some(s) = status {
         let _ = write!(d, " part={}", s.part());
     }
-    slash(d, "rx", std::array::from_fn(|i| c.seq[i].received));
-    slash(d, "drop", std::array::from_fn(|i| c.seq[i].dropped));
+    let of = |i: usize, f: fn(&InputCounters) -> u64| c.topics.get(i).map_or(0, |t| f(t));
+    slash(
+        d,
+        "rx",
+        std::array::from_fn(|i| of(i, InputCounters::accepted)),
+    );
+    slash(
+        d,
+        "drop",
+        std::array::from_fn(|i| of(i, InputCounters::dropped)),
+    );
     if let Some(s) = status {
         slash(d, "busy", c.busy);
         slash(d, "lost", s.lost());
@@ -216,11 +226,26 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let states = ctx
         .subscriber_from_with_buffer(JOINT_STATE, from(Role::RobotIo), 256)?
         .count_gaps(|s| s.seq);
-    let references = ctx.subscriber_from_with_buffer(MOTION_REFERENCE, from(Role::Dmp), 256)?;
-    let commands = ctx.subscriber_from_with_buffer(JOINT_COMMAND, from(Role::Controller), 256)?;
-    let detections =
-        ctx.subscriber_from_with_buffer(SNAP_DETECTION, from(Role::Classifier), 256)?;
-    let mut c = Counts::default();
+    // The answers carry the state they answer: a gap there is a state whose
+    // answer the recording lacks (lost in the buffer, or never sent).
+    let references = ctx
+        .subscriber_from_with_buffer(MOTION_REFERENCE, from(Role::Dmp), 256)?
+        .count_gaps(|s| s.state_seq);
+    let commands = ctx
+        .subscriber_from_with_buffer(JOINT_COMMAND, from(Role::Controller), 256)?
+        .count_gaps(|s| s.state_seq);
+    let detections = ctx
+        .subscriber_from_with_buffer(SNAP_DETECTION, from(Role::Classifier), 256)?
+        .count_gaps(|s| s.state_seq);
+    let mut c = Counts {
+        topics: vec![
+            Rc::clone(states.counters()),
+            Rc::clone(references.counters()),
+            Rc::clone(commands.counters()),
+            Rc::clone(detections.counters()),
+        ],
+        ..Counts::default()
+    };
     let mut writer = match ctx.config().logger.directory.clone() {
         Some(dir) => {
             let w = start_writer(ctx, &dir, delay);
@@ -247,16 +272,12 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             }
         };
         let n = states.for_each(|x| {
-            c.seq[0].record(x.seq);
             send(c, Sample::State(*x));
         }) + references.for_each(|x| {
-            c.seq[1].record(x.state_seq);
             send(c, Sample::Reference(*x));
         }) + commands.for_each(|x| {
-            c.seq[2].record(x.state_seq);
             send(c, Sample::Command(*x));
         }) + detections.for_each(|x| {
-            c.seq[3].record(x.state_seq);
             send(c, Sample::Detection(*x));
         });
         if let Some(w) = writer {

@@ -43,14 +43,14 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let busy = cfg.cell.busy_poll;
     let heartbeat_every = (u64::from(cfg.cell.heartbeat_ms) * 1_000_000 / period).max(1);
 
-    let states = ctx.node().publisher(JOINT_STATE)?;
+    let states = ctx.publisher(JOINT_STATE)?;
     // Only the controller the launcher started drives the arm; only the
     // launcher sets the cell's mode and sends perturbations (anything else
     // is refused and counted: runtime::trust).
     let commands = ctx.subscriber_from(JOINT_COMMAND, Source::Role(Role::Controller))?;
-    let stats_pub = ctx.node().publisher(CYCLE_STATS)?;
-    let hist_pub = ctx.node().publisher(LATENCY_HISTOGRAM)?;
-    let miss_pub = ctx.node().publisher(PATH_MISS)?;
+    let stats_pub = ctx.publisher(CYCLE_STATS)?;
+    let hist_pub = ctx.publisher(LATENCY_HISTOGRAM)?;
+    let miss_pub = ctx.publisher(PATH_MISS)?;
     let peers = std::rc::Rc::clone(ctx.peers());
     let cell_commands = ctx.subscriber_from(CELL_COMMAND, Source::Launcher)?;
 

@@ -3,8 +3,8 @@
 
 use runtime::handover::Handover;
 use shared_types::{
-    CellStatus, CommandKind, CommandResponse, FixedStr, InputCount, MotionStatus, ProcessState,
-    RobotMode,
+    CellStatus, CommandKind, CommandResponse, FixedStr, InputCount, MotionStatus, OutputCount,
+    ProcessState, RobotMode,
 };
 
 use super::Request;
@@ -46,6 +46,8 @@ pub struct Beat<'a> {
     pub detail: FixedStr<160>,
     /// What it refused or lost of each topic it reads.
     pub inputs: &'a [InputCount],
+    /// What it sent and failed to send of each topic it writes.
+    pub outputs: &'a [OutputCount],
     /// Log lines it dropped because its output did not take them.
     pub log_dropped: u64,
 }

@@ -32,8 +32,8 @@ mod tests;
 use runtime::config::{CellConfig, HandoverKind, Role};
 use runtime::handover::{Handover, MotionHandover};
 use shared_types::{
-    CellMode, CellStatus, MAX_INPUTS, MotionStatus, ProcessState, RobotMode, SupervisedState,
-    SwapStatus,
+    CellMode, CellStatus, MAX_INPUTS, MAX_OUTPUTS, MotionStatus, ProcessState, RobotMode,
+    SupervisedState, SwapStatus,
 };
 
 use crate::report::Event as LogEvent;
@@ -440,6 +440,10 @@ impl Core {
         p.last_hb = Some(now);
         p.n_inputs = b.inputs.len().min(MAX_INPUTS) as u32;
         for (slot, c) in p.inputs.iter_mut().zip(b.inputs) {
+            *slot = *c;
+        }
+        p.n_outputs = b.outputs.len().min(MAX_OUTPUTS) as u32;
+        for (slot, c) in p.outputs.iter_mut().zip(b.outputs) {
             *slot = *c;
         }
         p.processed = b.processed;

@@ -2,7 +2,9 @@
 
 use runtime::config::ProcessConfig;
 use runtime::handover::ModelHandover;
-use shared_types::{FixedStr, InputCount, MAX_INPUTS, ProcessStatus, SupervisedState};
+use shared_types::{
+    FixedStr, InputCount, MAX_INPUTS, MAX_OUTPUTS, OutputCount, ProcessStatus, SupervisedState,
+};
 
 use crate::policy::RestartTracker;
 
@@ -84,6 +86,10 @@ pub struct Proc {
     pub n_inputs: u32,
     /// What its last heartbeat said it refused or lost, per topic it reads.
     pub inputs: [InputCount; MAX_INPUTS],
+    /// Valid entries of `outputs`.
+    pub n_outputs: u32,
+    /// What its last heartbeat said it sent and failed to send, per topic.
+    pub outputs: [OutputCount; MAX_OUTPUTS],
     /// Whether its last heartbeat said it runs in a named fault (the
     /// logger with a full disk): entering and leaving it are events.
     pub(super) faulted: bool,
@@ -123,6 +129,8 @@ impl Proc {
             detail: FixedStr::empty(),
             n_inputs: 0,
             inputs: [InputCount::default(); MAX_INPUTS],
+            n_outputs: 0,
+            outputs: [OutputCount::default(); MAX_OUTPUTS],
             faulted: false,
             cpu_done_s: 0.0,
             cpu_live_s: 0.0,
@@ -181,6 +189,9 @@ impl Proc {
                 .map_or(0, |p| p as u32),
             n_inputs: self.n_inputs,
             inputs: self.inputs,
+            n_outputs: self.n_outputs,
+            reserved: 0,
+            outputs: self.outputs,
             detail: if self.down_reason.is_empty() {
                 self.detail
             } else {

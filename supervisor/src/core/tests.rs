@@ -159,6 +159,7 @@ impl Cell {
             faults: 0,
             detail: FixedStr::new("detail"),
             inputs: &[],
+            outputs: &[],
             log_dropped: processed / 10,
         }));
     }
@@ -1429,6 +1430,7 @@ fn a_process_running_in_a_fault_is_an_event_and_so_is_its_end() {
             faults: 1,
             detail: FixedStr::new(detail),
             inputs: &[],
+            outputs: &[],
             log_dropped: 0,
         }));
     };
