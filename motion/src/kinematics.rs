@@ -24,13 +24,41 @@ pub struct Link {
 
 /// The simulated arm: 7 revolute joints and the flange.
 pub const ARM: [Link; 7] = [
-    Link { alpha: 0.0, a: 0.0, d: 0.333 },
-    Link { alpha: -core::f64::consts::FRAC_PI_2, a: 0.0, d: 0.0 },
-    Link { alpha: core::f64::consts::FRAC_PI_2, a: 0.0, d: 0.316 },
-    Link { alpha: core::f64::consts::FRAC_PI_2, a: 0.0825, d: 0.0 },
-    Link { alpha: -core::f64::consts::FRAC_PI_2, a: -0.0825, d: 0.384 },
-    Link { alpha: core::f64::consts::FRAC_PI_2, a: 0.0, d: 0.0 },
-    Link { alpha: core::f64::consts::FRAC_PI_2, a: 0.088, d: 0.0 },
+    Link {
+        alpha: 0.0,
+        a: 0.0,
+        d: 0.333,
+    },
+    Link {
+        alpha: -core::f64::consts::FRAC_PI_2,
+        a: 0.0,
+        d: 0.0,
+    },
+    Link {
+        alpha: core::f64::consts::FRAC_PI_2,
+        a: 0.0,
+        d: 0.316,
+    },
+    Link {
+        alpha: core::f64::consts::FRAC_PI_2,
+        a: 0.0825,
+        d: 0.0,
+    },
+    Link {
+        alpha: -core::f64::consts::FRAC_PI_2,
+        a: -0.0825,
+        d: 0.384,
+    },
+    Link {
+        alpha: core::f64::consts::FRAC_PI_2,
+        a: 0.0,
+        d: 0.0,
+    },
+    Link {
+        alpha: core::f64::consts::FRAC_PI_2,
+        a: 0.088,
+        d: 0.0,
+    },
 ];
 
 /// The flange (tool point) along the last joint's z axis (m).
@@ -143,7 +171,10 @@ pub fn solve_position(seed: &[f64; 7], target: [f64; 3], iterations: usize) -> (
         }
     }
     let p = tool_position(&q);
-    (q, norm3([target[0] - p[0], target[1] - p[1], target[2] - p[2]]))
+    (
+        q,
+        norm3([target[0] - p[0], target[1] - p[1], target[2] - p[2]]),
+    )
 }
 
 /// Euclidean length of a 3-vector.

@@ -12,8 +12,10 @@
 //! - [`control`]: the 2DOF control law and the high-gain baseline, with limits.
 //! - [`plant`]: a simulated joint plant (double integrator) with delay, noise
 //!   and scripted human-like perturbations.
+//! - [`paper1`]: Paper I's scenarios A and B in tool space (targets, obstacle, judging).
 //! - [`paper2`]: the Paper II 1-DoF simulation scenario.
 //! - [`mod@file`]: DMP files (JSON) with validation and atomic save.
+//! - [`kinematics`]: forward kinematics of the simulated 7-joint arm (tool space).
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
 //! - [`mod@config`]: the coupling and the controller built from a cell config.
@@ -31,7 +33,9 @@ pub mod control;
 pub mod coupled;
 pub mod dmp;
 pub mod file;
+pub mod kinematics;
 pub mod margin;
+pub mod paper1;
 pub mod paper2;
 pub mod plant;
 pub mod rng;
