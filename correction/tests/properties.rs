@@ -516,9 +516,16 @@ fn auto_falls_back_to_clarabel_when_the_fast_path_fails() {
     assert_eq!(o.report.solver, "clarabel");
     let why = o.report.fallback.as_deref().unwrap();
     assert!(why.contains("no convergence"), "{why}");
+    assert!(matches!(
+        o.report.solver_status.as_deref(),
+        Some("Solved" | "AlmostSolved")
+    ));
+    assert_eq!(o.report.case, None);
     let good = correct(&p, Solver::Auto).unwrap();
     assert_eq!(good.report.solver, "fast");
     assert_eq!(good.report.fallback, None);
+    assert_eq!(good.report.solver_status, None);
+    assert_eq!(good.report.case.as_deref(), Some("interior"));
     assert!(max_abs_diff(&o.smoothed, &good.smoothed) <= 1e-6);
     // The report serialises with the names the CLI's --json promises.
     let json = serde_json::to_value(&o.report).unwrap();
