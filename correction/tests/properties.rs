@@ -273,6 +273,37 @@ fn corners_unchanged_and_straight() {
     }
 }
 
+/// The exact "unchanged" corner: y_d = k²/1024 (exact in binary), y_cr¹ =
+/// y_d^M and y_cr² = 2y_d^M − y_d^{M−1}, so E = 0 exactly. Δ²y_dr is the
+/// constant c = 2/1024 on all nf = M − 2 rows, so ‖Δ²y_dr‖ = c√nf and
+/// ‖DᵀΔ²y_dr‖ = c√2 (only the first two rows of Dᵀ do not cancel):
+/// h(0⁺) = √(nf/2) = 3 at M = 20. Below it y_m = y_dr exactly, above it not.
+#[test]
+fn corner_unchanged_exactly_below_h0() {
+    let m = 20;
+    let deficient: Vec<f64> = (0..30).map(|k| (k * k) as f64 / 1024.0).collect();
+    let c1 = deficient[m - 1];
+    let corrective = [c1, 2.0 * c1 - deficient[m - 2], 1.0];
+    let p = Problem {
+        dims: 1,
+        deficient: &deficient,
+        corrective: &corrective,
+        split: 0,
+        lambda: 2.9,
+        retain_until: Some(m),
+    };
+    let o = correct(&p, Solver::Fast).unwrap();
+    assert_eq!(o.report.case.as_deref(), Some("unchanged"));
+    assert_eq!(&o.smoothed[..], &deficient[..m]);
+    let cl = correct(&p, Solver::Clarabel).unwrap();
+    assert!(max_abs_diff(&cl.smoothed, &deficient[..m]) <= 1e-8);
+    let o = correct(&Problem { lambda: 3.1, ..p }, Solver::Fast).unwrap();
+    assert_eq!(o.report.case.as_deref(), Some("interior"));
+    assert!(o.report.deviation > 0.0);
+    let cl = correct(&Problem { lambda: 3.1, ..p }, Solver::Clarabel).unwrap();
+    assert!(max_abs_diff(&cl.smoothed, &o.smoothed) <= 1e-6);
+}
+
 /// Solves min ‖y_dr − y‖² + μ‖Δ²y‖² s.t. the two end constraints for one
 /// joint as a dense KKT system [2(I + μΔ²ᵀΔ²) Cᵀ; C 0][y; ν] = [2y_dr; c],
 /// Gaussian elimination with partial pivoting. Written independently of the
