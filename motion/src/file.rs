@@ -8,6 +8,16 @@
 //!   "params": { "alpha_z": 25.0, "beta_z": 6.25, "alpha_x": 1.0, "n_basis": 15 } }
 //! ```
 //!
+//! Schema version 2 adds the history of a DMP made from demonstrations
+//! (Paper I): `demonstrations` (the library entries it was formed from),
+//! `lambda` (the smoothing weight λ of the correction), `retained_until` (M,
+//! the rows of the deficient trajectory kept). All three are optional and
+//! written only when set; a version-1 file (without them) still loads, and
+//! keeps its version when saved again. In version 2, `parent` and each
+//! demonstration must be a library entry name
+//! ([`crate::library::check_name`]), `created_at` an RFC 3339 time and the
+//! description at most 4 KiB.
+//!
 //! Every load error names the file and the field, e.g.
 //! `dmp file 'x.json': field 'weights[2][5]': not finite`. JSON has no NaN or
 //! infinity: a non-finite number reaches a file either as a literal too large
@@ -22,8 +32,14 @@ use std::path::{Path, PathBuf};
 use crate::MAX_JOINTS;
 use crate::dmp::{Dmp, DmpError, DmpParams, MAX_BASIS};
 
-/// The schema version this crate reads and writes.
-pub const SCHEMA_VERSION: u32 = 1;
+/// The schema version this crate writes ([`DmpFile::from_dmp`]).
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// The schema versions this crate reads.
+pub const READABLE_VERSIONS: [u32; 2] = [1, 2];
+
+/// Largest `retained_until` accepted (rows; an hour at 250 Hz is 900 000).
+pub const MAX_RETAINED_ROWS: usize = 100_000_000;
 
 /// The on-disk document.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -53,6 +69,15 @@ pub struct DmpFile {
     pub weights: Vec<Vec<f64>>,
     /// DMP constants.
     pub params: DmpParams,
+    /// The library demonstrations this DMP was formed from (schema 2).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub demonstrations: Vec<String>,
+    /// λ, the weight of ‖Δ²y_m‖ in the correction that formed it (schema 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lambda: Option<f64>,
+    /// M, the rows of the deficient trajectory retained (schema 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub retained_until: Option<usize>,
 }
 
 /// What is wrong with a field.
@@ -62,7 +87,7 @@ pub enum Problem {
     #[error("missing")]
     Missing,
     /// Another schema version.
-    #[error("unsupported schema version {found} (this build reads {SCHEMA_VERSION})")]
+    #[error("unsupported schema version {found} (this build reads 1 and {SCHEMA_VERSION})")]
     UnsupportedVersion {
         /// Version in the file.
         found: String,
@@ -181,7 +206,20 @@ impl DmpFile {
             goal: dmp.goal()[..n].to_vec(),
             weights: (0..n).map(|j| dmp.weights(j).to_vec()).collect(),
             params: *dmp.params(),
+            demonstrations: Vec::new(),
+            lambda: None,
+            retained_until: None,
         }
+    }
+
+    /// The document as pretty JSON with a final newline, validated first
+    /// (`path` is only used in the messages).
+    pub fn to_json(&self, path: &Path) -> Result<String, DmpFileError> {
+        self.validate(path, None)?;
+        let mut text = serde_json::to_string_pretty(self)
+            .map_err(|e| field_err(path, "(document)", Problem::Malformed(e.to_string())))?;
+        text.push('\n');
+        Ok(text)
     }
 
     /// Checks the document as [`load_file`] does; `path` is only used in
@@ -192,7 +230,7 @@ impl DmpFile {
         expected_joints: Option<usize>,
     ) -> Result<(), DmpFileError> {
         let fe = |field: String, problem| Err(field_err(path, field, problem));
-        if self.schema_version != SCHEMA_VERSION {
+        if !READABLE_VERSIONS.contains(&self.schema_version) {
             return fe(
                 "schema_version".into(),
                 Problem::UnsupportedVersion {
@@ -206,6 +244,7 @@ impl DmpFile {
         if self.created_at.trim().is_empty() {
             return fe("created_at".into(), Problem::Invalid("empty".into()));
         }
+        self.validate_history(path)?;
         let n = self.joints;
         if !(1..=MAX_JOINTS).contains(&n) {
             return fe(
@@ -290,6 +329,67 @@ impl DmpFile {
         Ok(())
     }
 
+    fn validate_history(&self, path: &Path) -> Result<(), DmpFileError> {
+        let fe = |field: String, problem| Err(field_err(path, field, problem));
+        if self.schema_version < 2 {
+            let set = [
+                ("demonstrations", !self.demonstrations.is_empty()),
+                ("lambda", self.lambda.is_some()),
+                ("retained_until", self.retained_until.is_some()),
+            ];
+            if let Some((name, _)) = set.iter().find(|(_, s)| *s) {
+                return fe(
+                    (*name).into(),
+                    Problem::Invalid(format!(
+                        "not in schema version {} (set schema_version to {SCHEMA_VERSION})",
+                        self.schema_version
+                    )),
+                );
+            }
+            return Ok(());
+        }
+        let invalid = |m: String| Problem::Invalid(m);
+        if let Err(m) = crate::library::check_rfc3339(&self.created_at) {
+            return fe("created_at".into(), invalid(m));
+        }
+        if let Err(m) = crate::library::check_text(&self.description) {
+            return fe("description".into(), invalid(m));
+        }
+        if let Some(p) = &self.parent
+            && let Err(e) = crate::library::check_name(p)
+        {
+            return fe("parent".into(), invalid(e.to_string()));
+        }
+        for (i, d) in self.demonstrations.iter().enumerate() {
+            if let Err(e) = crate::library::check_name(d) {
+                return fe(format!("demonstrations[{i}]"), invalid(e.to_string()));
+            }
+            if let Some(first) = self.demonstrations[..i].iter().position(|x| x == d) {
+                return fe(
+                    format!("demonstrations[{i}]"),
+                    invalid(format!("'{d}' again (also demonstrations[{first}])")),
+                );
+            }
+        }
+        if let Some(l) = self.lambda {
+            if !l.is_finite() {
+                return fe("lambda".into(), Problem::NotFinite(String::new()));
+            }
+            if l < 0.0 {
+                return fe("lambda".into(), invalid(format!("{l} is not >= 0")));
+            }
+        }
+        if let Some(m) = self.retained_until
+            && m > MAX_RETAINED_ROWS
+        {
+            return fe(
+                "retained_until".into(),
+                invalid(format!("{m} is not in 0..={MAX_RETAINED_ROWS}")),
+            );
+        }
+        Ok(())
+    }
+
     /// The DMP described by a validated document.
     pub fn to_dmp(&self) -> Result<Dmp, DmpError> {
         let rows: Vec<&[f64]> = self.weights.iter().map(|r| r.as_slice()).collect();
@@ -301,9 +401,7 @@ impl DmpFile {
     /// `path`, so `path` holds either the old or the new complete document.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), DmpFileError> {
         let path = path.as_ref();
-        self.validate(path, None)?;
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| field_err(path, "(document)", Problem::Malformed(e.to_string())))?;
+        let text = self.to_json(path)?;
         let dir = match path.parent() {
             Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
             _ => PathBuf::from("."),
@@ -325,8 +423,6 @@ impl DmpFile {
         let result = (|| {
             let mut f = std::fs::File::create(&tmp).map_err(|e| io("create temporary file", e))?;
             f.write_all(text.as_bytes())
-                .map_err(|e| io("write temporary file", e))?;
-            f.write_all(b"\n")
                 .map_err(|e| io("write temporary file", e))?;
             f.sync_all().map_err(|e| io("sync temporary file", e))?;
             std::fs::rename(&tmp, path).map_err(|e| io("rename temporary file", e))
@@ -372,7 +468,11 @@ pub fn parse_file(
             // than as a puzzling field error.
             match v.get("schema_version") {
                 None => return Err(field_err(path, "schema_version", Problem::Missing)),
-                Some(sv) if sv.as_u64() != Some(u64::from(SCHEMA_VERSION)) => {
+                Some(sv)
+                    if !sv
+                        .as_u64()
+                        .is_some_and(|v| READABLE_VERSIONS.iter().any(|&r| u64::from(r) == v)) =>
+                {
                     return Err(field_err(
                         path,
                         "schema_version",

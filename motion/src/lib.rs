@@ -1,7 +1,8 @@
 //! `motion`: the pure computational core of snapcell's motion path.
 //!
 //! Everything here is deterministic and free of IPC, clocks and I/O (except
-//! the explicit DMP file [`file::load`]/[`file::DmpFile::save`]). The per-sample step
+//! the explicit files: [`file::load`]/[`file::DmpFile::save`], [`csv`] and
+//! the [`library`]). The per-sample step
 //! functions ([`coupled::CoupledDmp::step`], [`control::Controller::step`],
 //! [`plant::Plant::step`]) do not allocate: they work on fixed arrays of
 //! [`MAX_JOINTS`] values with a runtime joint count `n` in `1..=MAX_JOINTS`.
@@ -14,6 +15,9 @@
 //!   and scripted human-like perturbations.
 //! - [`paper2`]: the Paper II 1-DoF simulation scenario.
 //! - [`mod@file`]: DMP files (JSON) with validation and atomic save.
+//! - [`csv`]: trajectory CSV (a header of names, one row per 4 ms sample).
+//! - [`library`]: the DMP library on disk (named DMPs with their history,
+//!   and demonstrations), atomic and never overwriting.
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
 //! - [`mod@config`]: the coupling and the controller built from a cell config.
@@ -29,8 +33,10 @@ const _: () = assert!(MAX_JOINTS == cell_config::MAX_JOINTS);
 pub mod config;
 pub mod control;
 pub mod coupled;
+pub mod csv;
 pub mod dmp;
 pub mod file;
+pub mod library;
 pub mod margin;
 pub mod paper2;
 pub mod plant;

@@ -9,14 +9,24 @@ use motion::file::DmpFile;
 pub const CREATED_AT: &str = "2026-12-13T00:00:00Z";
 
 /// Paper II's primitive, fitted from its demonstration.
+///
+/// The shipped files stay at schema version 1 (no history fields), which
+/// every build reads: they are the test that version-1 files still load.
 pub fn paper2() -> DmpFile {
-    DmpFile::from_dmp(
+    v1(DmpFile::from_dmp(
         &motion::paper2::paper_dmp(),
         "paper2",
         "Paper II demonstration: y(t) = max(0, -sin(2 pi t / 2.5)), 1000 samples + 50 held, 250 Hz",
         CREATED_AT,
         None,
-    )
+    ))
+}
+
+fn v1(file: DmpFile) -> DmpFile {
+    DmpFile {
+        schema_version: 1,
+        ..file
+    }
 }
 
 /// Start and goal of the 7-joint reach.
@@ -38,13 +48,13 @@ pub fn reach7() -> DmpFile {
         }
     }
     let dmp = Dmp::fit(&demo, 7, dt, DmpParams::default()).expect("the reach demonstration fits");
-    DmpFile::from_dmp(
+    v1(DmpFile::from_dmp(
         &dmp,
         "reach7",
         "7-joint reach, minimum-jerk demonstration of 3 s, from the default cell's start pose",
         CREATED_AT,
         None,
-    )
+    ))
 }
 
 #[cfg(test)]
