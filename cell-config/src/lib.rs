@@ -9,7 +9,8 @@
 //! The crate has no IPC dependency: tools, tests and the motion core can
 //! read a cell's config without iceoryx2. Each section's type and rules
 //! live in a module of their own ([`cell`], [`robot`], [`dmp`],
-//! [`controller`], [`classifier`], [`logger`], [`processes`], [`ext`]).
+//! [`controller`], [`classifier`], [`logger`], [`library`], [`processes`],
+//! [`ext`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -22,6 +23,7 @@ pub mod controller;
 pub mod dmp;
 mod error;
 pub mod ext;
+pub mod library;
 pub mod logger;
 pub mod processes;
 pub mod robot;
@@ -33,6 +35,7 @@ pub use classifier::{ClassifierSection, DetectorKind};
 pub use controller::{ControlLaw, ControllerSection};
 pub use dmp::{DmpMode, DmpSection, TaskConfig};
 pub use error::{ConfigError, Invalid};
+pub use library::LibrarySection;
 pub use logger::LoggerSection;
 pub use processes::{HandoverKind, ProcessConfig, RealtimeConfig, RestartPolicy, Role, SwapConfig};
 pub use robot::{Backend, ConditionsConfig, PerturbationConfig, PerturbationKind, RobotSection};
@@ -67,6 +70,9 @@ pub struct CellConfig {
     /// The logger.
     #[serde(default)]
     pub logger: LoggerSection,
+    /// The DMP library.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub library: LibrarySection,
     /// Supervised processes by name.
     pub processes: BTreeMap<String, ProcessConfig>,
     /// Users' own sections, `[ext.NAME]`, free-form: a process reads its
@@ -90,7 +96,7 @@ impl CellConfig {
     }
 
     /// Makes the relative paths in the config (DMP files, log folder,
-    /// model) relative to `dir`, so that the config can be handed on as text.
+    /// model, library) relative to `dir`, so that the config can be handed on as text.
     pub fn resolve_paths(&mut self, dir: &Path) {
         let abs = |p: &Path| {
             if p.is_relative() {
@@ -108,6 +114,9 @@ impl CellConfig {
         }
         if let Some(m) = &self.classifier.model {
             self.classifier.model = Some(abs(m));
+        }
+        if let Some(d) = &self.library.dir {
+            self.library.dir = Some(abs(d));
         }
     }
 
@@ -159,6 +168,7 @@ impl CellConfig {
         controller::validate(self)?;
         classifier::validate(self)?;
         logger::validate(self)?;
+        library::validate(self)?;
         processes::validate(self)?;
         cell::validate_busy_poll(self)?;
         processes::validate_cycles(self)
@@ -193,6 +203,10 @@ impl CellConfig {
             .find(|(_, p)| p.role == role)
             .map(|(n, p)| (n.as_str(), p))
     }
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 /// The dotted key of a serde error at `path`: where serde names an unknown
