@@ -157,10 +157,44 @@ pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
     }
 }
 
+/// Whether `dmp run ARG` names a file (a path with a `/`, or a name ending
+/// in `.json`) rather than a library entry.
+pub fn names_a_file(arg: &str) -> bool {
+    arg.contains('/') || arg.ends_with(".json")
+}
+
+/// The DMP file of library entry `name` in the cell's library (`library.dir`
+/// of the config, unless `SNAPCELL_LIBRARY` is set; else the XDG default),
+/// checked to be there and a DMP.
+fn library_dmp(name: &str, cfg: &CellConfig) -> Result<String, String> {
+    use motion::library::{self, DEMO_META, DMP_FILE};
+    library::check_name(name).map_err(|e| e.to_string())?;
+    let dir = library::resolve_dir(None, cfg.library.dir.as_deref()).map_err(|e| e.to_string())?;
+    let dir = std::path::absolute(&dir).unwrap_or(dir);
+    let entry = dir.join(name);
+    if !entry.join(DMP_FILE).exists() {
+        if entry.join(DEMO_META).exists() {
+            return Err(format!(
+                "library entry '{name}' ({}) is a demonstration, not a dmp: fit or correct a DMP from it first",
+                entry.display()
+            ));
+        }
+        return Err(format!(
+            "no library entry '{name}' in {} (a file is named with a '/' or '.json')",
+            dir.display()
+        ));
+    }
+    Ok(entry.join(DMP_FILE).display().to_string())
+}
+
 /// Checks a DMP file for `dmp run`: its field named if it is bad, so the
-/// running primitive is never touched.
+/// running primitive is never touched. A library entry's name is its file.
 fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
-    let abs = absolute(file);
+    let abs = if names_a_file(file) {
+        absolute(file)
+    } else {
+        library_dmp(file, cfg)?
+    };
     if abs.len() > 256 {
         return Err(format!("path '{abs}' is longer than 256 bytes"));
     }
@@ -210,6 +244,57 @@ fn model_file(file: &str, cfg: &CellConfig, role: Role) -> Result<SwappedModel, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dmp_run_takes_a_library_entry_by_name() {
+        let lib_dir = tempfile::tempdir().unwrap();
+        let text = format!(
+            "{}\n[library]\ndir = \"{}\"\n",
+            include_str!("../../config/cell.toml").replace("[library]\n", ""),
+            lib_dir.path().display()
+        );
+        let cfg = CellConfig::parse(&text, "cell.toml").unwrap();
+        let lib = motion::library::Library::open(lib_dir.path()).unwrap();
+        let reach = motion::file::parse_file(
+            include_str!("../../config/dmp/reach7.json"),
+            "reach7.json",
+            Some(7),
+        )
+        .unwrap();
+        lib.save_dmp("reach", &reach).unwrap();
+        let want = lib.dmp_path("reach").display().to_string();
+        assert_eq!(dmp_file("reach", &cfg), Ok(want));
+        let e = dmp_file("nope", &cfg).unwrap_err();
+        assert!(e.starts_with("no library entry 'nope' in "), "{e}");
+        let e = dmp_file("bad name", &cfg).unwrap_err();
+        assert!(e.contains("library entry name 'bad name'"), "{e}");
+        lib.save_demonstration(&motion::library::Demonstration {
+            name: "demo".into(),
+            dims: 7,
+            rows: vec![0.0; 70],
+            mark_row: None,
+            created_at: "2026-01-01T00:00:00Z".into(),
+            source: "test".into(),
+        })
+        .unwrap();
+        let e = dmp_file("demo", &cfg).unwrap_err();
+        assert!(e.contains("is a demonstration, not a dmp"), "{e}");
+        // A path or a .json name is a file, as before.
+        assert!(names_a_file("config/dmp/reach7.json") && names_a_file("x.json"));
+        assert!(!names_a_file("reach7"));
+        let e = dmp_file("reach.json", &cfg).unwrap_err();
+        assert!(e.starts_with("dmp file '"), "{e}");
+        // A library entry with a wrong joint count is refused like a file.
+        let one = motion::file::parse_file(
+            include_str!("../../config/dmp/paper2.json"),
+            "paper2.json",
+            None,
+        )
+        .unwrap();
+        lib.save_dmp("one-joint", &one).unwrap();
+        let e = dmp_file("one-joint", &cfg).unwrap_err();
+        assert!(e.contains("1 joints, expected 7"), "{e}");
+    }
 
     #[test]
     fn a_dmp_goal_outside_the_position_limits_is_refused_naming_joint_value_and_range() {

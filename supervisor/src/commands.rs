@@ -160,9 +160,11 @@ pub fn parse(line: &str) -> Result<CellCommand, String> {
                 .into(),
         ),
         ["dmp", "run", file] => Ok(CellCommand::DmpRun {
-            file: argument(file, "FILE")?,
+            file: argument(file, "FILE|NAME")?,
         }),
-        ["dmp", ..] => Err("usage: dmp run FILE".into()),
+        ["dmp", ..] => {
+            Err("usage: dmp run FILE|NAME (a DMP file, or a library entry's name)".into())
+        }
         ["swap", process, file] => Ok(CellCommand::Swap {
             process: argument(process, "the process")?,
             file: argument(file, "MODEL")?,
