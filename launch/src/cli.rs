@@ -46,6 +46,17 @@ pub enum Cmd {
         #[arg(long)]
         busy: bool,
     },
+    /// The DMP library (Paper I): fit a DMP to a demonstration, roll one
+    /// out, list, show and remove entries, form one from a recorded run.
+    ///
+    /// Exit status: 0 on success, 2 for a bad input (the file, row and
+    /// column named) or a name that exists (nothing stored), 1 for any other
+    /// failure.
+    Dmp {
+        /// What to do.
+        #[command(subcommand)]
+        cmd: DmpCmd,
+    },
     /// Train a snap-fit detector (Paper III's RNN) and write its model file.
     ///
     /// Trains on recorded presses (--data, CSV) or on synthetic ones. Without
@@ -248,6 +259,140 @@ pub struct TrainArgs {
     /// Write a JSON report (every model tried, live result) here.
     #[arg(long)]
     pub report: Option<PathBuf>,
+}
+
+/// Where the DMP library is (every `snapcell dmp` command).
+#[derive(Args, Clone, Debug)]
+pub struct LibraryArgs {
+    /// The library directory. Without it: $SNAPCELL_LIBRARY, else the
+    /// --config's `library.dir`, else $XDG_DATA_HOME/snapcell/library, else
+    /// ~/.local/share/snapcell/library.
+    #[arg(long, value_name = "DIR")]
+    pub library: Option<PathBuf>,
+    /// A cell config whose `library.dir` to use (after --library and
+    /// $SNAPCELL_LIBRARY).
+    #[arg(long, value_name = "CELL_TOML")]
+    pub config: Option<PathBuf>,
+}
+
+/// `snapcell dmp ...`.
+#[derive(Subcommand)]
+pub enum DmpCmd {
+    /// Fit a DMP to a demonstration and store it in the library as NAME.
+    ///
+    /// --demo is a trajectory CSV (a header of column names, one row per
+    /// 4 ms sample, 1 to 7 columns, at least 3 rows), or the name of a
+    /// demonstration in the library (a value without '/' that does not end
+    /// in .csv), which the DMP then names in its history.
+    Fit(FitArgs),
+    /// Roll a library DMP out and write the trajectory as CSV (columns q0..).
+    Rollout(RolloutArgs),
+    /// List the library's entries.
+    List {
+        /// The library.
+        #[command(flatten)]
+        lib: LibraryArgs,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Show an entry: a DMP's parameters and history (parent chain,
+    /// demonstrations, lambda, M, created_at, description), or a
+    /// demonstration's.
+    Show {
+        /// The entry.
+        name: String,
+        /// The library.
+        #[command(flatten)]
+        lib: LibraryArgs,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Remove an entry. A DMP that names it as parent keeps the name; `show`
+    /// then says the parent is gone.
+    Rm {
+        /// The entry.
+        name: String,
+        /// The library.
+        #[command(flatten)]
+        lib: LibraryArgs,
+    },
+    /// Form a DMP from the trajectory the arm actually took in a recorded
+    /// run (Paper II's second scenario: a co-worker's modification becomes
+    /// the new default) and store it as NAME.
+    ///
+    /// RUN is an MCAP recording of the logger (the measured joint positions
+    /// `q` of /joint_state while the arm ran) or a CSV of `snapcell sim
+    /// --out` (its `y_a` column, the arm's true position).
+    FromRun(FromRunArgs),
+}
+
+/// `snapcell dmp fit`.
+#[derive(Args)]
+pub struct FitArgs {
+    /// The demonstration: a trajectory CSV or a library demonstration's name.
+    #[arg(long)]
+    pub demo: String,
+    /// The new entry's name ([A-Za-z0-9._-], at most 64, not starting with
+    /// '.' or '-', not ending in .json); an existing name is refused.
+    #[arg(long)]
+    pub name: String,
+    /// Free text stored with it (default: where it came from).
+    #[arg(long)]
+    pub description: Option<String>,
+    /// Basis functions per joint.
+    #[arg(long, default_value_t = 15, value_parser = clap::value_parser!(u16).range(2..=50))]
+    pub basis: u16,
+    /// The library.
+    #[command(flatten)]
+    pub lib: LibraryArgs,
+}
+
+/// `snapcell dmp rollout`.
+#[derive(Args)]
+pub struct RolloutArgs {
+    /// The DMP.
+    pub name: String,
+    /// The trajectory CSV to write (atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Samples of 4 ms (default: the length of the demonstration it was
+    /// fitted to, 3 tau / 4 ms).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=10_000_000))]
+    pub steps: Option<u32>,
+    /// The library.
+    #[command(flatten)]
+    pub lib: LibraryArgs,
+}
+
+/// `snapcell dmp from-run`.
+#[derive(Args)]
+pub struct FromRunArgs {
+    /// The recording (.mcap, or a .mcap.part a killed logger left) or sim CSV.
+    pub run: PathBuf,
+    /// The new entry's name (an existing name is refused).
+    #[arg(long)]
+    pub name: String,
+    /// Start of the part to take, s of the run (the arm's time; a sim CSV's t).
+    #[arg(long, value_name = "S")]
+    pub from: Option<f64>,
+    /// End of the part to take, s of the run.
+    #[arg(long, value_name = "S")]
+    pub to: Option<f64>,
+    /// The DMP that ran (the new one's parent), when the recording does not
+    /// say (it says for a config task that is a library entry).
+    #[arg(long)]
+    pub parent: Option<String>,
+    /// Free text stored with it (default: where it came from).
+    #[arg(long)]
+    pub description: Option<String>,
+    /// Basis functions per joint.
+    #[arg(long, default_value_t = 15, value_parser = clap::value_parser!(u16).range(2..=50))]
+    pub basis: u16,
+    /// The library.
+    #[command(flatten)]
+    pub lib: LibraryArgs,
 }
 
 /// `snapcell config ...`.

@@ -5,6 +5,8 @@ mod bench_cmd;
 mod cli;
 mod client;
 mod config_cmd;
+mod dmp_cmd;
+mod from_run;
 mod process_cmd;
 mod sim_cmd;
 mod train_cmd;
@@ -35,6 +37,7 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::Bench(args) => bench_cmd::run(args),
         Cmd::BenchPong { service, busy } => bench_cmd::pong(&service, busy),
         Cmd::Train(args) => train_cmd::run(args),
+        Cmd::Dmp { cmd } => dmp_cmd::run(cmd),
         Cmd::Check { config } => config_cmd::check(&Source::from_arg(config)),
         Cmd::Config {
             what: ConfigCmd::Default,
