@@ -15,6 +15,7 @@
 //! - [`paper2`]: the Paper II 1-DoF simulation scenario.
 //! - [`mod@file`]: DMP files (JSON) with validation and atomic save.
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
+//! - [`operator`]: the built-in operator model, a scripted hand for lead-through.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
 //! - [`mod@config`]: the coupling and the controller built from a cell config.
 
@@ -32,6 +33,7 @@ pub mod coupled;
 pub mod dmp;
 pub mod file;
 pub mod margin;
+pub mod operator;
 pub mod paper2;
 pub mod plant;
 pub mod rng;
