@@ -71,6 +71,18 @@ pub struct RobotSection {
     /// arm; times are seconds since the cell started running.
     #[serde(default)]
     pub perturbations: Vec<PerturbationConfig>,
+    /// The longest lead-through demonstration robot-io records (s, 1..=600):
+    /// its buffer is allocated for this many seconds when robot-io starts,
+    /// and a recording that reaches it ends there, with a warning.
+    #[serde(default = "default_demo_max_s")]
+    pub demo_max_s: f64,
+}
+
+/// The default of `robot.demo_max_s` (s).
+pub const DEFAULT_DEMO_MAX_S: f64 = 120.0;
+
+fn default_demo_max_s() -> f64 {
+    DEFAULT_DEMO_MAX_S
 }
 
 /// Noise and delay of the simulated arm's measurements.
@@ -231,6 +243,12 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
         );
     }
     check_finite(&r.initial_position, "robot.initial_position", None)?;
+    if !(r.demo_max_s.is_finite() && (1.0..=600.0).contains(&r.demo_max_s)) {
+        return bad(
+            "robot.demo_max_s",
+            format!("{} s is out of range [1, 600] s", r.demo_max_s),
+        );
+    }
     validate_position_limits(r)?;
     for (key, values) in [
         ("robot.max_velocity", &r.max_velocity),

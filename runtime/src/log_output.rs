@@ -252,8 +252,9 @@ pub fn install() -> QueueWriter {
 
 /// The writer thread inherits the process's scheduling (SCHED_FIFO and the
 /// path's CPU for robot-io, dmp and the controller); it gives both up, so a
-/// slow output costs the path nothing.
-fn leave_the_path() {
+/// slow output costs the path nothing. Any thread of a path process that
+/// works off the path calls it first (robot-io's demo worker, too).
+pub fn leave_the_path() {
     // SAFETY: plain calls on this thread with valid arguments; failure
     // leaves the inherited settings, which is harmless.
     unsafe {

@@ -46,6 +46,11 @@ code_enum! {
         SafeStopping = 3 => "safe-stopping",
         /// At rest after a safe stop; waits for the cell to resume.
         Stopped = 4 => "stopped",
+        /// Lead-through: the arm follows the operator's hand (a scripted
+        /// hand in the simulated arm); commands still arrive and are judged
+        /// but not applied, and the measured positions are recorded as a
+        /// demonstration (`snapcell ctl demo start`).
+        LeadThrough = 5 => "lead-through",
     }
 }
 
@@ -557,10 +562,91 @@ impl SwapStatus {
     }
 }
 
+code_enum! {
+    /// Where a lead-through demonstration stands, in [`DemoStatus::state`].
+    DemoState {
+        /// No demonstration was started.
+        None = 0 => "none",
+        /// Started: the hand is being read or planned; the arm is released
+        /// and still.
+        Preparing = 1 => "preparing",
+        /// The arm follows the hand; every cycle's measured position is
+        /// recorded.
+        Recording = 2 => "recording",
+        /// Ended; the writer thread stores it in the DMP library.
+        Storing = 3 => "storing",
+        /// Stored: `result` is the file.
+        Stored = 4 => "stored",
+        /// Failed or refused on the way (the hand, the buffer, a safe stop,
+        /// the library): `result` says why; nothing was stored.
+        Failed = 5 => "failed",
+    }
+}
+
+/// The lead-through state of robot-io (on `demo_status`, and in
+/// [`CellStatus::demo`]).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.DemoStatus.v1")]
+pub struct DemoStatus {
+    /// Demo commands (start, mark, stop) robot-io has taken so far.
+    pub commands_taken: u64,
+    /// [`DemoState`] code.
+    pub state: u32,
+    /// 1 when the recording ended because its buffer was full
+    /// (`robot.demo_max_s`).
+    pub buffer_full: u32,
+    /// The demonstration's name.
+    pub name: FixedStr<64>,
+    /// Rows recorded so far (one per cycle).
+    pub rows: u64,
+    /// The mark's row (the separation point), -1 while there is none.
+    pub mark_row: i64,
+    /// Cycles in which the hand asked for more than the arm's limits
+    /// (velocity, acceleration or position) and the arm was held at them.
+    pub limited_cycles: u64,
+    /// The first such cycle's row, -1 if none.
+    pub first_limited_row: i64,
+    /// The file the demonstration was stored in, or why it failed.
+    pub result: FixedStr<256>,
+}
+
+impl Default for DemoStatus {
+    fn default() -> Self {
+        Self {
+            commands_taken: 0,
+            state: DemoState::None.code(),
+            buffer_full: 0,
+            name: FixedStr::empty(),
+            rows: 0,
+            mark_row: -1,
+            limited_cycles: 0,
+            first_limited_row: -1,
+            result: FixedStr::empty(),
+        }
+    }
+}
+
+impl DemoStatus {
+    /// The decoded state.
+    pub fn demo_state(&self) -> Option<DemoState> {
+        DemoState::from_code(self.state)
+    }
+
+    /// Whether a demonstration is under way (preparing or recording): a
+    /// mark or stop applies to it, a start is refused.
+    pub fn is_active(&self) -> bool {
+        matches!(
+            self.demo_state(),
+            Some(DemoState::Preparing | DemoState::Recording)
+        )
+    }
+}
+
 /// The state of the whole cell, published by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellStatus.v3")]
+#[type_name("snapcell.CellStatus.v4")]
 pub struct CellStatus {
     /// Publication counter.
     pub seq: u64,
@@ -586,6 +672,8 @@ pub struct CellStatus {
     /// Log lines the launcher itself dropped because its output did not
     /// take them.
     pub launcher_log_dropped: u64,
+    /// robot-io's lead-through demonstration (the newest), as it last said.
+    pub demo: DemoStatus,
 }
 
 impl Default for CellStatus {
@@ -601,6 +689,7 @@ impl Default for CellStatus {
             last_swap: SwapStatus::default(),
             processes: [ProcessStatus::default(); MAX_PROCESSES],
             launcher_log_dropped: 0,
+            demo: DemoStatus::default(),
         }
     }
 }
@@ -629,7 +718,7 @@ pub struct CommandRequest {
 /// The cell's answer to a [`CommandRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CommandResponse.v3")]
+#[type_name("snapcell.CommandResponse.v4")]
 pub struct CommandResponse {
     /// 1 when the command was understood and carried out.
     pub ok: u32,
@@ -650,6 +739,15 @@ code_enum! {
         PerturbMove = 2 => "perturb-move",
         /// Queue the primitive in the DMP file `text`.
         DmpRun = 3 => "dmp-run",
+        /// robot-io: release the arm to the operator and record a
+        /// demonstration; `text` is the demonstration's name, a newline and
+        /// the hand (see `robot_io::lead::HandSpec`).
+        DemoStart = 4 => "demo-start",
+        /// robot-io: the separation mark of the running demonstration, at
+        /// the row recorded in the cycle it is taken.
+        DemoMark = 5 => "demo-mark",
+        /// robot-io: end the running demonstration and store it.
+        DemoStop = 6 => "demo-stop",
     }
 }
 

@@ -158,6 +158,10 @@ pub const HEARTBEAT: Topic<Heartbeat> = Topic::new(
     "heartbeat",
     Qos::stream(64).with_publishers(2 * crate::MAX_PROCESSES),
 );
+/// robot-io's lead-through state, at every change and with its heartbeat
+/// (history 1 for late joiners).
+pub const DEMO_STATUS: Topic<DemoStatus> =
+    Topic::new("demo_status", Qos::latest().with_notify(false));
 /// The cell status, published by the launcher.
 pub const CELL_STATUS: Topic<CellStatus> =
     Topic::new("cell_status", Qos::latest().with_notify(false));

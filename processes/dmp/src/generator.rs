@@ -129,11 +129,27 @@ impl Generator {
             state.robot_mode(),
             Some(RobotMode::Running | RobotMode::Holding)
         );
+        if state.robot_mode() == Some(RobotMode::LeadThrough) {
+            // The arm is the operator's hand's: hold where it is (so the
+            // controller asks nothing of it), and afterwards hold where the
+            // hand left it; a finished sequence does not pull it back to
+            // its goal, and the next queued primitive starts there.
+            if let Mode::Tasks(seq) = &mut self.mode {
+                seq.moved_by_hand();
+            }
+            self.latched = Some(state.q);
+            self.start_time = state.sim_time;
+            r.y[..n].copy_from_slice(&state.q[..n]);
+            return r;
+        }
         if let Mode::Tasks(seq) = &mut self.mode {
             // Once started, the sequence keeps stepping whatever the arm
             // does: a held or stopped arm slows the primitive down through
             // the temporal coupling, and it continues when the arm follows.
-            if following || seq.active().is_some() {
+            // A finished one the hand moved the arm away from holds where
+            // the hand left it.
+            let left_by_hand = seq.is_done() && seq.was_moved_by_hand();
+            if (following || seq.active().is_some()) && !left_by_hand {
                 seq.step(state, &mut r);
                 self.latched = Some(r.y);
                 return r;
@@ -184,6 +200,19 @@ mod tests {
         assert_eq!(r.y[0], 0.5, "latched while following");
         let r = g.step(&state(3, 0.9, RobotMode::Stopped));
         assert_eq!(r.y[0], 0.9, "relatched where the arm stopped");
+    }
+
+    #[test]
+    fn in_lead_through_the_reference_follows_the_arm_and_holds_where_the_hand_left_it() {
+        let mut g = Generator::new(Mode::Hold);
+        g.step(&state(1, 0.5, RobotMode::Running));
+        for (k, q) in [0.52, 0.56, 0.6].into_iter().enumerate() {
+            let r = g.step(&state(2 + k as u64, q, RobotMode::LeadThrough));
+            assert_eq!(r.y[0], q, "the reference is where the hand has the arm");
+            assert_eq!(r.motion_status(), Some(MotionStatus::Holding));
+        }
+        let r = g.step(&state(9, 0.61, RobotMode::Running));
+        assert_eq!(r.y[0], 0.6, "held where the hand left it");
     }
 
     #[test]

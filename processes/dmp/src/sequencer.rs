@@ -33,6 +33,9 @@ pub struct Sequencer {
     done: bool,
     resume: bool,
     first: usize,
+    /// The arm was led by hand since the sequence finished: the next
+    /// queued primitive starts where the arm is, not at the old goal.
+    from_arm: bool,
 }
 
 impl Sequencer {
@@ -47,7 +50,19 @@ impl Sequencer {
             done: false,
             resume: false,
             first: 0,
+            from_arm: false,
         }
+    }
+
+    /// The arm was moved by hand (lead-through): a primitive queued after
+    /// the finished sequence starts from where the arm then is.
+    pub fn moved_by_hand(&mut self) {
+        self.from_arm = true;
+    }
+
+    /// Whether the arm was moved by hand since the sequence finished.
+    pub fn was_moved_by_hand(&self) -> bool {
+        self.from_arm
     }
 
     /// Starts the sequence at primitive `i` (the last one if `i` is past
@@ -117,7 +132,9 @@ impl Sequencer {
         if self.resume {
             self.resume = false;
             if let Some((i, c)) = &self.active {
-                let (next, from) = (*i + 1, c.state().y);
+                let from = if self.from_arm { state.q } else { c.state().y };
+                let next = *i + 1;
+                self.from_arm = false;
                 self.start(next, &from);
             }
         }

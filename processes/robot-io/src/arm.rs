@@ -195,6 +195,29 @@ impl SimArm {
         })
     }
 
+    /// Lead-through: the acceleration that takes the arm to `target` at the
+    /// end of a step of `dt` (the hand's position), within the arm's
+    /// acceleration and velocity limits, and whether the hand asked for more
+    /// than they allow or than the position limits do (a target outside
+    /// them, or approaching one faster than the arm could stop): the arm
+    /// then goes as far as its limits let it (the plant stops it at a
+    /// position limit), and the caller counts the cycle.
+    pub fn follow(&self, target: &Joints, dt: f64) -> (Joints, bool) {
+        let (q, qd) = (self.true_q(), self.true_qd());
+        let p = &self.params;
+        let mut want = [0.0; MAX_JOINTS];
+        let mut limited = false;
+        for j in 0..p.n {
+            let t = target[j].clamp(p.position_min[j], p.position_max[j]);
+            limited |= t != target[j];
+            want[j] = ((t - q[j]) / dt - qd[j]) / dt;
+        }
+        let a = self.limit(&want, dt);
+        limited |= (0..p.n).any(|j| (a[j] - want[j]).abs() > 1e-9 * (1.0 + want[j].abs()));
+        limited |= self.limit_breach(&a, dt).is_some();
+        (a, limited)
+    }
+
     /// The acceleration that brings the arm to rest fastest within the
     /// acceleration limit (zero at rest): the safe-stop brake.
     pub fn brake(&self, dt: f64) -> Joints {
@@ -269,6 +292,42 @@ mod tests {
         assert!((arm.qd()[1] + 1.0).abs() < 1e-9);
         assert_eq!(arm.tau()[0], 0.0, "no acceleration at the velocity limit");
         assert!((arm.time() - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_hand_within_the_limits_is_followed_exactly_and_one_beyond_them_is_held_at_them() {
+        let mut p = params();
+        p.position_max = [0.5; MAX_JOINTS];
+        let mut arm = SimArm::new(p, [0.0; MAX_JOINTS]).unwrap();
+        let dt = 0.004;
+        // A slow hand (0.2 rad/s, smooth): followed to the last bit.
+        for k in 1..=250 {
+            let s = k as f64 / 250.0;
+            let mut t = [0.0; MAX_JOINTS];
+            t[0] = 0.2 * s * s * (3.0 - 2.0 * s);
+            t[1] = -0.1 * s * s * (3.0 - 2.0 * s);
+            let (a, limited) = arm.follow(&t, dt);
+            assert!(!limited, "step {k}");
+            arm.step(&a, dt);
+            assert!((arm.true_q()[0] - t[0]).abs() < 1e-12, "step {k}");
+            assert!((arm.true_q()[1] - t[1]).abs() < 1e-12, "step {k}");
+        }
+        // A hand that jumps 1 rad: the arm goes within its limits, counted.
+        let mut t = *arm.true_q();
+        t[0] += 1.0;
+        let before = *arm.true_qd();
+        let (a, limited) = arm.follow(&t, dt);
+        assert!(limited);
+        assert!(a[0].abs() <= 10.0 + 1e-12);
+        arm.step(&a, dt);
+        assert!((arm.true_qd()[0] - before[0]).abs() <= 10.0 * dt + 1e-12);
+        // Held there, it stops at the position limit (0.5) and never passes it.
+        for _ in 0..500 {
+            let (a, _) = arm.follow(&t, dt);
+            arm.step(&a, dt);
+            assert!(arm.true_q()[0] <= 0.5);
+        }
+        assert!((arm.true_q()[0] - 0.5).abs() < 1e-9, "{}", arm.true_q()[0]);
     }
 
     #[test]

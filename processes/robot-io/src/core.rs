@@ -21,6 +21,8 @@ pub struct RobotCore {
     dt: f64,
     seq: u64,
     measurement_margin: f64,
+    /// The arm is the hand's (lead-through): commands are judged, not applied.
+    lead: bool,
 }
 
 /// How far beyond a position limit a *measured* position may lie before
@@ -190,6 +192,7 @@ impl RobotCore {
             dt: cfg.dt(),
             seq: 0,
             measurement_margin,
+            lead: false,
         })
     }
 
@@ -230,6 +233,10 @@ impl RobotCore {
     /// checked on the acceleration the arm would really get (clamped to
     /// its limits) from its true state.
     pub fn classify(&self, cmd: &JointCommand) -> Result<Outcome, Refusal> {
+        // In lead-through a command is not applied: only its shape counts.
+        if self.lead && cmd.n_joints == self.n && cmd.is_valid() {
+            return Ok(classify(cmd, self.n));
+        }
         if cmd.n_joints != self.n {
             return Err(Refusal::JointCount {
                 got: cmd.n_joints,
@@ -308,10 +315,31 @@ impl RobotCore {
         self.arm.add_perturbation(perturbation(&p, self.n));
     }
 
+    /// Puts the arm in the hand's control (lead-through) or gives it back.
+    pub fn set_lead(&mut self, lead: bool) {
+        self.lead = lead;
+    }
+
+    /// Whether the arm is in lead-through.
+    pub fn lead(&self) -> bool {
+        self.lead
+    }
+
     /// Starts a cycle: the state to publish (its `stamp_ns` is the caller's).
+    /// In lead-through the state's mode says so while the gate would follow
+    /// commands.
     pub fn begin_cycle(&mut self, cell: CellMode) -> JointState {
         self.seq += 1;
-        let mode = self.gate.begin_cycle(cell);
+        let mut mode = self.gate.begin_cycle(cell);
+        if self.lead
+            && cell == CellMode::Running
+            && matches!(
+                mode,
+                shared_types::RobotMode::Running | shared_types::RobotMode::Holding
+            )
+        {
+            mode = shared_types::RobotMode::LeadThrough;
+        }
         JointState {
             seq: self.seq,
             stamp_ns: 0,
@@ -334,6 +362,50 @@ impl RobotCore {
             self.arm.step(&accel, self.dt);
         }
         accel
+    }
+}
+
+/// One lead-through step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LedStep {
+    /// The acceleration applied.
+    pub accel: Joints,
+    /// The hand asked for more than the arm's limits.
+    pub limited: bool,
+    /// The arm followed the hand; `false`: the cell or the gate went into
+    /// safe stop (or the cell is not running), the arm was braked instead,
+    /// and lead-through is over.
+    pub led: bool,
+}
+
+impl RobotCore {
+    /// Ends a lead-through cycle: the gate judges the cycle's outcome as
+    /// always (a missing or refused command still counts), but while it
+    /// would follow commands, the arm follows the hand to `target`
+    /// instead of the controller's command.
+    pub fn end_cycle_led(&mut self, outcome: Outcome, cell: CellMode, target: &Joints) -> LedStep {
+        let accel = self.gate.decide(outcome, cell, &self.arm, self.dt);
+        let following = cell == CellMode::Running
+            && matches!(
+                self.gate.mode(),
+                shared_types::RobotMode::Running | shared_types::RobotMode::Holding
+            );
+        if following {
+            let (a, limited) = self.arm.follow(target, self.dt);
+            self.arm.step(&a, self.dt);
+            LedStep {
+                accel: a,
+                limited,
+                led: true,
+            }
+        } else {
+            self.arm.step(&accel, self.dt);
+            LedStep {
+                accel,
+                limited: false,
+                led: false,
+            }
+        }
     }
 }
 

@@ -118,7 +118,10 @@ impl Gate {
             },
         }
         match self.mode {
-            RobotMode::Running | RobotMode::Holding => arm.limit(&self.last, dt),
+            // The gate itself never enters lead-through (RobotCore reports it).
+            RobotMode::Running | RobotMode::Holding | RobotMode::LeadThrough => {
+                arm.limit(&self.last, dt)
+            }
             RobotMode::Idle | RobotMode::SafeStopping | RobotMode::Stopped => {
                 let brake = arm.brake(dt);
                 if self.mode == RobotMode::SafeStopping && brake_reaches_rest(arm, &brake, dt) {

@@ -3,12 +3,17 @@
 //! The pure core lives here: the simulated arm ([`arm`]), the gate that
 //! decides what reaches the arm each cycle and brings it to a safe stop
 //! ([`gate`]), the launcher's status as robot-io goes by it
-//! ([`status_watch`]), and the cycle statistics ([`cycle_stats`]). The
+//! ([`status_watch`]), the cycle statistics ([`cycle_stats`]), and
+//! lead-through, the arm led by a hand while a demonstration is recorded
+//! ([`lead`], its worker thread [`demo_worker`]). The
 //! binary wires them to the 4 ms clock and the shared-memory ports.
 
 pub mod arm;
 pub mod core;
 pub mod cycle_stats;
+pub mod demo_worker;
 pub mod gate;
+pub mod lead;
+pub mod library_standin;
 pub mod program;
 pub mod status_watch;

@@ -10,6 +10,8 @@ use std::time::Duration;
 
 use crate::core::RobotCore;
 use crate::cycle_stats::CycleStatsCollector;
+use crate::demo_worker::{Job, Reply, Worker};
+use crate::lead::{Ended, LastRun, REST_SPEED, Recorder};
 use crate::gate::Outcome;
 use crate::status_watch::{Change, StatusWatch};
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
@@ -17,9 +19,10 @@ use runtime::config::Role;
 use runtime::trust::Source;
 use runtime::{ProcessContext, ProcessError, signals};
 use shared_types::services::{
-    CELL_COMMAND, CYCLE_STATS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM, PATH_MISS,
+    CELL_COMMAND, CYCLE_STATS, DEMO_STATUS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM,
+    PATH_MISS,
 };
-use shared_types::{CellMode, CommandKind, JointCommand, PathMiss, ProcessState};
+use shared_types::{CellMode, CommandKind, DemoStatus, JointCommand, PathMiss, ProcessState};
 
 /// How often the cycle statistics are published (cycles).
 const STATS_EVERY: u64 = 50;
@@ -53,6 +56,25 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let miss_pub = ctx.node().publisher(PATH_MISS)?;
     let peers = std::rc::Rc::clone(ctx.peers());
     let cell_commands = ctx.subscriber_from(CELL_COMMAND, Source::Launcher)?;
+    let demo_pub = ctx.node().publisher(DEMO_STATUS)?;
+
+    // Lead-through: every buffer allocated here, once (robot.demo_max_s).
+    let max_rows = (cfg.robot.demo_max_s * f64::from(cfg.cell.rate_hz)).ceil() as usize;
+    let mut lead = Lead {
+        recorder: Recorder::new(n as usize, max_rows),
+        last_run: LastRun::new(n as usize, max_rows),
+        path_buf: Some(Vec::with_capacity(n as usize * max_rows)),
+        text: shared_types::FixedStr::empty(),
+        worker: Worker::spawn(
+            n as usize,
+            max_rows,
+            cfg.dt(),
+            cfg.cell.instance.clone(),
+            cfg.robot.position_limits(),
+        ),
+        published: DemoStatus::default(),
+    };
+    demo_pub.send(lead.recorder.status());
 
     let mut robot = RobotCore::from_config(&cfg).map_err(ProcessError::Other)?;
     let mut stats =
@@ -124,6 +146,10 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             mode
         };
 
+        // What the demo worker has finished (a hand, a stored recording).
+        lead.take_replies(robot.arm().q());
+        robot.set_lead(lead.recorder.is_active());
+
         // New or departed subscribers (a restarted classifier, say) are
         // connected here, before the state's stamp, not inside its send.
         states.update_connections();
@@ -141,6 +167,16 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 // One line per cycle under `SNAPCELL_LOG=info,robot_io=trace`
                 // (off by default): a test's way of producing lots of output.
                 tracing::trace!("cycle {seq}: state sent, mode {cell_mode}");
+                // Lead-through records what was just published; otherwise
+                // the path the arm runs is kept for the operator model.
+                if lead.recorder.is_active() {
+                    if let Some(how) = lead.recorder.record(&state.q) {
+                        lead.finish(how);
+                    }
+                } else {
+                    let at_rest = robot.arm().at_rest(REST_SPEED);
+                    lead.last_run.push(&state.q, at_rest);
+                }
             }
             Some(why) => {
                 if bad_states.report() {
@@ -231,14 +267,32 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             }
         }
 
-        let accel = robot.end_cycle(outcome, cell_mode);
+        let accel = if lead.recorder.is_active() {
+            let step = robot.end_cycle_led(outcome, cell_mode, &lead.recorder.hand_target());
+            if !step.led {
+                tracing::warn!(
+                    "lead-through ended by a safe stop (robot mode {}, cell {cell_mode}): demonstration '{}' given up",
+                    robot.gate().mode(),
+                    lead.recorder.status().name
+                );
+                if let Some(h) = lead.recorder.abort("the arm went into safe stop") {
+                    lead.free(h);
+                }
+            } else if step.limited {
+                lead.recorder.limited();
+            }
+            step.accel
+        } else {
+            robot.end_cycle(outcome, cell_mode)
+        };
         let max_abs = accel[..n as usize]
             .iter()
             .fold(0.0f64, |m, a| m.max(a.abs()));
         stats.on_applied(max_abs);
         ctx.processed(1);
 
-        // Run-time perturbations, taken after this cycle's command.
+        // Run-time perturbations and demo commands, taken after this
+        // cycle's command.
         cell_commands.for_each(|c| {
             if let Some(p) = perturbation_command(c, n) {
                 tracing::info!(
@@ -248,7 +302,17 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 );
                 robot.perturb_from_now(&p);
             }
+            match c.command_kind() {
+                Some(k @ (CommandKind::DemoStart | CommandKind::DemoMark | CommandKind::DemoStop)) => {
+                    lead.command(k, &c.text, &robot, cell_mode);
+                }
+                _ => {}
+            }
         });
+        if lead.recorder.status() != &lead.published || seq.is_multiple_of(heartbeat_every) {
+            lead.published = *lead.recorder.status();
+            demo_pub.send(&lead.published);
+        }
 
         if seq.is_multiple_of(STATS_EVERY) {
             stats_pub.send(&stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops()));
@@ -303,6 +367,159 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         last.state_to_command.p99_ns as f64 / 1e3
     );
     Ok(())
+}
+
+/// robot-io's side of lead-through: the recorder, the last run, the buffers
+/// and the worker (see [`crate::lead`]).
+struct Lead {
+    recorder: Recorder,
+    last_run: LastRun,
+    /// The buffer the last run is copied into for the operator model (away
+    /// at the worker while it plans).
+    path_buf: Option<Vec<f64>>,
+    /// The arguments of the running demonstration's `demo start`.
+    text: shared_types::FixedStr<256>,
+    worker: Worker,
+    published: DemoStatus,
+}
+
+impl Lead {
+    /// Hands a buffer to the worker to free (never freed on this thread;
+    /// with the worker's queue full it is kept, which cannot happen with
+    /// one demonstration at a time).
+    fn free(&mut self, v: Vec<f64>) {
+        if let Err(Job::Free(v)) = self.worker.try_send(Job::Free(v)) {
+            std::mem::forget(v);
+        }
+    }
+
+    fn take_replies(&mut self, q: shared_types::Joints) {
+        while let Some(r) = self.worker.try_recv() {
+            match r {
+                Reply::Hand { rows, mark_row } => {
+                    let dims = rows.len();
+                    match self.recorder.hand_arrived(rows, mark_row, &q) {
+                        Ok(()) => tracing::info!(
+                            "lead-through '{}': the hand has {} values; recording",
+                            self.recorder.status().name,
+                            dims
+                        ),
+                        Err(rows) => self.free(rows),
+                    }
+                }
+                Reply::HandFailed(why) => {
+                    tracing::warn!(
+                        "lead-through '{}': {why}",
+                        self.recorder.status().name
+                    );
+                    self.recorder.hand_failed(why.as_str());
+                }
+                Reply::PathBuffer(mut b) => {
+                    b.clear();
+                    self.path_buf = Some(b);
+                }
+                Reply::Stored { buf, result } => {
+                    self.recorder.stored(
+                        buf,
+                        result.as_ref().map(|p| p.as_str()).map_err(|e| e.as_str()),
+                    );
+                }
+            }
+        }
+    }
+
+    /// A recording ended: to the writer.
+    fn finish(&mut self, how: Ended) {
+        if how == Ended::BufferFull {
+            tracing::warn!(
+                "lead-through '{}': the recording buffer is full ({} rows, robot.demo_max_s): recording ended there",
+                self.recorder.status().name,
+                self.recorder.max_rows()
+            );
+        }
+        let (recording, hand) = self.recorder.finish(how);
+        if let Some(h) = hand {
+            self.free(h);
+        }
+        if let Some(recording) = recording {
+            let job = Job::Store {
+                recording,
+                text: self.text,
+            };
+            if let Err(Job::Store { recording, .. }) = self.worker.try_send(job) {
+                self.recorder
+                    .stored(recording.rows, Err("not stored: the demo worker is busy"));
+            }
+        }
+    }
+
+    fn command(
+        &mut self,
+        kind: CommandKind,
+        text: &shared_types::FixedStr<256>,
+        robot: &RobotCore,
+        cell: CellMode,
+    ) {
+        self.recorder.command_taken();
+        match kind {
+            CommandKind::DemoStart => {
+                if self.recorder.is_active() {
+                    return; // the launcher refuses this; never two at once
+                }
+                let name = text.as_str().split_whitespace().next().unwrap_or("");
+                let at_rest = robot.arm().at_rest(REST_SPEED) && cell == CellMode::Running;
+                if !self.recorder.start(name, robot.arm().true_q(), at_rest) {
+                    tracing::warn!("demo start '{name}': {}", self.recorder.status().result);
+                    return;
+                }
+                self.text = *text;
+                let operator = text.as_str().split_whitespace().any(|w| w == "--operator");
+                let path = if operator {
+                    let Some(mut buf) = self.path_buf.take() else {
+                        self.recorder
+                            .hand_failed("the operator model is still planning the last hand");
+                        return;
+                    };
+                    match self.last_run.path() {
+                        Ok(p) => {
+                            buf.clear();
+                            buf.extend_from_slice(p);
+                            Some(buf)
+                        }
+                        Err(why) => {
+                            self.path_buf = Some(buf);
+                            self.recorder.hand_failed(why);
+                            return;
+                        }
+                    }
+                } else {
+                    None
+                };
+                tracing::info!("lead-through '{name}': the arm is released to the hand");
+                if let Err(Job::Prepare { path, .. }) = self.worker.try_send(Job::Prepare {
+                    text: *text,
+                    path,
+                }) {
+                    if let Some(p) = path {
+                        self.path_buf = Some(p);
+                    }
+                    self.recorder.hand_failed("the demo worker is busy");
+                }
+            }
+            CommandKind::DemoMark => {
+                if let Some(old) = self.recorder.mark() {
+                    tracing::info!(
+                        "lead-through mark moved from row {old} to row {} (the last mark wins)",
+                        self.recorder.status().mark_row
+                    );
+                } else {
+                    tracing::info!("lead-through mark at row {}", self.recorder.status().mark_row);
+                }
+            }
+            CommandKind::DemoStop => self.finish(Ended::Stopped),
+            _ => {}
+        }
+    }
 }
 
 /// The newest command answering state `seq`, if it has arrived. A command
