@@ -9,10 +9,10 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 use shared_types::FixedStr;
 
 use crate::lead::{DemoSpec, HandSpec, Recording, parse_hand_csv};
-use crate::library_standin::{Demonstration, Library, library_dir};
+use motion::library::{Demonstration, Library};
 
 /// The largest hand file read (a 7-joint hand of 600 s is about 3 MB).
-const MAX_HAND_FILE: u64 = 16 << 20;
+pub const MAX_HAND_FILE: u64 = 16 << 20;
 
 /// A job for the worker.
 #[derive(Debug)]
@@ -74,6 +74,7 @@ impl Worker {
         dt: f64,
         instance: String,
         limits: (shared_types::Joints, shared_types::Joints),
+        library: Result<std::path::PathBuf, String>,
     ) -> Self {
         let (jobs, job_rx) = crossbeam_channel::bounded::<Job>(8);
         let (reply_tx, replies) = crossbeam_channel::bounded::<Reply>(8);
@@ -90,7 +91,7 @@ impl Worker {
                             }
                             r
                         }
-                        Job::Store { recording, text } => store(recording, text.as_str(), n, &instance),
+                        Job::Store { recording, text } => store(recording, text.as_str(), n, &instance, &library),
                         Job::Free(v) => {
                             drop(v);
                             continue;
@@ -182,7 +183,13 @@ pub fn read_hand(
     parse_hand_csv(&text, file, n, (&limits.0, &limits.1), max_rows)
 }
 
-fn store(recording: Recording, text: &str, n: usize, instance: &str) -> Reply {
+fn store(
+    recording: Recording,
+    text: &str,
+    n: usize,
+    instance: &str,
+    library: &Result<std::path::PathBuf, String>,
+) -> Reply {
     let Recording {
         name,
         rows,
@@ -203,7 +210,9 @@ fn store(recording: Recording, text: &str, n: usize, instance: &str) -> Reply {
             "lead-through in cell '{instance}' (demo start {text}; ended: {ended:?}; hand held at the arm's limits in {limited_cycles} cycles)"
         ),
     };
-    let result = Library::open(&library_dir())
+    let result = library
+        .clone()
+        .and_then(|dir| Library::open(&dir).map_err(|e| e.to_string()))
         .and_then(|lib| lib.save_demonstration(&demo).map_err(|e| e.to_string()))
         .map(|p| fixed(&p.display().to_string()))
         .map_err(|e| fixed(&format!("not stored: {e}")));

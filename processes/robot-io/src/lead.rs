@@ -69,30 +69,11 @@ pub struct DemoSpec {
 /// The usage of `demo start`.
 pub const USAGE: &str = "usage: demo start NAME (--hand FILE.csv | --operator --target Q0,Q1,.. [--via Q0,..] [--back-to F] [--speed RAD_S] [--pause S] [--noise RAD] [--seed S]) [--mark-at ROW] | demo mark | demo stop";
 
-/// Checks a demonstration name: 1 to [`MAX_NAME`] bytes of `A-Z a-z 0-9 _
-/// - .`, not starting with `.` (it names a file in the library).
+/// Checks a demonstration name: the DMP library's rule
+/// ([`motion::library::check_name`]: 1 to 64 characters of `A-Z a-z 0-9 .
+/// _ -`, not starting with `.` or `-`).
 pub fn check_name(name: &str) -> Result<(), String> {
-    if name.is_empty() || name.len() > MAX_NAME {
-        return Err(format!(
-            "demonstration name '{name}' is {} bytes long, out of range 1..={MAX_NAME} bytes",
-            name.len()
-        ));
-    }
-    if let Some(c) = name
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')))
-    {
-        return Err(format!(
-            "demonstration name '{name}' has '{c}'; use A-Z a-z 0-9 _ - ."
-        ));
-    }
-    if name.starts_with('.') || name.starts_with('-') {
-        return Err(format!(
-            "demonstration name '{name}' may not start with '{}'",
-            &name[..1]
-        ));
-    }
-    Ok(())
+    motion::library::check_name(name).map_err(|e| e.to_string())
 }
 
 fn number(word: Option<&&str>, what: &str) -> Result<f64, String> {
@@ -243,11 +224,12 @@ impl HandRows {
     }
 }
 
-/// Parses a hand file: a header row of column names, then one row per
-/// cycle (4 ms), one column per joint (`joints` of them, in order), and
-/// optionally a column named `mark` (1 at the row where the hand presses
-/// the mark). Rows are counted from 0, the header excluded. Every position
-/// must lie within the joint's limits; at most `max_rows` rows.
+/// Parses a hand file (`motion::csv`'s format: a header row of column
+/// names, then one row per cycle, 4 ms): one column per joint (`joints` of
+/// them, in order), and optionally a column named `mark` (not 0 at the row
+/// where the hand presses the mark). Rows are counted from 0, the header
+/// excluded; an error names the file, row and column. Every position must
+/// lie within the joint's limits; at most `max_rows` rows.
 pub fn parse_hand_csv(
     text: &str,
     file: &str,
@@ -255,78 +237,47 @@ pub fn parse_hand_csv(
     limits: (&Joints, &Joints),
     max_rows: usize,
 ) -> Result<HandRows, String> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let Some((_, header)) = lines.next() else {
-        return Err(format!("hand file '{file}': empty (no header row)"));
-    };
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
-    let mark_col = names.iter().position(|n| *n == "mark");
-    let joint_cols: Vec<usize> = (0..names.len()).filter(|&c| Some(c) != mark_col).collect();
+    let path = std::path::Path::new(file);
+    let t = motion::csv::parse(text, path).map_err(|e| format!("hand file {e}"))?;
+    let mark_col = t.columns.iter().position(|n| n == "mark");
+    let joint_cols: Vec<usize> = (0..t.dims()).filter(|&c| Some(c) != mark_col).collect();
     if joint_cols.len() != joints {
         return Err(format!(
-            "hand file '{file}': the header has {} joint columns ({}), the arm has {joints} joints",
+            "hand file {file}: header (line 1): {} joint columns ({}), the arm has {joints} joints",
             joint_cols.len(),
-            names.join(",")
+            t.columns.join(",")
         ));
     }
-    if let Some(c) = names.iter().position(|n| n.is_empty()) {
-        return Err(format!("hand file '{file}': header column {c} has no name"));
+    let n_rows = t.n_rows();
+    if n_rows == 0 {
+        return Err(format!(
+            "hand file {file}: no rows after the header (a hand needs at least one)"
+        ));
     }
-    let mut rows = Vec::new();
+    if n_rows > max_rows {
+        return Err(format!(
+            "hand file {file}: {n_rows} rows, more than {max_rows} (robot.demo_max_s at the cell's rate)"
+        ));
+    }
+    let mut rows = Vec::with_capacity(n_rows * joints);
     let mut mark_row = None;
-    let mut r = 0usize;
-    for (_, line) in lines {
-        if r >= max_rows {
-            return Err(format!(
-                "hand file '{file}': more than {max_rows} rows (robot.demo_max_s at 250 Hz)"
-            ));
-        }
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        if cells.len() != names.len() {
-            return Err(format!(
-                "hand file '{file}': row {r} has {} columns, the header has {}",
-                cells.len(),
-                names.len()
-            ));
-        }
+    for r in 0..n_rows {
+        let row = t.row(r);
         for (j, &c) in joint_cols.iter().enumerate() {
-            let v = match cells[c].parse::<f64>() {
-                Ok(v) if v.is_finite() => v,
-                _ => {
-                    return Err(format!(
-                        "hand file '{file}': row {r}, column {c} ('{}'): '{}' is not a finite number",
-                        names[c], cells[c]
-                    ));
-                }
-            };
+            let v = row[c];
             if !(limits.0[j]..=limits.1[j]).contains(&v) {
                 return Err(format!(
-                    "hand file '{file}': row {r}, column {c} ('{}'): {v} rad is outside the joint's position limits [{}, {}]",
-                    names[c], limits.0[j], limits.1[j]
+                    "hand file {file}: row {r}, column {c} ('{}'): {v} rad is outside the joint's position limits [{}, {}]",
+                    t.columns[c], limits.0[j], limits.1[j]
                 ));
             }
             rows.push(v);
         }
-        if let Some(c) = mark_col {
-            match cells[c].parse::<f64>() {
-                Ok(v) if v == 0.0 => {}
-                Ok(v) if v.is_finite() => {
-                    mark_row.get_or_insert(r);
-                }
-                _ => {
-                    return Err(format!(
-                        "hand file '{file}': row {r}, column {c} ('mark'): '{}' is not a number (0, or 1 where the mark is pressed)",
-                        cells[c]
-                    ));
-                }
-            }
+        if let Some(c) = mark_col
+            && row[c] != 0.0
+        {
+            mark_row.get_or_insert(r);
         }
-        r += 1;
-    }
-    if r == 0 {
-        return Err(format!(
-            "hand file '{file}': no rows after the header (a hand needs at least one)"
-        ));
     }
     Ok(HandRows {
         dims: joints,
@@ -716,8 +667,8 @@ mod tests {
         };
         refused(&[], "usage: demo start NAME");
         refused(&["d1"], "needs a hand");
-        refused(&["d/1", "--operator"], "has '/'");
-        refused(&[".x", "--operator"], "may not start with '.'");
+        refused(&["d/1", "--operator"], "'/' is not allowed");
+        refused(&[".x", "--operator"], "starts with '.'");
         refused(&["--hand", "f"], "needs a NAME first");
         refused(&["d1", "--hand", "f", "--operator"], "not both");
         refused(&["d1", "--hand", "f", "--seed", "3"], "--seed applies to --operator");
@@ -741,34 +692,18 @@ mod tests {
         assert_eq!((h.len(), h.mark_row), (3, Some(1)));
         let bad = |text: &str, why: &str| {
             let e = parse_hand_csv(text, "h.csv", 2, l, 3).unwrap_err();
-            assert_eq!(e, format!("hand file 'h.csv': {why}"));
+            assert!(e.starts_with("hand file h.csv: "), "{e}");
+            assert!(e.contains(why), "{e}\n does not say: {why}");
         };
-        bad("", "empty (no header row)");
-        bad("q0,q1\n", "no rows after the header (a hand needs at least one)");
-        bad(
-            "q0\n0.1\n",
-            "the header has 1 joint columns (q0), the arm has 2 joints",
-        );
-        bad(
-            "q0,q1\n0.1,0.2\n0.1,x\n",
-            "row 1, column 1 ('q1'): 'x' is not a finite number",
-        );
-        bad(
-            "q0,q1\n0.1,0.2\n0.1\n",
-            "row 1 has 1 columns, the header has 2",
-        );
+        bad("q0,q1\n", "no data rows after the header");
+        bad("q0\n0.1\n", "header (line 1): 1 joint columns (q0), the arm has 2 joints");
+        bad("q0,q1\n0.1,0.2\n0.1,x\n", "row 1 (line 3), column 1 ('q1')");
         bad(
             "q0,q1\n1.5,0.2\n",
             "row 0, column 0 ('q0'): 1.5 rad is outside the joint's position limits [-1, 1]",
         );
-        bad(
-            "q0,q1\n0,0\n0,0\n0,0\n0,0\n",
-            "more than 3 rows (robot.demo_max_s at 250 Hz)",
-        );
-        bad(
-            "q0,mark,q1\n0,y,0\n",
-            "row 0, column 1 ('mark'): 'y' is not a number (0, or 1 where the mark is pressed)",
-        );
+        bad("q0,q1\n0,0\n0,0\n0,0\n0,0\n", "4 rows, more than 3");
+        bad("q0,mark,q1\n0,y,0\n", "row 0 (line 2), column 1 ('mark')");
     }
 
     fn q(v: f64) -> Joints {

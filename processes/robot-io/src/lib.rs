@@ -14,6 +14,5 @@ pub mod cycle_stats;
 pub mod demo_worker;
 pub mod gate;
 pub mod lead;
-pub mod library_standin;
 pub mod program;
 pub mod status_watch;

@@ -71,6 +71,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             cfg.dt(),
             cfg.cell.instance.clone(),
             cfg.robot.position_limits(),
+            motion::library::resolve_dir(None, cfg.library.dir.as_deref()).map_err(|e| e.to_string()),
         ),
         published: DemoStatus::default(),
     };
