@@ -46,6 +46,16 @@ pub fn ctl_words(instance: &str, mut words: Vec<String>) -> ExitCode {
     {
         words[2] = abs.display().to_string();
     }
+    // `demo start NAME --hand FILE`: the hand file is the client's too.
+    if words.len() > 2 && words[0] == "demo" && words[1] == "start" {
+        for i in 2..words.len() - 1 {
+            if words[i] == "--hand"
+                && let Ok(abs) = std::path::absolute(&words[i + 1])
+            {
+                words[i + 1] = abs.display().to_string();
+            }
+        }
+    }
     ctl(instance, &words.join(" "), |resp| {
         println!("{}", resp.message);
     })

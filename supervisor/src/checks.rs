@@ -71,6 +71,14 @@ pub enum FileJob {
         /// The file as the client named it.
         file: String,
     },
+    /// `demo start NAME ...`: the library must not have NAME, and a hand
+    /// file must read.
+    Demo {
+        /// What it asks for.
+        spec: robot_io::lead::DemoSpec,
+        /// Its arguments, for robot-io.
+        text: String,
+    },
     /// `swap PROCESS FILE`.
     Model {
         /// The process to swap.
@@ -91,6 +99,10 @@ impl FileJob {
     pub fn file(&self) -> &str {
         match self {
             FileJob::Dmp { file } | FileJob::Model { file, .. } => file,
+            FileJob::Demo { spec, .. } => match &spec.hand {
+                robot_io::lead::HandSpec::File(f) => f,
+                robot_io::lead::HandSpec::Operator(_) => "the DMP library",
+            },
         }
     }
 
@@ -107,6 +119,11 @@ impl FileJob {
             FileJob::Model { target, role, file } => {
                 model_file(&file, cfg, role).map(|model| Request::Swap { target, model })
             }
+            FileJob::Demo { spec, text } => demo_check(&spec, cfg).map(|hand| Request::DemoStart {
+                name: spec.name.clone(),
+                text,
+                hand,
+            }),
         };
         r.unwrap_or_else(Request::Refused)
     }
@@ -145,6 +162,9 @@ pub fn plan(line: &str, core: &Core) -> Plan {
             joints,
         }),
         Ok(CellCommand::Restart { process }) => Plan::Now(Request::Restart { target: process }),
+        Ok(CellCommand::DemoStart { spec, text }) => Plan::Read(FileJob::Demo { spec, text }),
+        Ok(CellCommand::DemoMark) => Plan::Now(Request::DemoMark),
+        Ok(CellCommand::DemoStop) => Plan::Now(Request::DemoStop),
     }
 }
 
@@ -170,6 +190,85 @@ fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
         .map_err(|e| e.to_string())?;
     goal_within_limits(dmp.goal(), cfg).map_err(|e| format!("dmp file '{abs}': {e}"))?;
     Ok(abs)
+}
+
+/// Checks a `demo start`: the name is free in the cell's DMP library, and a
+/// hand file reads as a hand of this arm (every row, within the limits and
+/// `robot.demo_max_s`; its `--mark-at` row inside it). What the hand is,
+/// for the answer.
+fn demo_check(spec: &robot_io::lead::DemoSpec, cfg: &CellConfig) -> Result<String, String> {
+    use robot_io::lead::HandSpec;
+    let dir = motion::library::resolve_dir(None, cfg.library.dir.as_deref())
+        .map_err(|e| e.to_string())?;
+    let lib = motion::library::Library::open(&dir).map_err(|e| e.to_string())?;
+    if lib.contains(&spec.name) {
+        return Err(format!(
+            "the DMP library {} already has an entry '{}' (a demonstration never replaces one): choose another name",
+            dir.display(),
+            spec.name
+        ));
+    }
+    let max_rows = (cfg.robot.demo_max_s * f64::from(cfg.cell.rate_hz)).ceil() as usize;
+    match &spec.hand {
+        HandSpec::File(file) => {
+            let abs = absolute(file);
+            let text = read_small_file(
+                Path::new(&abs),
+                robot_io::demo_worker::MAX_HAND_FILE,
+                "a hand file",
+            )
+            .map_err(|e| format!("hand file {abs}: {e}"))?;
+            let (min, max) = cfg.robot.position_limits();
+            let hand = robot_io::lead::parse_hand_csv(
+                &text,
+                &abs,
+                cfg.robot.joints as usize,
+                (&min, &max),
+                max_rows,
+            )?;
+            if let Some(m) = spec.mark_at
+                && m >= hand.len()
+            {
+                return Err(format!(
+                    "--mark-at {m} is out of range: hand file {abs} has rows 0..={}",
+                    hand.len() - 1
+                ));
+            }
+            Ok(format!("hand file {abs}, {} rows", hand.len()))
+        }
+        HandSpec::Operator(p) => {
+            let n = cfg.robot.joints as usize;
+            if p.target.len() != n {
+                return Err(format!(
+                    "--target has {} values, the arm has {n} joints",
+                    p.target.len()
+                ));
+            }
+            if let Some(v) = &p.via
+                && v.len() != n
+            {
+                return Err(format!("--via has {} values, the arm has {n} joints", v.len()));
+            }
+            let (min, max) = cfg.robot.position_limits();
+            for (what, point) in [("--target", Some(&p.target)), ("--via", p.via.as_ref())] {
+                let Some(point) = point else { continue };
+                for j in 0..n {
+                    if !(min[j]..=max[j]).contains(&point[j]) {
+                        return Err(format!(
+                            "{what} value {j} = {} rad is outside the joint's position limits [{}, {}]",
+                            point[j], min[j], max[j]
+                        ));
+                    }
+                }
+            }
+            Ok(format!(
+                "the operator model (retraces the last run to {:.0} % of its length, then on to the target at {} rad/s, seed {})",
+                p.back_to * 100.0,
+                p.speed,
+                p.seed
+            ))
+        }
+    }
 }
 
 /// A primitive's goal must lie within the arm's position limits: the arm

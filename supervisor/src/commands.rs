@@ -40,6 +40,17 @@ pub enum CellCommand {
         /// The model file.
         file: String,
     },
+    /// Release the arm to the operator and record a demonstration.
+    DemoStart {
+        /// What it asks for.
+        spec: robot_io::lead::DemoSpec,
+        /// Its arguments as robot-io gets them (the words after `demo start`).
+        text: String,
+    },
+    /// The separation mark of the running demonstration.
+    DemoMark,
+    /// End the running demonstration and store it.
+    DemoStop,
 }
 
 /// The commands and their one-line help.
@@ -67,6 +78,10 @@ pub const HELP: &[(&str, &str)] = &[
     (
         "restart",
         "restart NAME: start a process that is down (refused its input, or failed) again",
+    ),
+    (
+        "demo",
+        "demo start NAME (--hand FILE.csv | --operator --target Q0,..) [--mark-at ROW] | demo mark | demo stop: lead-through",
     ),
 ];
 
@@ -172,6 +187,20 @@ pub fn parse(line: &str) -> Result<CellCommand, String> {
             process: argument(process, "NAME")?,
         }),
         ["restart", ..] => Err("usage: restart NAME".into()),
+        ["demo", "start", rest @ ..] => {
+            let spec = robot_io::lead::DemoSpec::parse(rest)?;
+            let text = rest.join(" ");
+            if text.len() > 255 {
+                return Err(format!(
+                    "the arguments of demo start are {} bytes long, out of range 1..=255 bytes",
+                    text.len()
+                ));
+            }
+            Ok(CellCommand::DemoStart { spec, text })
+        }
+        ["demo", "mark"] => Ok(CellCommand::DemoMark),
+        ["demo", "stop"] => Ok(CellCommand::DemoStop),
+        ["demo", ..] => Err(robot_io::lead::USAGE.into()),
         [c @ ("status" | "stop"), extra @ ..] => Err(format!(
             "command '{c}' takes no arguments (got '{}')",
             extra.join(" ")
@@ -214,6 +243,25 @@ mod tests {
                 .contains("'x' is not a finite number")
         );
         assert!(parse("perturb stop 1 q").unwrap_err().contains("joint 'q'"));
+    }
+
+    #[test]
+    fn demo_commands_parse_and_their_arguments_are_checked() {
+        let c = parse("demo start d1 --hand /tmp/h.csv --mark-at 3").unwrap();
+        let CellCommand::DemoStart { spec, text } = c else {
+            panic!("{c:?}")
+        };
+        assert_eq!(spec.name, "d1");
+        assert_eq!(text, "d1 --hand /tmp/h.csv --mark-at 3");
+        assert_eq!(parse("demo mark"), Ok(CellCommand::DemoMark));
+        assert_eq!(parse("demo stop"), Ok(CellCommand::DemoStop));
+        assert!(parse("demo").unwrap_err().starts_with("usage: demo start NAME"));
+        assert!(parse("demo mark 3").unwrap_err().starts_with("usage: demo start"));
+        assert!(
+            parse("demo start d1")
+                .unwrap_err()
+                .contains("the demonstration needs a hand")
+        );
     }
 
     #[test]

@@ -111,6 +111,8 @@ pub struct Supervisor {
     histograms: Sub<LatencyHistogram>,
     /// dmp's references: which primitive of the task sequence runs.
     references: Sub<MotionReference>,
+    /// robot-io's lead-through state.
+    demos: Sub<shared_types::DemoStatus>,
     status: Pub<CellStatus>,
     commands: Pub<CellCommand>,
     command_seq: u64,
@@ -235,6 +237,7 @@ impl Supervisor {
         // Subscribed before the path runs: joining later would cost dmp a
         // connection set-up inside a send.
         let references = node.subscriber(MOTION_REFERENCE)?;
+        let demos = node.subscriber(shared_types::services::DEMO_STATUS)?;
         let status = node.publisher(CELL_STATUS)?;
         let commands = node.publisher(CELL_COMMAND)?;
         let server = node.command_server()?;
@@ -257,6 +260,7 @@ impl Supervisor {
             stalls: Vec::new(),
             histograms,
             references,
+            demos,
             status,
             commands,
             command_seq: 0,
@@ -448,6 +452,9 @@ impl Supervisor {
             self.last_histogram = Some(h);
         }
         self.take_misses_and_stalls(robot, &mut foreign);
+        if let Some(d) = foreign.newest(&self.demos, robot) {
+            self.dispatch(Event::Demo(Box::new(d)));
+        }
         let reference = foreign.newest(&self.references, dmp);
         if let Some(r) = reference {
             self.dispatch(Event::Reference {
@@ -796,6 +803,9 @@ impl Supervisor {
             self.last_stats = Some(s);
         }
         self.take_misses_and_stalls(robot, &mut foreign);
+        if let Some(d) = foreign.newest(&self.demos, robot) {
+            self.dispatch(Event::Demo(Box::new(d)));
+        }
         if let Some(h) = foreign.newest(&self.histograms, robot) {
             self.last_histogram = Some(h);
         }

@@ -94,6 +94,79 @@ pub struct CellView {
     pub launcher_log_dropped: u64,
     /// Processes in start order.
     pub processes: Vec<ProcessView>,
+    /// robot-io's lead-through demonstration (the newest).
+    pub demo: DemoView,
+}
+
+/// A lead-through demonstration as shown by `snapcell status --json`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DemoView {
+    /// `none`, `preparing`, `recording`, `storing`, `stored` or `failed`.
+    pub state: String,
+    /// Its name.
+    pub name: String,
+    /// Rows recorded so far (one per cycle).
+    pub rows: u64,
+    /// The mark's row (null: none).
+    pub mark_row: Option<u64>,
+    /// Cycles in which the hand was held at the arm's limits.
+    pub limited_cycles: u64,
+    /// The first such row (null: none).
+    pub first_limited_row: Option<u64>,
+    /// Whether the recording ended because its buffer was full.
+    pub buffer_full: bool,
+    /// The file it was stored in (once stored).
+    pub path: Option<String>,
+    /// Why it failed (once failed).
+    pub error: Option<String>,
+    /// Demo commands robot-io has taken.
+    pub commands_taken: u64,
+}
+
+impl From<&shared_types::DemoStatus> for DemoView {
+    fn from(d: &shared_types::DemoStatus) -> Self {
+        use shared_types::DemoState;
+        let state = d.demo_state();
+        let result = d.result.to_string();
+        Self {
+            state: state.map_or_else(|| format!("unknown({})", d.state), |s| s.to_string()),
+            name: d.name.to_string(),
+            rows: d.rows,
+            mark_row: u64::try_from(d.mark_row).ok(),
+            limited_cycles: d.limited_cycles,
+            first_limited_row: u64::try_from(d.first_limited_row).ok(),
+            buffer_full: d.buffer_full != 0,
+            path: (state == Some(DemoState::Stored)).then(|| result.clone()),
+            error: (state == Some(DemoState::Failed)).then_some(result),
+            commands_taken: d.commands_taken,
+        }
+    }
+}
+
+impl DemoView {
+    /// One line for people: `demo d1: recording, 412 rows, mark at row 200`.
+    pub fn line(&self) -> String {
+        if self.state == "none" {
+            return "demo: none".into();
+        }
+        let mut s = format!("demo {}: {}, {} rows", self.name, self.state, self.rows);
+        if let Some(m) = self.mark_row {
+            s.push_str(&format!(", mark at row {m}"));
+        }
+        if self.limited_cycles > 0 {
+            s.push_str(&format!(", held at the arm's limits in {} cycles", self.limited_cycles));
+        }
+        if self.buffer_full {
+            s.push_str(", ended: buffer full (robot.demo_max_s)");
+        }
+        if let Some(p) = &self.path {
+            s.push_str(&format!(", stored in {p}"));
+        }
+        if let Some(e) = &self.error {
+            s.push_str(&format!(": {e}"));
+        }
+        s
+    }
 }
 
 impl From<&CellStatus> for CellView {
@@ -129,6 +202,7 @@ impl From<&CellStatus> for CellView {
                     inputs: runtime::trust::summaries(p.inputs()),
                 })
                 .collect(),
+            demo: DemoView::from(&s.demo),
         }
     }
 }
@@ -166,6 +240,10 @@ pub fn render_table(s: &CellStatus) -> String {
         ));
     }
     out.push_str("(* critical: its failure puts the arm into safe stop)\n");
+    if v.demo.state != "none" {
+        out.push_str(&v.demo.line());
+        out.push('\n');
+    }
     out
 }
 

@@ -63,8 +63,10 @@ pub struct View {
 }
 
 /// The help line at the bottom.
-pub const HELP: &str =
-    "q quit · : command (e.g. perturb stop 1) · p hold the arm 1 s · S stop the cell";
+pub const HELP: &str = "q quit · : command (e.g. perturb stop 1) · p hold the arm 1 s · S stop the cell · d demo start · m mark · e end demo";
+
+/// What `d` puts on the command line: the user types the name and the hand.
+pub const DEMO_START_PROMPT: &str = "demo start ";
 
 impl View {
     /// A view of `instance` before anything arrived.
@@ -102,6 +104,14 @@ impl View {
             }
             Key::Char('p') => Action::Send("perturb stop 1".into()),
             Key::Char('S') => Action::Send("stop".into()),
+            // Lead-through: `d` asks for the demonstration's name (and its
+            // hand) on the command line; `m` marks, `e` ends it.
+            Key::Char('d') => {
+                self.input = Some(DEMO_START_PROMPT.into());
+                Action::None
+            }
+            Key::Char('m') => Action::Send("demo mark".into()),
+            Key::Char('e') => Action::Send("demo stop".into()),
             _ => Action::None,
         }
     }
@@ -112,7 +122,7 @@ impl View {
             Constraint::Length(1),
             Constraint::Min(4),
             Constraint::Length(3),
-            Constraint::Length(3),
+            Constraint::Length(4),
             Constraint::Length(3),
             Constraint::Length(1),
         ])
@@ -201,6 +211,11 @@ impl View {
             path,
         );
 
+        let demo = self
+            .status
+            .as_ref()
+            .map(|s| crate::DemoView::from(&s.demo))
+            .filter(|d| d.state != "none");
         let snap_line = match &self.snap {
             Some(d) => format!(
                 "{} generation {} · p(snap) {:.3} · {} · {} snaps decided (since the console started: {})",
@@ -212,6 +227,11 @@ impl View {
                 self.snaps
             ),
             None => "no decision yet".into(),
+        };
+        // The lead-through line shares the detector's box once there is one.
+        let snap_line = match demo {
+            Some(d) => format!("{snap_line}\n{}", d.line()),
+            None => snap_line,
         };
         f.render_widget(
             Paragraph::new(snap_line).block(
@@ -373,6 +393,18 @@ mod tests {
             text.contains("rnn generation 2 · p(snap) 0.250 · no snap"),
             "{text}"
         );
+        assert!(!text.contains("rows"), "no demonstration yet: {text}");
+        let mut s = v.status.unwrap();
+        s.demo.state = shared_types::DemoState::Recording.code();
+        s.demo.name = FixedStr::new("d1");
+        s.demo.rows = 412;
+        s.demo.mark_row = 200;
+        v.status = Some(s);
+        let text = screen(&v);
+        assert!(
+            text.contains("demo d1: recording, 412 rows, mark at row 200"),
+            "{text}"
+        );
     }
 
     #[test]
@@ -402,6 +434,18 @@ mod tests {
         );
         v.on_key(Key::Backspace);
         assert_eq!(v.on_key(Key::Enter), Action::Send("status".into()));
+        // Lead-through: d asks for the name and hand, m marks, e ends.
+        assert_eq!(v.on_key(Key::Char('d')), Action::None);
+        assert_eq!(v.input.as_deref(), Some("demo start "));
+        for c in "d1 --hand h.csv".chars() {
+            v.on_key(Key::Char(c));
+        }
+        assert_eq!(
+            v.on_key(Key::Enter),
+            Action::Send("demo start d1 --hand h.csv".into())
+        );
+        assert_eq!(v.on_key(Key::Char('m')), Action::Send("demo mark".into()));
+        assert_eq!(v.on_key(Key::Char('e')), Action::Send("demo stop".into()));
         assert_eq!(v.on_key(Key::Char(':')), Action::None);
         assert_eq!(
             v.on_key(Key::Esc),

@@ -100,6 +100,8 @@ pub enum Event<'a> {
         /// Its status.
         status: Option<MotionStatus>,
     },
+    /// robot-io's lead-through state (its newest).
+    Demo(Box<shared_types::DemoStatus>),
     /// A client's command, parsed and its files read by the shell.
     Request {
         /// The command line as received.

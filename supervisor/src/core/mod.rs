@@ -32,7 +32,8 @@ mod tests;
 use runtime::config::{CellConfig, HandoverKind, Role};
 use runtime::handover::{Handover, MotionHandover};
 use shared_types::{
-    CellMode, CellStatus, MAX_INPUTS, MotionStatus, ProcessState, RobotMode, SupervisedState,
+    CellMode, CellStatus, CommandKind, MAX_INPUTS, MotionStatus, ProcessState, RobotMode,
+    SupervisedState,
     SwapStatus,
 };
 
@@ -135,6 +136,8 @@ struct PendingSend {
     not_taken: String,
     /// A DMP file queued once the command is taken.
     queue: Option<String>,
+    /// What was sent.
+    kind: CommandKind,
 }
 
 /// The supervision state of a whole cell.
@@ -171,6 +174,15 @@ pub struct Core {
     forced: bool,
     running_since: Option<u64>,
     pending: Option<PendingSend>,
+    /// The newest motion status of dmp.
+    motion_status: Option<MotionStatus>,
+    /// robot-io's lead-through state, as it last said.
+    demo: shared_types::DemoStatus,
+    /// Demo commands robot-io has been sent (and the channel took).
+    demo_sent: u64,
+    /// Whether a demonstration is under way, counting commands sent that
+    /// robot-io has not yet reported taking.
+    demo_active: bool,
     out: Vec<Action>,
     now: u64,
 }
@@ -217,6 +229,10 @@ impl Core {
             forced: false,
             running_since: None,
             pending: None,
+            motion_status: None,
+            demo: shared_types::DemoStatus::default(),
+            demo_sent: 0,
+            demo_active: false,
             out: Vec::new(),
             now: 0,
         }
@@ -249,7 +265,14 @@ impl Core {
                 }
             }
             Event::RobotMode(m) => self.robot_mode = Some(m),
+            Event::Demo(d) => {
+                self.demo = *d;
+                if d.commands_taken >= self.demo_sent {
+                    self.demo_active = d.is_active();
+                }
+            }
             Event::Reference { primitive, status } => {
+                self.motion_status = status;
                 if matches!(status, Some(MotionStatus::Executing | MotionStatus::Done)) {
                     self.primitive = Some(primitive);
                     // Files before the running primitive have finished.
@@ -496,6 +519,7 @@ impl Core {
             unknown_nodes: self.unknown_nodes,
             foreign_samples: self.foreign_samples,
             last_swap: self.last_swap,
+            demo: self.demo,
             ..CellStatus::default()
         };
         for (slot, p) in s.processes.iter_mut().zip(&self.procs) {

@@ -49,6 +49,20 @@ pub enum Request {
         /// Process name or role.
         target: String,
     },
+    /// Start a lead-through demonstration (its name free in the library,
+    /// its hand file checked).
+    DemoStart {
+        /// Its name.
+        name: String,
+        /// Its arguments, for robot-io.
+        text: String,
+        /// What the hand is (for the answer).
+        hand: String,
+    },
+    /// The mark of the running demonstration.
+    DemoMark,
+    /// End the running demonstration.
+    DemoStop,
     /// Refused before it reached the core (bad syntax, a bad file).
     Refused(String),
 }
@@ -126,6 +140,64 @@ impl Core {
                     return;
                 }
             },
+            Request::DmpRun { .. } if self.demo_active => Err(format!(
+                "the arm is in lead-through (demonstration '{}'): end it first (demo stop)",
+                self.demo.name
+            )),
+            Request::DemoStart { name, text, hand } => match self.demo_start_check() {
+                Err(e) => Err(e),
+                Ok(()) => {
+                    let ok = format!(
+                        "demonstration '{name}' started: the arm is released to the hand ({hand}); `demo mark` marks the separation point, `demo stop` ends it (a scripted hand ends by itself at its last row)"
+                    );
+                    self.send(
+                        line,
+                        CommandKind::DemoStart,
+                        0,
+                        [0.0; 4],
+                        text,
+                        ok,
+                        "robot-io did not take the command",
+                        None,
+                    );
+                    return;
+                }
+            },
+            Request::DemoMark | Request::DemoStop if !self.demo_active => Err(self.no_demo()),
+            Request::DemoMark => {
+                let ok = format!(
+                    "mark sent to demonstration '{}': at the row robot-io records when it takes it (the last mark wins; `snapcell status` shows it)",
+                    self.demo.name
+                );
+                self.send(
+                    line,
+                    CommandKind::DemoMark,
+                    0,
+                    [0.0; 4],
+                    String::new(),
+                    ok,
+                    "robot-io did not take the command",
+                    None,
+                );
+                return;
+            }
+            Request::DemoStop => {
+                let ok = format!(
+                    "demonstration '{}' ends: robot-io hands it to its writer for the DMP library (`snapcell status` shows where it was stored)",
+                    self.demo.name
+                );
+                self.send(
+                    line,
+                    CommandKind::DemoStop,
+                    0,
+                    [0.0; 4],
+                    String::new(),
+                    ok,
+                    "robot-io did not take the command",
+                    None,
+                );
+                return;
+            }
             Request::DmpRun { .. } if self.queued.len() >= MAX_QUEUED => Err(format!(
                 "the dmp queue is full: {} primitives queued or running (at most {MAX_QUEUED}); queue more once one has finished",
                 self.queued.len()
@@ -162,6 +234,58 @@ impl Core {
         self.answer(line, result, 0);
     }
 
+    /// Whether a demonstration may start now: the cell runs, none is under
+    /// way or being stored, and the dmp is not running a primitive (a
+    /// demonstration starts from rest).
+    fn demo_start_check(&self) -> Result<(), String> {
+        use shared_types::{DemoState, MotionStatus};
+        if self.mode != shared_types::CellMode::Running {
+            return Err(format!(
+                "the cell is {}: a demonstration needs a running cell",
+                self.mode
+            ));
+        }
+        if self.demo_active {
+            return Err(format!(
+                "demonstration '{}' is under way ({}, {} rows): end it first (demo stop)",
+                self.demo.name,
+                self.demo
+                    .demo_state()
+                    .map_or("starting", |s| s.as_str()),
+                self.demo.rows
+            ));
+        }
+        if self.demo.demo_state() == Some(DemoState::Storing) {
+            return Err(format!(
+                "demonstration '{}' is still being stored; try again in a moment",
+                self.demo.name
+            ));
+        }
+        if self.motion_status == Some(MotionStatus::Executing) {
+            return Err(
+                "the dmp is running a primitive: a demonstration starts with the arm at rest (wait until it is done)"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// The refusal of a mark or stop without a demonstration.
+    fn no_demo(&self) -> String {
+        use shared_types::DemoState;
+        let last = match self.demo.demo_state() {
+            Some(s @ (DemoState::Stored | DemoState::Failed)) => format!(
+                " (the last one, '{}', {s}: {})",
+                self.demo.name, self.demo.result
+            ),
+            Some(DemoState::Storing) => format!(" (the last one, '{}', is being stored)", self.demo.name),
+            _ => String::new(),
+        };
+        format!(
+            "no demonstration is under way{last}; start one: demo start NAME --hand FILE.csv | --operator --target Q0,.."
+        )
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn send(
         &mut self,
@@ -179,6 +303,7 @@ impl Core {
             ok,
             not_taken: not_taken.into(),
             queue,
+            kind,
         });
         self.out.push(Action::SendCommand {
             kind,
@@ -195,6 +320,18 @@ impl Core {
         let result = if taken {
             if let Some(f) = p.queue {
                 self.queued.push(f);
+            }
+            match p.kind {
+                CommandKind::DemoStart => {
+                    self.demo_sent += 1;
+                    self.demo_active = true;
+                }
+                CommandKind::DemoStop => {
+                    self.demo_sent += 1;
+                    self.demo_active = false;
+                }
+                CommandKind::DemoMark => self.demo_sent += 1,
+                _ => {}
             }
             Ok(p.ok)
         } else {
