@@ -98,8 +98,14 @@ pub enum Cmd {
         #[arg(long, default_value = "default")]
         instance: String,
         /// The command and its arguments (a negative number is an
-        /// argument too: `perturb move -0.5 1 3`).
-        #[arg(required = true, num_args = 1.., allow_negative_numbers = true)]
+        /// argument too: `perturb move -0.5 1 3`; so is an option of the
+        /// command: `demo start d1 --hand h.csv`).
+        #[arg(
+            required = true,
+            num_args = 1..,
+            allow_hyphen_values = true,
+            trailing_var_arg = true
+        )]
         words: Vec<String>,
     },
     /// (internal) Run the built-in program of ROLE in this process; the

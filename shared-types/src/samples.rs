@@ -600,6 +600,9 @@ pub struct DemoStatus {
     pub name: FixedStr<64>,
     /// Rows recorded so far (one per cycle).
     pub rows: u64,
+    /// The `seq` of the [`JointState`] recorded as row 0 (row k is state
+    /// `first_seq + k`); 0 before recording.
+    pub first_seq: u64,
     /// The mark's row (the separation point), -1 while there is none.
     pub mark_row: i64,
     /// Cycles in which the hand asked for more than the arm's limits
@@ -619,6 +622,7 @@ impl Default for DemoStatus {
             buffer_full: 0,
             name: FixedStr::empty(),
             rows: 0,
+            first_seq: 0,
             mark_row: -1,
             limited_cycles: 0,
             first_limited_row: -1,

@@ -107,6 +107,8 @@ pub struct DemoView {
     pub name: String,
     /// Rows recorded so far (one per cycle).
     pub rows: u64,
+    /// The joint state recorded as row 0 (row k is state `first_seq + k`).
+    pub first_seq: u64,
     /// The mark's row (null: none).
     pub mark_row: Option<u64>,
     /// Cycles in which the hand was held at the arm's limits.
@@ -132,6 +134,7 @@ impl From<&shared_types::DemoStatus> for DemoView {
             state: state.map_or_else(|| format!("unknown({})", d.state), |s| s.to_string()),
             name: d.name.to_string(),
             rows: d.rows,
+            first_seq: d.first_seq,
             mark_row: u64::try_from(d.mark_row).ok(),
             limited_cycles: d.limited_cycles,
             first_limited_row: u64::try_from(d.first_limited_row).ok(),

@@ -502,16 +502,19 @@ impl Recorder {
         Ok(())
     }
 
-    /// Records this cycle's measured position (the state just published).
-    /// `Some` when the recording ends with it (the hand's last row, or the
-    /// buffer full).
-    pub fn record(&mut self, q: &Joints) -> Option<Ended> {
+    /// Records this cycle's measured position (the state `seq` just
+    /// published). `Some` when the recording ends with it (the hand's last
+    /// row, or the buffer full).
+    pub fn record(&mut self, seq: u64, q: &Joints) -> Option<Ended> {
         if !self.is_recording() {
             return None;
         }
         let buf = self.buf.as_mut()?;
         buf.extend_from_slice(&q[..self.n]);
         let row = self.status.rows;
+        if row == 0 {
+            self.status.first_seq = seq;
+        }
         self.status.rows += 1;
         if self.hand_mark == Some(row as usize) {
             self.status.mark_row = row as i64;
@@ -725,15 +728,16 @@ mod tests {
         assert!(r.status().result.as_str().contains("row 0, joint 0: 0.5 rad"));
         assert!(r.start("d", &q(0.0), true));
         r.hand_arrived(vec![0.0, 0.1, 0.2], Some(2), &q(0.0)).unwrap();
-        assert_eq!(r.record(&q(0.0)), None);
+        assert_eq!(r.record(7, &q(0.0)), None);
+        assert_eq!(r.status().first_seq, 7, "row 0 is state 7");
         assert_eq!(r.hand_target()[0], 0.1);
         assert_eq!(r.mark(), None);
         assert_eq!(r.status().mark_row, 0);
-        assert_eq!(r.record(&q(0.1)), None);
+        assert_eq!(r.record(7, &q(0.1)), None);
         assert_eq!(r.mark(), Some(0), "the last mark wins");
         assert_eq!(r.status().mark_row, 1);
         // The hand's mark at row 2 comes later: it wins.
-        assert_eq!(r.record(&q(0.2)), Some(Ended::HandDone));
+        assert_eq!(r.record(7, &q(0.2)), Some(Ended::HandDone));
         assert_eq!(r.status().mark_row, 2);
         let (rec, hand) = r.finish(Ended::HandDone);
         let rec = rec.unwrap();
@@ -750,9 +754,9 @@ mod tests {
         assert!(r.start("f", &q(0.0), true));
         r.hand_arrived(vec![0.0; 10], None, &q(0.0)).unwrap();
         for k in 0..4 {
-            assert_eq!(r.record(&q(0.0)), None, "row {k}");
+            assert_eq!(r.record(7, &q(0.0)), None, "row {k}");
         }
-        assert_eq!(r.record(&q(0.0)), Some(Ended::BufferFull));
+        assert_eq!(r.record(7, &q(0.0)), Some(Ended::BufferFull));
         assert_eq!(r.status().buffer_full, 1);
         let (rec, _) = r.finish(Ended::BufferFull);
         assert_eq!(rec.unwrap().rows.len(), 5);

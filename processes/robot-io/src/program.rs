@@ -171,7 +171,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 // Lead-through records what was just published; otherwise
                 // the path the arm runs is kept for the operator model.
                 if lead.recorder.is_active() {
-                    if let Some(how) = lead.recorder.record(&state.q) {
+                    if let Some(how) = lead.recorder.record(seq, &state.q) {
                         lead.finish(how);
                     }
                 } else {
@@ -279,7 +279,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 if let Some(h) = lead.recorder.abort("the arm went into safe stop") {
                     lead.free(h);
                 }
-            } else if step.limited {
+            } else if step.limited && lead.recorder.is_recording() {
                 lead.recorder.limited();
             }
             step.accel
@@ -485,6 +485,12 @@ impl Lead {
                         Ok(p) => {
                             buf.clear();
                             buf.extend_from_slice(p);
+                            // The path ends where the arm stands now (it may
+                            // have crept since), so the hand starts there.
+                            let n = robot.arm().params().n;
+                            if buf.len() + n <= buf.capacity() {
+                                buf.extend_from_slice(&robot.arm().q()[..n]);
+                            }
                             Some(buf)
                         }
                         Err(why) => {

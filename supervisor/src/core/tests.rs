@@ -1471,3 +1471,84 @@ fn a_process_s_dropped_log_lines_travel_from_its_heartbeat_to_the_status() {
     c.beat_pid("robot-io", pid + 1, ProcessState::Running, 5000);
     assert_eq!(c.core.status().processes()[i].log_dropped, 123);
 }
+
+#[test]
+fn demo_commands_are_refused_by_the_cell_state_and_a_start_counts_until_robot_io_reports_it() {
+    use shared_types::{DemoState, DemoStatus};
+    let start = || Request::DemoStart {
+        name: "d1".into(),
+        text: "d1 --hand /h.csv".into(),
+        hand: "hand file /h.csv, 10 rows".into(),
+    };
+    let mut c = Cell::new();
+    // Not running yet: refused.
+    let r = c.command("demo start d1 --hand /h.csv", start());
+    assert_eq!(r.ok, 0);
+    assert!(r.message.as_str().contains("a demonstration needs a running cell"), "{}", r.message);
+    c.start();
+    // Mark and stop without one.
+    for (line, req) in [("demo mark", Request::DemoMark), ("demo stop", Request::DemoStop)] {
+        let r = c.command(line, req);
+        assert_eq!(r.ok, 0, "{line}");
+        assert!(r.message.as_str().starts_with("no demonstration is under way; start one"));
+    }
+    // A primitive executing: refused.
+    c.on(Event::Reference {
+        primitive: 0,
+        status: Some(MotionStatus::Executing),
+    });
+    let r = c.command("demo start d1 --hand /h.csv", start());
+    assert!(r.message.as_str().contains("the dmp is running a primitive"), "{}", r.message);
+    c.on(Event::Reference {
+        primitive: 0,
+        status: Some(MotionStatus::Done),
+    });
+    assert!(c.sent.is_empty());
+    let r = c.command("demo start d1 --hand /h.csv", start());
+    assert_eq!(r.ok, 1, "{}", r.message);
+    assert_eq!(
+        c.sent[0],
+        (CommandKind::DemoStart, 0, [0.0; 4], "d1 --hand /h.csv".to_string())
+    );
+    // robot-io has not said so yet (its status still from before): a second
+    // start is refused all the same, and dmp run too.
+    c.on(Event::Demo(Box::new(DemoStatus::default())));
+    let r = c.command("demo start d1 --hand /h.csv", start());
+    assert!(r.message.as_str().contains("is under way"), "{}", r.message);
+    let r = c.command("dmp run /d/a.json", Request::DmpRun { file: "/d/a.json".into() });
+    assert!(r.message.as_str().contains("the arm is in lead-through"), "{}", r.message);
+    // robot-io reports it recording; mark and stop are sent.
+    let mut d = DemoStatus {
+        commands_taken: 1,
+        state: DemoState::Recording.code(),
+        name: FixedStr::new("d1"),
+        rows: 40,
+        ..DemoStatus::default()
+    };
+    c.on(Event::Demo(Box::new(d)));
+    assert_eq!(c.core.status().demo.rows, 40, "in the cell status");
+    assert_eq!(c.command("demo mark", Request::DemoMark).ok, 1);
+    assert_eq!(c.command("demo stop", Request::DemoStop).ok, 1);
+    let kinds: Vec<CommandKind> = c.sent.iter().map(|s| s.0).collect();
+    assert_eq!(kinds, [CommandKind::DemoStart, CommandKind::DemoMark, CommandKind::DemoStop]);
+    // Stop sent: no longer under way, even before robot-io says so; while it
+    // stores, a new start is refused.
+    let r = c.command("demo mark", Request::DemoMark);
+    assert_eq!(r.ok, 0);
+    d.commands_taken = 3;
+    d.state = DemoState::Storing.code();
+    c.on(Event::Demo(Box::new(d)));
+    let r = c.command("demo start d1 --hand /h.csv", start());
+    assert!(r.message.as_str().contains("still being stored"), "{}", r.message);
+    d.state = DemoState::Stored.code();
+    d.result = FixedStr::new("/lib/d1");
+    c.on(Event::Demo(Box::new(d)));
+    let r = c.command("demo stop", Request::DemoStop);
+    assert!(
+        r.message
+            .as_str()
+            .contains("(the last one, 'd1', stored: /lib/d1)"),
+        "{}",
+        r.message
+    );
+}
