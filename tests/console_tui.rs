@@ -204,7 +204,11 @@ fn the_console_keys_start_mark_and_end_a_demonstration() {
     tmux.keys(&["m"]);
     tmux.wait_for(&["ok: mark sent to demonstration 'd5'", "mark at row"]);
     tmux.keys(&["e"]);
-    let s = tmux.wait_for(&["ok: demonstration 'd5' ends", "demo d5: stored", "stored in"]);
+    let s = tmux.wait_for(&[
+        "ok: demonstration 'd5' ends",
+        "demo d5: stored",
+        "stored in",
+    ]);
     assert!(s.contains("mark at row"), "{s}");
     let d = cell.status().unwrap().demo;
     assert!(d.mark_row > 0 && (d.mark_row as u64) < d.rows, "{d:?}");

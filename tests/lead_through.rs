@@ -24,7 +24,13 @@ fn ctl(inst: &str, words: &[&str]) -> (i32, String, String) {
 /// A hand of `rows` rows from the start pose: joints 0 and 3 move by
 /// `amp` rad with a minimum-jerk profile over the first 80 %, then hold;
 /// with a `mark` column at `mark` if given.
-fn hand_file(dir: &Path, name: &str, rows: usize, amp: f64, mark: Option<usize>) -> (PathBuf, Vec<f64>) {
+fn hand_file(
+    dir: &Path,
+    name: &str,
+    rows: usize,
+    amp: f64,
+    mark: Option<usize>,
+) -> (PathBuf, Vec<f64>) {
     let mut text = String::from("q0,q1,q2,q3,q4,q5,q6");
     if mark.is_some() {
         text.push_str(",mark");
@@ -122,7 +128,10 @@ fn a_demonstration_by_hand_is_every_cycle_measured_with_the_mark_where_it_was_pr
     let rec = Recorder::start(&inst, JOINT_STATE);
     std::thread::sleep(Duration::from_millis(300));
 
-    let (code, out, err) = ctl(&inst, &["demo", "start", "d1", "--hand", hand.to_str().unwrap()]);
+    let (code, out, err) = ctl(
+        &inst,
+        &["demo", "start", "d1", "--hand", hand.to_str().unwrap()],
+    );
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("demonstration 'd1' started"), "{out}");
     let d = wait_demo(&cell, "recorded", |d| d.rows > 200);
@@ -145,9 +154,14 @@ fn a_demonstration_by_hand_is_every_cycle_measured_with_the_mark_where_it_was_pr
     let (code, out, err) = ctl(&inst, &["demo", "stop"]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("demonstration 'd1' ends"), "{out}");
-    let d = wait_demo(&cell, "was stored", |d| d.demo_state() == Some(DemoState::Stored));
+    let d = wait_demo(&cell, "was stored", |d| {
+        d.demo_state() == Some(DemoState::Stored)
+    });
     assert_eq!(d.mark_row as u64, mark, "one mark");
-    assert_eq!(d.limited_cycles, 0, "a smooth hand is never held at the limits");
+    assert_eq!(
+        d.limited_cycles, 0,
+        "a smooth hand is never held at the limits"
+    );
     assert!(d.result.as_str().contains("d1"), "stored in {d:?}");
     std::thread::sleep(Duration::from_millis(500));
     let states = rec.finish();
@@ -169,7 +183,11 @@ fn a_demonstration_by_hand_is_every_cycle_measured_with_the_mark_where_it_was_pr
     }
     // The states before it: the arm released, still, before the hand came.
     let first = states.iter().position(|x| x.seq == d.first_seq).unwrap();
-    assert!(states[..first].iter().any(|x| x.robot_mode() == Some(RobotMode::Running)));
+    assert!(
+        states[..first]
+            .iter()
+            .any(|x| x.robot_mode() == Some(RobotMode::Running))
+    );
     // After it: the controller has the arm again, held where the hand left it.
     let last = rows.last().unwrap().q;
     let back: Vec<&JointState> = states
@@ -182,13 +200,21 @@ fn a_demonstration_by_hand_is_every_cycle_measured_with_the_mark_where_it_was_pr
     }
     let end = back.last().unwrap();
     for j in 0..7 {
-        assert!((end.q[j] - last[j]).abs() < 2e-3, "joint {j}: {} vs {}", end.q[j], last[j]);
+        assert!(
+            (end.q[j] - last[j]).abs() < 2e-3,
+            "joint {j}: {} vs {}",
+            end.q[j],
+            last[j]
+        );
     }
     assert_smooth(&states, 7, 10.0, 0.004);
     // A mark or stop now (none under way) is refused, naming the last one.
     let (code, _, err) = ctl(&inst, &["demo", "stop"]);
     assert_eq!(code, 2);
-    assert!(err.contains("no demonstration is under way (the last one, 'd1', stored"), "{err}");
+    assert!(
+        err.contains("no demonstration is under way (the last one, 'd1', stored"),
+        "{err}"
+    );
     finish(cell);
 }
 
@@ -211,14 +237,20 @@ fn a_scripted_hand_marks_and_ends_by_itself_and_bad_demos_are_refused_with_the_c
     for c in ["mark", "stop"] {
         let (code, _, err) = ctl(&inst, &["demo", c]);
         assert_eq!(code, 2, "demo {c}");
-        assert!(err.contains("no demonstration is under way; start one"), "{err}");
+        assert!(
+            err.contains("no demonstration is under way; start one"),
+            "{err}"
+        );
     }
     // Bad hand files: named by row and column (the rows count from 0,
     // the header excluded); the cell is unaffected.
     let bad = |name: &str, text: &str, why: &str| {
         let p = files.path().join(name);
         std::fs::write(&p, text).unwrap();
-        let (code, _, err) = ctl(&inst, &["demo", "start", "x", "--hand", p.to_str().unwrap()]);
+        let (code, _, err) = ctl(
+            &inst,
+            &["demo", "start", "x", "--hand", p.to_str().unwrap()],
+        );
         assert_eq!(code, 2, "{name}");
         assert!(err.contains(why), "{name}: {err}");
         assert_eq!(demo(&cell).demo_state(), Some(DemoState::None), "{name}");
@@ -235,12 +267,22 @@ fn a_scripted_hand_marks_and_ends_by_itself_and_bad_demos_are_refused_with_the_c
         &format!("{header}{row}0,-0.5,0,-1.8,0,3.5,0.7\n"),
         "row 1, column 5 ('q5'): 3.5 rad is outside the joint's position limits [-2.9, 2.9]",
     );
-    bad("cols.csv", "q0,q1\n0,0\n", "2 joint columns (q0,q1), the arm has 7 joints");
+    bad(
+        "cols.csv",
+        "q0,q1\n0,0\n",
+        "2 joint columns (q0,q1), the arm has 7 joints",
+    );
     bad("empty.csv", header, "no data rows after the header");
-    let (code, _, err) = ctl(&inst, &["demo", "start", "x", "--hand", "/nonexistent/h.csv"]);
+    let (code, _, err) = ctl(
+        &inst,
+        &["demo", "start", "x", "--hand", "/nonexistent/h.csv"],
+    );
     assert_eq!(code, 2);
     assert!(err.contains("hand file /nonexistent/h.csv"), "{err}");
-    let (code, _, err) = ctl(&inst, &["demo", "start", "x", "--hand", h, "--mark-at", "500"]);
+    let (code, _, err) = ctl(
+        &inst,
+        &["demo", "start", "x", "--hand", h, "--mark-at", "500"],
+    );
     assert_eq!(code, 2);
     assert!(err.contains("--mark-at 500 is out of range"), "{err}");
     let (code, _, err) = ctl(&inst, &["demo", "start", "a/b", "--hand", h]);
@@ -256,7 +298,9 @@ fn a_scripted_hand_marks_and_ends_by_itself_and_bad_demos_are_refused_with_the_c
     let (code, _, err) = ctl(&inst, &["demo", "start", "d3", "--hand", h]);
     assert_eq!(code, 2);
     assert!(err.contains("demonstration 'd2' is under way"), "{err}");
-    let d = wait_demo(&cell, "was stored", |d| d.demo_state() == Some(DemoState::Stored));
+    let d = wait_demo(&cell, "was stored", |d| {
+        d.demo_state() == Some(DemoState::Stored)
+    });
     std::thread::sleep(Duration::from_millis(300));
     let states = rec.finish();
     assert_eq!((d.rows, d.mark_row), (500, 300), "{d:?}");
@@ -275,14 +319,25 @@ fn a_scripted_hand_marks_and_ends_by_itself_and_bad_demos_are_refused_with_the_c
     // A hand that does not start where the arm stands is refused by robot-io.
     let far = files.path().join("far.csv");
     std::fs::write(&far, format!("{header}0.3,-0.5,0,-1.8,0,1.3,0.7\n")).unwrap();
-    let (code, _, err) = ctl(&inst, &["demo", "start", "d4", "--hand", far.to_str().unwrap()]);
+    let (code, _, err) = ctl(
+        &inst,
+        &["demo", "start", "d4", "--hand", far.to_str().unwrap()],
+    );
     assert_eq!(code, 0, "{err}");
-    let d = wait_demo(&cell, "failed", |d| d.demo_state() == Some(DemoState::Failed));
+    let d = wait_demo(&cell, "failed", |d| {
+        d.demo_state() == Some(DemoState::Failed)
+    });
     assert!(
-        d.result.as_str().contains("the hand's row 0, joint 0: 0.3 rad"),
+        d.result
+            .as_str()
+            .contains("the hand's row 0, joint 0: 0.3 rad"),
         "{d:?}"
     );
-    assert!(!motion::library::Library::open(lib.path()).unwrap().contains("d4"));
+    assert!(
+        !motion::library::Library::open(lib.path())
+            .unwrap()
+            .contains("d4")
+    );
     finish(cell);
 }
 
@@ -305,7 +360,18 @@ fn the_operator_model_retraces_the_run_and_leads_the_arm_to_the_target() {
     let target = [0.45, -0.2, -0.3, -1.4, 0.3, 1.0, 0.95];
     let t: Vec<String> = target.iter().map(|v| v.to_string()).collect();
     let t = t.join(",");
-    let args = ["demo", "start", "op1", "--operator", "--target", &t, "--speed", "0.3", "--seed", "5"];
+    let args = [
+        "demo",
+        "start",
+        "op1",
+        "--operator",
+        "--target",
+        &t,
+        "--speed",
+        "0.3",
+        "--seed",
+        "5",
+    ];
     // Started once the run has ended (the arm rests): before that the dmp
     // or robot-io refuses.
     let started = Instant::now();
@@ -330,7 +396,9 @@ fn the_operator_model_retraces_the_run_and_leads_the_arm_to_the_target() {
         assert!(started.elapsed() < Duration::from_secs(20), "never started");
         std::thread::sleep(Duration::from_millis(200));
     }
-    let d = wait_demo(&cell, "was stored", |d| d.demo_state() == Some(DemoState::Stored));
+    let d = wait_demo(&cell, "was stored", |d| {
+        d.demo_state() == Some(DemoState::Stored)
+    });
     std::thread::sleep(Duration::from_millis(300));
     let states = rec.finish();
     let s = stored(lib.path(), "op1");
@@ -345,7 +413,11 @@ fn the_operator_model_retraces_the_run_and_leads_the_arm_to_the_target() {
     let bound = 1e-3 * motion::operator::NOISE_PEAK + 1e-6;
     let last = s.n_rows() - 1;
     for j in 0..7 {
-        assert!((s.rows[j] - goal[j]).abs() < 2e-3, "row 0 joint {j}: {}", s.rows[j]);
+        assert!(
+            (s.rows[j] - goal[j]).abs() < 2e-3,
+            "row 0 joint {j}: {}",
+            s.rows[j]
+        );
         let e = (s.rows[last * 7 + j] - target[j]).abs();
         assert!(e <= bound, "last row joint {j}: {e} rad from the target");
     }

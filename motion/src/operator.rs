@@ -210,11 +210,36 @@ pub fn plan(
             Err(OperatorError::OutOfRange { what, value, range })
         }
     };
-    range("back_to", p.back_to, (0.0..=1.0).contains(&p.back_to), "[0, 1]")?;
-    range("speed", p.speed, p.speed > 0.0 && p.speed <= 2.0, "(0, 2] rad/s")?;
-    range("pause_s", p.pause_s, (0.0..=60.0).contains(&p.pause_s), "[0, 60] s")?;
-    range("settle_s", p.settle_s, (0.0..=60.0).contains(&p.settle_s), "[0, 60] s")?;
-    range("noise", p.noise, (0.0..=0.05).contains(&p.noise), "[0, 0.05] rad")?;
+    range(
+        "back_to",
+        p.back_to,
+        (0.0..=1.0).contains(&p.back_to),
+        "[0, 1]",
+    )?;
+    range(
+        "speed",
+        p.speed,
+        p.speed > 0.0 && p.speed <= 2.0,
+        "(0, 2] rad/s",
+    )?;
+    range(
+        "pause_s",
+        p.pause_s,
+        (0.0..=60.0).contains(&p.pause_s),
+        "[0, 60] s",
+    )?;
+    range(
+        "settle_s",
+        p.settle_s,
+        (0.0..=60.0).contains(&p.settle_s),
+        "[0, 60] s",
+    )?;
+    range(
+        "noise",
+        p.noise,
+        (0.0..=0.05).contains(&p.noise),
+        "[0, 0.05] rad",
+    )?;
     let check_point = |what, v: &[f64]| {
         if v.len() != dims {
             return Err(OperatorError::Dims {

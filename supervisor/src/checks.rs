@@ -247,7 +247,10 @@ fn demo_check(spec: &robot_io::lead::DemoSpec, cfg: &CellConfig) -> Result<Strin
             if let Some(v) = &p.via
                 && v.len() != n
             {
-                return Err(format!("--via has {} values, the arm has {n} joints", v.len()));
+                return Err(format!(
+                    "--via has {} values, the arm has {n} joints",
+                    v.len()
+                ));
             }
             let (min, max) = cfg.robot.position_limits();
             for (what, point) in [("--target", Some(&p.target)), ("--via", p.via.as_ref())] {

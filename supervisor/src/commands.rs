@@ -255,8 +255,16 @@ mod tests {
         assert_eq!(text, "d1 --hand /tmp/h.csv --mark-at 3");
         assert_eq!(parse("demo mark"), Ok(CellCommand::DemoMark));
         assert_eq!(parse("demo stop"), Ok(CellCommand::DemoStop));
-        assert!(parse("demo").unwrap_err().starts_with("usage: demo start NAME"));
-        assert!(parse("demo mark 3").unwrap_err().starts_with("usage: demo start"));
+        assert!(
+            parse("demo")
+                .unwrap_err()
+                .starts_with("usage: demo start NAME")
+        );
+        assert!(
+            parse("demo mark 3")
+                .unwrap_err()
+                .starts_with("usage: demo start")
+        );
         assert!(
             parse("demo start d1")
                 .unwrap_err()

@@ -157,7 +157,10 @@ impl DemoView {
             s.push_str(&format!(", mark at row {m}"));
         }
         if self.limited_cycles > 0 {
-            s.push_str(&format!(", held at the arm's limits in {} cycles", self.limited_cycles));
+            s.push_str(&format!(
+                ", held at the arm's limits in {} cycles",
+                self.limited_cycles
+            ));
         }
         if self.buffer_full {
             s.push_str(", ended: buffer full (robot.demo_max_s)");

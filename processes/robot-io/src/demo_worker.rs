@@ -91,7 +91,9 @@ impl Worker {
                             }
                             r
                         }
-                        Job::Store { recording, text } => store(recording, text.as_str(), n, &instance, &library),
+                        Job::Store { recording, text } => {
+                            store(recording, text.as_str(), n, &instance, &library)
+                        }
                         Job::Free(v) => {
                             drop(v);
                             continue;
@@ -106,7 +108,9 @@ impl Worker {
         Self { jobs, replies }
     }
 
-    /// Hands a job over without waiting; a full queue gives it back.
+    /// Hands a job over without waiting; a full queue gives it back (by
+    /// value, so that its buffers are not freed on the caller's thread).
+    #[allow(clippy::result_large_err)]
     pub fn try_send(&self, job: Job) -> Result<(), Job> {
         self.jobs.try_send(job).map_err(|e| match e {
             TrySendError::Full(j) | TrySendError::Disconnected(j) => j,

@@ -181,14 +181,14 @@ impl DemoSpec {
                 HandSpec::File(f)
             }
             (None, true) => {
-                op.target = target
-                    .ok_or_else(|| format!("--operator needs --target Q0,Q1,..; {USAGE}"))?;
+                op.target =
+                    target.ok_or_else(|| format!("--operator needs --target Q0,Q1,..; {USAGE}"))?;
                 // The model's own checks (ranges), without a path yet.
                 let probe = vec![0.0; op.target.len()];
-                if let Err(e) = motion::operator::plan(&probe, op.target.len(), &op, 0.004, 0) {
-                    if !matches!(e, motion::operator::OperatorError::TooLong { .. }) {
-                        return Err(e.to_string());
-                    }
+                if let Err(e) = motion::operator::plan(&probe, op.target.len(), &op, 0.004, 0)
+                    && !matches!(e, motion::operator::OperatorError::TooLong { .. })
+                {
+                    return Err(e.to_string());
                 }
                 HandSpec::Operator(op)
             }
@@ -603,9 +603,7 @@ impl Recorder {
         }
         let rows = self.status.rows;
         self.set_state(DemoState::Failed);
-        self.fail_text(format_args!(
-            "aborted at row {rows}: {why}; nothing stored"
-        ));
+        self.fail_text(format_args!("aborted at row {rows}: {why}; nothing stored"));
         if let Some(b) = self.buf.as_mut() {
             b.clear();
         }
@@ -657,7 +655,14 @@ mod tests {
         assert_eq!(s.hand, HandSpec::File("/tmp/h.csv".into()));
         assert_eq!(s.mark_at, Some(12));
         let s = DemoSpec::parse(&[
-            "fix", "--operator", "--target", "0.1,0.2", "--speed", "0.15", "--seed", "9",
+            "fix",
+            "--operator",
+            "--target",
+            "0.1,0.2",
+            "--speed",
+            "0.15",
+            "--seed",
+            "9",
         ])
         .unwrap();
         let HandSpec::Operator(p) = s.hand else {
@@ -674,14 +679,20 @@ mod tests {
         refused(&[".x", "--operator"], "starts with '.'");
         refused(&["--hand", "f"], "needs a NAME first");
         refused(&["d1", "--hand", "f", "--operator"], "not both");
-        refused(&["d1", "--hand", "f", "--seed", "3"], "--seed applies to --operator");
+        refused(
+            &["d1", "--hand", "f", "--seed", "3"],
+            "--seed applies to --operator",
+        );
         refused(&["d1", "--operator"], "needs --target");
         refused(&["d1", "--operator", "--target", "0.1,x"], "value 1 'x'");
         refused(
             &["d1", "--operator", "--target", "0.1", "--speed", "9"],
             "operator speed = 9 is out of range",
         );
-        refused(&["d1", "--hand", "f", "--mark-at", "-1"], "not a row number");
+        refused(
+            &["d1", "--hand", "f", "--mark-at", "-1"],
+            "not a row number",
+        );
         refused(&["d1", "--hand", "f", "--fast"], "unknown option '--fast'");
     }
 
@@ -689,8 +700,14 @@ mod tests {
     fn a_hand_file_is_read_and_a_bad_one_is_named_by_row_and_column() {
         let lim = ([-1.0; MAX_JOINTS], [1.0; MAX_JOINTS]);
         let l = (&lim.0, &lim.1);
-        let h = parse_hand_csv("q0,q1,mark\n0.1,0.2,0\n0.1,0.3,1\n0.2,0.3,0\n", "h", 2, l, 10)
-            .unwrap();
+        let h = parse_hand_csv(
+            "q0,q1,mark\n0.1,0.2,0\n0.1,0.3,1\n0.2,0.3,0\n",
+            "h",
+            2,
+            l,
+            10,
+        )
+        .unwrap();
         assert_eq!(h.rows, vec![0.1, 0.2, 0.1, 0.3, 0.2, 0.3]);
         assert_eq!((h.len(), h.mark_row), (3, Some(1)));
         let bad = |text: &str, why: &str| {
@@ -699,7 +716,10 @@ mod tests {
             assert!(e.contains(why), "{e}\n does not say: {why}");
         };
         bad("q0,q1\n", "no data rows after the header");
-        bad("q0\n0.1\n", "header (line 1): 1 joint columns (q0), the arm has 2 joints");
+        bad(
+            "q0\n0.1\n",
+            "header (line 1): 1 joint columns (q0), the arm has 2 joints",
+        );
         bad("q0,q1\n0.1,0.2\n0.1,x\n", "row 1 (line 3), column 1 ('q1')");
         bad(
             "q0,q1\n1.5,0.2\n",
@@ -725,9 +745,15 @@ mod tests {
         // A hand that does not start where the arm is: refused.
         assert!(r.hand_arrived(vec![0.5, 0.6], None, &q(0.0)).is_err());
         assert_eq!(r.status().demo_state(), Some(DemoState::Failed));
-        assert!(r.status().result.as_str().contains("row 0, joint 0: 0.5 rad"));
+        assert!(
+            r.status()
+                .result
+                .as_str()
+                .contains("row 0, joint 0: 0.5 rad")
+        );
         assert!(r.start("d", &q(0.0), true));
-        r.hand_arrived(vec![0.0, 0.1, 0.2], Some(2), &q(0.0)).unwrap();
+        r.hand_arrived(vec![0.0, 0.1, 0.2], Some(2), &q(0.0))
+            .unwrap();
         assert_eq!(r.record(7, &q(0.0)), None);
         assert_eq!(r.status().first_seq, 7, "row 0 is state 7");
         assert_eq!(r.hand_target()[0], 0.1);

@@ -11,8 +11,8 @@ use std::time::Duration;
 use crate::core::RobotCore;
 use crate::cycle_stats::CycleStatsCollector;
 use crate::demo_worker::{Job, Reply, Worker};
-use crate::lead::{Ended, LastRun, REST_SPEED, Recorder};
 use crate::gate::Outcome;
+use crate::lead::{Ended, LastRun, REST_SPEED, Recorder};
 use crate::status_watch::{Change, StatusWatch};
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
 use runtime::config::Role;
@@ -71,7 +71,8 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             cfg.dt(),
             cfg.cell.instance.clone(),
             cfg.robot.position_limits(),
-            motion::library::resolve_dir(None, cfg.library.dir.as_deref()).map_err(|e| e.to_string()),
+            motion::library::resolve_dir(None, cfg.library.dir.as_deref())
+                .map_err(|e| e.to_string()),
         ),
         published: DemoStatus::default(),
     };
@@ -303,11 +304,11 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 );
                 robot.perturb_from_now(&p);
             }
-            match c.command_kind() {
-                Some(k @ (CommandKind::DemoStart | CommandKind::DemoMark | CommandKind::DemoStop)) => {
-                    lead.command(k, &c.text, &robot, cell_mode);
-                }
-                _ => {}
+            if let Some(
+                k @ (CommandKind::DemoStart | CommandKind::DemoMark | CommandKind::DemoStop),
+            ) = c.command_kind()
+            {
+                lead.command(k, &c.text, &robot, cell_mode);
             }
         });
         if lead.recorder.status() != &lead.published || seq.is_multiple_of(heartbeat_every) {
@@ -409,10 +410,7 @@ impl Lead {
                     }
                 }
                 Reply::HandFailed(why) => {
-                    tracing::warn!(
-                        "lead-through '{}': {why}",
-                        self.recorder.status().name
-                    );
+                    tracing::warn!("lead-through '{}': {why}", self.recorder.status().name);
                     self.recorder.hand_failed(why.as_str());
                 }
                 Reply::PathBuffer(mut b) => {
@@ -503,10 +501,9 @@ impl Lead {
                     None
                 };
                 tracing::info!("lead-through '{name}': the arm is released to the hand");
-                if let Err(Job::Prepare { path, .. }) = self.worker.try_send(Job::Prepare {
-                    text: *text,
-                    path,
-                }) {
+                if let Err(Job::Prepare { path, .. }) =
+                    self.worker.try_send(Job::Prepare { text: *text, path })
+                {
                     if let Some(p) = path {
                         self.path_buf = Some(p);
                     }
@@ -520,7 +517,10 @@ impl Lead {
                         self.recorder.status().mark_row
                     );
                 } else {
-                    tracing::info!("lead-through mark at row {}", self.recorder.status().mark_row);
+                    tracing::info!(
+                        "lead-through mark at row {}",
+                        self.recorder.status().mark_row
+                    );
                 }
             }
             CommandKind::DemoStop => self.finish(Ended::Stopped),

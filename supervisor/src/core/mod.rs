@@ -33,8 +33,7 @@ use runtime::config::{CellConfig, HandoverKind, Role};
 use runtime::handover::{Handover, MotionHandover};
 use shared_types::{
     CellMode, CellStatus, CommandKind, MAX_INPUTS, MotionStatus, ProcessState, RobotMode,
-    SupervisedState,
-    SwapStatus,
+    SupervisedState, SwapStatus,
 };
 
 use crate::report::Event as LogEvent;

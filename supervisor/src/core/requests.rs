@@ -249,9 +249,7 @@ impl Core {
             return Err(format!(
                 "demonstration '{}' is under way ({}, {} rows): end it first (demo stop)",
                 self.demo.name,
-                self.demo
-                    .demo_state()
-                    .map_or("starting", |s| s.as_str()),
+                self.demo.demo_state().map_or("starting", |s| s.as_str()),
                 self.demo.rows
             ));
         }
@@ -278,7 +276,9 @@ impl Core {
                 " (the last one, '{}', {s}: {})",
                 self.demo.name, self.demo.result
             ),
-            Some(DemoState::Storing) => format!(" (the last one, '{}', is being stored)", self.demo.name),
+            Some(DemoState::Storing) => {
+                format!(" (the last one, '{}', is being stored)", self.demo.name)
+            }
             _ => String::new(),
         };
         format!(

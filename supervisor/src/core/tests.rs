@@ -1484,13 +1484,26 @@ fn demo_commands_are_refused_by_the_cell_state_and_a_start_counts_until_robot_io
     // Not running yet: refused.
     let r = c.command("demo start d1 --hand /h.csv", start());
     assert_eq!(r.ok, 0);
-    assert!(r.message.as_str().contains("a demonstration needs a running cell"), "{}", r.message);
+    assert!(
+        r.message
+            .as_str()
+            .contains("a demonstration needs a running cell"),
+        "{}",
+        r.message
+    );
     c.start();
     // Mark and stop without one.
-    for (line, req) in [("demo mark", Request::DemoMark), ("demo stop", Request::DemoStop)] {
+    for (line, req) in [
+        ("demo mark", Request::DemoMark),
+        ("demo stop", Request::DemoStop),
+    ] {
         let r = c.command(line, req);
         assert_eq!(r.ok, 0, "{line}");
-        assert!(r.message.as_str().starts_with("no demonstration is under way; start one"));
+        assert!(
+            r.message
+                .as_str()
+                .starts_with("no demonstration is under way; start one")
+        );
     }
     // A primitive executing: refused.
     c.on(Event::Reference {
@@ -1498,7 +1511,13 @@ fn demo_commands_are_refused_by_the_cell_state_and_a_start_counts_until_robot_io
         status: Some(MotionStatus::Executing),
     });
     let r = c.command("demo start d1 --hand /h.csv", start());
-    assert!(r.message.as_str().contains("the dmp is running a primitive"), "{}", r.message);
+    assert!(
+        r.message
+            .as_str()
+            .contains("the dmp is running a primitive"),
+        "{}",
+        r.message
+    );
     c.on(Event::Reference {
         primitive: 0,
         status: Some(MotionStatus::Done),
@@ -1508,15 +1527,29 @@ fn demo_commands_are_refused_by_the_cell_state_and_a_start_counts_until_robot_io
     assert_eq!(r.ok, 1, "{}", r.message);
     assert_eq!(
         c.sent[0],
-        (CommandKind::DemoStart, 0, [0.0; 4], "d1 --hand /h.csv".to_string())
+        (
+            CommandKind::DemoStart,
+            0,
+            [0.0; 4],
+            "d1 --hand /h.csv".to_string()
+        )
     );
     // robot-io has not said so yet (its status still from before): a second
     // start is refused all the same, and dmp run too.
-    c.on(Event::Demo(Box::new(DemoStatus::default())));
+    c.on(Event::Demo(Box::default()));
     let r = c.command("demo start d1 --hand /h.csv", start());
     assert!(r.message.as_str().contains("is under way"), "{}", r.message);
-    let r = c.command("dmp run /d/a.json", Request::DmpRun { file: "/d/a.json".into() });
-    assert!(r.message.as_str().contains("the arm is in lead-through"), "{}", r.message);
+    let r = c.command(
+        "dmp run /d/a.json",
+        Request::DmpRun {
+            file: "/d/a.json".into(),
+        },
+    );
+    assert!(
+        r.message.as_str().contains("the arm is in lead-through"),
+        "{}",
+        r.message
+    );
     // robot-io reports it recording; mark and stop are sent.
     let mut d = DemoStatus {
         commands_taken: 1,
@@ -1530,7 +1563,14 @@ fn demo_commands_are_refused_by_the_cell_state_and_a_start_counts_until_robot_io
     assert_eq!(c.command("demo mark", Request::DemoMark).ok, 1);
     assert_eq!(c.command("demo stop", Request::DemoStop).ok, 1);
     let kinds: Vec<CommandKind> = c.sent.iter().map(|s| s.0).collect();
-    assert_eq!(kinds, [CommandKind::DemoStart, CommandKind::DemoMark, CommandKind::DemoStop]);
+    assert_eq!(
+        kinds,
+        [
+            CommandKind::DemoStart,
+            CommandKind::DemoMark,
+            CommandKind::DemoStop
+        ]
+    );
     // Stop sent: no longer under way, even before robot-io says so; while it
     // stores, a new start is refused.
     let r = c.command("demo mark", Request::DemoMark);
@@ -1539,7 +1579,11 @@ fn demo_commands_are_refused_by_the_cell_state_and_a_start_counts_until_robot_io
     d.state = DemoState::Storing.code();
     c.on(Event::Demo(Box::new(d)));
     let r = c.command("demo start d1 --hand /h.csv", start());
-    assert!(r.message.as_str().contains("still being stored"), "{}", r.message);
+    assert!(
+        r.message.as_str().contains("still being stored"),
+        "{}",
+        r.message
+    );
     d.state = DemoState::Stored.code();
     d.result = FixedStr::new("/lib/d1");
     c.on(Event::Demo(Box::new(d)));
