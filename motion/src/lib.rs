@@ -21,6 +21,7 @@
 //! - [`library`]: the DMP library on disk (named DMPs with their history,
 //!   and demonstrations), atomic and never overwriting.
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
+//! - [`operator`]: the built-in operator model, a scripted hand for lead-through.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
 //! - [`mod@config`]: the coupling and the controller built from a cell config.
 
@@ -41,6 +42,7 @@ pub mod file;
 pub mod kinematics;
 pub mod library;
 pub mod margin;
+pub mod operator;
 pub mod paper1;
 pub mod paper2;
 pub mod plant;
