@@ -10,7 +10,7 @@
 //! 2. pauses there for a moment (the operator presses the mark here: the
 //!    corrective part starts at the turn);
 //! 3. follows a corrected path from the turn to a target, straight in joint
-//!    space (through an optional via point), each segment with a
+//!    space (through any via points, in order), each segment with a
 //!    minimum-jerk profile;
 //! 4. holds still at the target for a moment.
 //!
@@ -19,8 +19,10 @@
 //! [`OperatorParams::speed`] (minimum jerk peaks at 1.875 × the mean speed).
 //! On top, small smooth noise: per joint a sum of [`NOISE_WAVES`] sines of
 //! random frequency (0.2–1 Hz) and phase, RMS [`OperatorParams::noise`],
-//! bounded by `noise · NOISE_PEAK` and faded in over the first
-//! [`NOISE_FADE_S`] so that the hand starts exactly where the arm stands.
+//! bounded by `noise · NOISE_PEAK`, faded in over the first
+//! [`NOISE_FADE_S`] so that the hand starts exactly where the arm stands,
+//! and faded out over the last [`NOISE_FADE_S`] of the corrected path (the
+//! part is seated at the target: the hand ends, and holds, exactly there).
 //! Everything is drawn from [`crate::rng::Rng`] with the given seed: the
 //! same inputs give the same hand, bit for bit.
 //!
@@ -57,8 +59,9 @@ pub struct OperatorParams {
     pub back_to: f64,
     /// Where the corrected path ends (one value per joint).
     pub target: Vec<f64>,
-    /// A point the corrected path passes on the way (one value per joint).
-    pub via: Option<Vec<f64>>,
+    /// Points the corrected path passes on the way, in order (one value
+    /// per joint each).
+    pub via: Vec<Vec<f64>>,
     /// Peak speed of each segment (rad/s; a person leads an arm at about
     /// 0.1–0.3 rad/s).
     pub speed: f64,
@@ -79,7 +82,7 @@ impl OperatorParams {
         Self {
             back_to: 0.6,
             target,
-            via: None,
+            via: Vec::new(),
             speed: 0.2,
             pause_s: 0.4,
             settle_s: 0.3,
@@ -254,7 +257,7 @@ pub fn plan(
         Ok(())
     };
     check_point("target", &p.target)?;
-    if let Some(v) = &p.via {
+    for v in &p.via {
         check_point("via", v)?;
     }
     for x in path {
@@ -314,12 +317,9 @@ pub fn plan(
         clean.extend_from_slice(&turn);
     }
     let turn_row = clean.len() / dims - 1;
-    // 3. The corrected path: segments through the via point to the target.
+    // 3. The corrected path: segments through the via points to the target.
     let mut from = turn.clone();
-    let mut points = Vec::new();
-    if let Some(v) = &p.via {
-        points.push(v.clone());
-    }
+    let mut points = p.via.clone();
     points.push(p.target.clone());
     for to in &points {
         let n = steps_for(dist(&from, to), p.speed, dt);
@@ -355,9 +355,12 @@ pub fn plan(
         })
         .collect();
     let mut rows = clean.clone();
+    // The part is seated at the target: the noise fades out again over the
+    // end of the corrected path, and the hand holds exactly there.
+    let t_end = (total - 1 - n_settle) as f64 * dt;
     for k in 0..total {
         let t = k as f64 * dt;
-        let fade = min_jerk(t / NOISE_FADE_S);
+        let fade = min_jerk(t / NOISE_FADE_S) * min_jerk((t_end - t) / NOISE_FADE_S);
         for (j, w) in waves.iter().enumerate() {
             // Each sine relative to its value at t = 0, so the noise starts
             // at exactly zero; the fade keeps its slope zero there too.
@@ -458,12 +461,23 @@ mod tests {
             assert!((turn[j] - want).abs() < 1e-9, "joint {j}");
         }
         assert!(h.turn_row - h.retrace_end_row == 100, "a 0.4 s pause");
-        // Then on to the target, and it ends there (within the noise).
+        // Then on to the target, and it ends there: the noise has faded
+        // out (the part is seated) and the hand holds still through the
+        // settle, while halfway along the corrected path it is there.
         let last = h.len() - 1;
+        let settle = (0.3 / DT).round() as usize;
         for j in 0..dims {
             assert!((h.clean[last * dims + j] - target[j]).abs() < 1e-12);
+            for r in last - settle..=last {
+                assert!((h.row(r)[j] - target[j]).abs() < 1e-12, "row {r} joint {j}");
+            }
             assert!((h.row(last)[j] - target[j]).abs() <= bound + 1e-12);
         }
+        let mid = (h.turn_row + last - settle) / 2;
+        let off: f64 = (0..dims)
+            .map(|j| (h.row(mid)[j] - h.clean[mid * dims + j]).abs())
+            .sum();
+        assert!(off > 0.0, "the hand is noisy along the way");
         // After the turn, the clean hand lies on the straight line turn → target.
         for r in h.turn_row..=last {
             let q = &h.clean[r * dims..(r + 1) * dims];
@@ -485,7 +499,7 @@ mod tests {
             let p = OperatorParams {
                 speed,
                 seed,
-                via: Some(vec![0.5, -0.1, 0.5]),
+                via: vec![vec![0.5, -0.1, 0.5]],
                 ..OperatorParams::to_target(vec![0.7, -0.3, 0.2])
             };
             let h = plan(&d, dims, &p, DT, 100_000).unwrap();

@@ -278,17 +278,16 @@ fn demo_check(spec: &robot_io::lead::DemoSpec, cfg: &CellConfig) -> Result<Strin
                     p.target.len()
                 ));
             }
-            if let Some(v) = &p.via
-                && v.len() != n
-            {
+            if let Some(v) = p.via.iter().find(|v| v.len() != n) {
                 return Err(format!(
                     "--via has {} values, the arm has {n} joints",
                     v.len()
                 ));
             }
             let (min, max) = cfg.robot.position_limits();
-            for (what, point) in [("--target", Some(&p.target)), ("--via", p.via.as_ref())] {
-                let Some(point) = point else { continue };
+            let points =
+                std::iter::once(("--target", &p.target)).chain(p.via.iter().map(|v| ("--via", v)));
+            for (what, point) in points {
                 for j in 0..n {
                     if !(min[j]..=max[j]).contains(&point[j]) {
                         return Err(format!(

@@ -67,7 +67,7 @@ pub struct DemoSpec {
 }
 
 /// The usage of `demo start`.
-pub const USAGE: &str = "usage: demo start NAME (--hand FILE.csv | --operator --target Q0,Q1,.. [--via Q0,..] [--back-to F] [--speed RAD_S] [--pause S] [--noise RAD] [--seed S]) [--mark-at ROW] | demo mark | demo stop";
+pub const USAGE: &str = "usage: demo start NAME (--hand FILE.csv | --operator --target Q0,Q1,.. [--via Q0,..]... [--back-to F] [--speed RAD_S] [--pause S] [--noise RAD] [--seed S]) [--mark-at ROW] | demo mark | demo stop";
 
 /// Checks a demonstration name: the DMP library's rule
 /// ([`motion::library::check_name`]: 1 to 64 characters of `A-Z a-z 0-9 .
@@ -129,7 +129,7 @@ impl DemoSpec {
                 "--operator" => operator = true,
                 "--target" => target = Some(point(it.next(), "--target")?),
                 "--via" => {
-                    op.via = Some(point(it.next(), "--via")?);
+                    op.via.push(point(it.next(), "--via")?);
                     op_options.push("--via");
                 }
                 "--back-to" => {

@@ -32,8 +32,8 @@ mod tests;
 use runtime::config::{CellConfig, HandoverKind, Role};
 use runtime::handover::{Handover, MotionHandover};
 use shared_types::{
-    CellMode, CellStatus, CommandKind, MAX_INPUTS, MAX_OUTPUTS, MotionStatus, ProcessState, RobotMode,
-    SupervisedState, SwapStatus,
+    CellMode, CellStatus, CommandKind, MAX_INPUTS, MAX_OUTPUTS, MotionStatus, ProcessState,
+    RobotMode, SupervisedState, SwapStatus,
 };
 
 use crate::report::Event as LogEvent;
