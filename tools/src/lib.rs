@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod fixtures;
+pub mod paper1;
 pub mod plot;
 pub mod raw_hop;
 pub mod sim;
