@@ -43,6 +43,13 @@ pub const MIN_RETAINED: usize = 3;
 /// that (see the crate's test `fitted_dmp_follows_the_corrective_part`).
 pub const MERGED_BASIS: usize = motion::dmp::MAX_BASIS;
 
+/// The λ the command line and the cell use unless told otherwise. With
+/// 4 ms samples ‖Δ²y‖ is small (a smooth trajectory's second differences
+/// are its acceleration times 16·10⁻⁶ s²), so λ = 1 smooths the junction
+/// over a few tens of samples while y_m stays close to y_dr elsewhere (the
+/// scenarios of `tools::paper1` succeed 50 of 50 with it).
+pub const DEFAULT_LAMBDA: f64 = 1.0;
+
 /// A correction problem. Trajectories are row-major: rows of `dims` values
 /// (1..=7), one row per 4 ms sample.
 #[derive(Debug, Clone, Copy)]

@@ -332,6 +332,60 @@ pub enum DmpCmd {
     /// `q` of /joint_state while the arm ran) or a CSV of `snapcell sim
     /// --out` (its `y_a` column, the arm's true position).
     FromRun(FromRunArgs),
+    /// Correct the last part of a DMP's trajectory by a demonstration
+    /// (Paper I): keep the deficient trajectory up to the sample nearest to
+    /// where the corrective part starts (M), smooth it into that part
+    /// (min ‖y_dr − y_m‖ + λ‖Δ²y_m‖ with the end point and direction of
+    /// the corrective part), append the corrective part, write the result
+    /// and, with --name, store the DMP fitted to it.
+    ///
+    /// --deficient and --corrective are trajectory CSVs (the same columns)
+    /// or names of demonstrations in the library.
+    Correct(CorrectArgs),
+}
+
+/// `snapcell dmp correct`.
+#[derive(Args)]
+pub struct CorrectArgs {
+    /// The deficient trajectory y_d (the DMP's run): CSV or demonstration name.
+    #[arg(long)]
+    pub deficient: String,
+    /// The corrective demonstration: CSV or demonstration name.
+    #[arg(long)]
+    pub corrective: String,
+    /// The row of the corrective demonstration where the retained
+    /// corrective part y_cr starts (the mark); default: the demonstration's
+    /// own mark when it is a library entry.
+    #[arg(long)]
+    pub split: Option<usize>,
+    /// λ, the weight of the smoothness term.
+    #[arg(long, default_value_t = correction::DEFAULT_LAMBDA)]
+    pub lambda: f64,
+    /// Keep this many deficient rows instead of the automatic M.
+    #[arg(long, value_name = "M")]
+    pub retain_until: Option<usize>,
+    /// The solver: auto (the fast path, clarabel if it fails its checks),
+    /// fast or clarabel.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "fast", "clarabel"])]
+    pub solver: String,
+    /// Where to write y_m followed by y_cr (CSV, the same columns).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Where to write the report (JSON).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Store the DMP fitted to the result under this name.
+    #[arg(long)]
+    pub name: Option<String>,
+    /// The DMP that made the deficient trajectory (the new one's parent).
+    #[arg(long)]
+    pub parent: Option<String>,
+    /// Free text stored with the DMP.
+    #[arg(long)]
+    pub description: Option<String>,
+    /// The library.
+    #[command(flatten)]
+    pub lib: LibraryArgs,
 }
 
 /// `snapcell dmp fit`.

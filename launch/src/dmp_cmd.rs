@@ -10,7 +10,7 @@ use motion::dmp::{Dmp, DmpParams};
 use motion::file::DmpFile;
 use motion::library::{Ancestor, EntryKind, Library, LibraryError};
 
-use crate::cli::{DmpCmd, FitArgs, FromRunArgs, LibraryArgs, RolloutArgs};
+use crate::cli::{CorrectArgs, DmpCmd, FitArgs, FromRunArgs, LibraryArgs, RolloutArgs};
 
 /// Why a command failed: a bad input (exit 2) or anything else (exit 1).
 enum Fail {
@@ -42,6 +42,7 @@ pub fn run(cmd: DmpCmd) -> ExitCode {
         DmpCmd::Show { name, lib, json } => show(&name, &lib, json),
         DmpCmd::Rm { name, lib } => rm(&name, &lib),
         DmpCmd::FromRun(a) => from_run(a),
+        DmpCmd::Correct(a) => correct(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -449,5 +450,151 @@ fn from_run(a: FromRunArgs) -> Result<(), Fail> {
         parent.as_deref().unwrap_or("none"),
         worst
     );
+    Ok(())
+}
+
+/// A trajectory named on the command line: a CSV file, or a library
+/// demonstration (then also its name and mark).
+struct Named {
+    traj: csv::Trajectory,
+    path: PathBuf,
+    entry: Option<String>,
+    mark: Option<usize>,
+}
+
+fn trajectory_arg(lib: &Library, arg: &str) -> Result<Named, Fail> {
+    if arg.contains('/') || arg.ends_with(".csv") {
+        let path = PathBuf::from(arg);
+        return Ok(Named {
+            traj: csv::load(&path)?,
+            path,
+            entry: None,
+            mark: None,
+        });
+    }
+    let d = lib.demonstration(arg)?;
+    Ok(Named {
+        traj: d.trajectory(),
+        path: lib.entry_path(arg).join(motion::library::DEMO_CSV),
+        entry: Some(arg.to_string()),
+        mark: d.mark_row,
+    })
+}
+
+fn correct(a: CorrectArgs) -> Result<(), Fail> {
+    let lib = open_library(&a.lib)?;
+    if let Some(name) = &a.name {
+        free_name(&lib, name)?;
+    }
+    if let Some(parent) = &a.parent {
+        lib.dmp(parent)?;
+    }
+    let d = trajectory_arg(&lib, &a.deficient)?;
+    let c = trajectory_arg(&lib, &a.corrective)?;
+    if d.traj.columns != c.traj.columns {
+        return Err(Fail::Input(format!(
+            "{} has columns {} but {} has {}: the trajectories must have the same columns",
+            d.path.display(),
+            d.traj.columns.join(","),
+            c.path.display(),
+            c.traj.columns.join(",")
+        )));
+    }
+    let split = match (a.split, c.mark) {
+        (Some(s), _) => s,
+        (None, Some(m)) => m,
+        (None, None) => {
+            return Err(Fail::Input(format!(
+                "--split ROW is needed: {} has no mark",
+                c.path.display()
+            )));
+        }
+    };
+    let solver = match a.solver.as_str() {
+        "fast" => correction::Solver::Fast,
+        "clarabel" => correction::Solver::Clarabel,
+        _ => correction::Solver::Auto,
+    };
+    let dims = d.traj.dims();
+    let problem = correction::Problem {
+        dims,
+        deficient: &d.traj.rows,
+        corrective: &c.traj.rows,
+        split,
+        lambda: a.lambda,
+        retain_until: a.retain_until,
+    };
+    let outcome = correction::correct(&problem, solver).map_err(|e| {
+        let e = e.to_string();
+        // The core names its inputs "deficient" and "corrective": say which files.
+        Fail::Input(format!(
+            "{e} (deficient = {}, corrective = {})",
+            d.path.display(),
+            c.path.display()
+        ))
+    })?;
+    let merged = csv::Trajectory {
+        columns: d.traj.columns.clone(),
+        rows: outcome.merged.clone(),
+    };
+    // Fit (and check) the DMP before anything is written.
+    let fitted = match &a.name {
+        Some(_) => Some(
+            correction::fit_merged(&outcome.merged, dims, motion::DT)
+                .map_err(|e| Fail::Input(e.to_string()))?,
+        ),
+        None => None,
+    };
+    csv::write(&a.out, &merged)?;
+    let r = &outcome.report;
+    if let Some(j) = &a.json {
+        let text = serde_json::to_string_pretty(r).map_err(|e| Fail::Other(e.to_string()))?;
+        write_atomic(j, text.as_bytes())?;
+    }
+    println!(
+        "kept {} of {} deficient rows (M), then {} corrective rows from row {split}: {} rows to {}; {} in {:.3} ms, deviation {:.4}, second difference {:.3e}, end residuals {:.1e} / {:.1e}",
+        r.retained_until,
+        d.traj.n_rows(),
+        c.traj.n_rows() - split,
+        merged.n_rows(),
+        a.out.display(),
+        r.solver,
+        r.solve_ms,
+        r.deviation,
+        r.second_difference,
+        r.end_point_residual,
+        r.end_direction_residual
+    );
+    if let (Some(name), Some(dmp)) = (&a.name, fitted) {
+        let description = a.description.clone().unwrap_or_else(|| {
+            format!(
+                "corrected: {} rows of {} kept, corrective part of {} from row {split}, lambda {}",
+                r.retained_until,
+                d.path.display(),
+                c.path.display(),
+                a.lambda
+            )
+        });
+        let mut file = DmpFile::from_dmp(&dmp, name, description, now_rfc3339(), a.parent.clone());
+        file.demonstrations = [d.entry, c.entry].into_iter().flatten().collect();
+        file.lambda = Some(a.lambda);
+        file.retained_until = Some(r.retained_until);
+        let stored = lib.save_dmp(name, &file)?;
+        println!("stored '{name}' ({})", stored.display());
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `path` through a temporary file in its directory.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Fail> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let fail = |e: std::io::Error| Fail::Other(format!("cannot write {}: {e}", path.display()));
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(fail)?;
+    std::io::Write::write_all(&mut tmp, bytes).map_err(fail)?;
+    tmp.as_file().sync_all().map_err(fail)?;
+    tmp.persist(path).map_err(|e| fail(e.error))?;
     Ok(())
 }

@@ -28,7 +28,7 @@ use serde::Serialize;
 use shared_types::{CellMode, Joints, MAX_JOINTS};
 
 /// The λ of the correction in the scenarios.
-pub const LAMBDA: f64 = 1.0;
+pub const LAMBDA: f64 = correction::DEFAULT_LAMBDA;
 
 /// The operator's peak hand speed in the scenarios (rad/s).
 pub const HAND_SPEED: f64 = 0.25;
@@ -99,7 +99,9 @@ impl Lab {
     pub fn new(cfg: &CellConfig) -> Result<Self, String> {
         let n = cfg.robot.joints as usize;
         if n != 7 {
-            return Err(format!("Paper I's scenarios need 7 joints, the config has {n}"));
+            return Err(format!(
+                "Paper I's scenarios need 7 joints, the config has {n}"
+            ));
         }
         Ok(Self {
             cfg: cfg.clone(),
@@ -234,7 +236,11 @@ pub fn operator_for(attempt: &Attempt, path: &[f64], seed: u64) -> Result<Operat
 fn turn_row(path: &[f64], fraction: f64) -> usize {
     let rows: Vec<&[f64]> = path.chunks(7).collect();
     let d = |a: &[f64], b: &[f64]| -> f64 {
-        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f64>()
+            .sqrt()
     };
     let total: f64 = rows.windows(2).map(|w| d(w[0], w[1])).sum();
     let mut s = 0.0;
@@ -248,10 +254,15 @@ fn turn_row(path: &[f64], fraction: f64) -> usize {
 }
 
 /// Runs attempt `seed` of `scenario` in the cell `cfg`.
-pub fn attempt_in_sim(cfg: &CellConfig, scenario: Scenario, seed: u64) -> Result<AttemptReport, String> {
+pub fn attempt_in_sim(
+    cfg: &CellConfig,
+    scenario: Scenario,
+    seed: u64,
+) -> Result<AttemptReport, String> {
     let attempt = paper1::attempt(scenario, seed).map_err(|e| e.to_string())?;
     let mut lab = Lab::new(cfg)?;
-    let deficient_dmp = Dmp::fit_rows(&attempt.deficient_demo, motion::DT).map_err(|e| e.to_string())?;
+    let deficient_dmp =
+        Dmp::fit_rows(&attempt.deficient_demo, motion::DT).map_err(|e| e.to_string())?;
     let deficient = lab.run("deficient", deficient_dmp)?;
     let d_rows: Vec<[f64; 7]> = deficient.chunks(7).map(seven).collect();
     let before = paper1::judge(&attempt, &d_rows);
@@ -273,7 +284,8 @@ pub fn attempt_in_sim(cfg: &CellConfig, scenario: Scenario, seed: u64) -> Result
         Solver::Auto,
     )
     .map_err(|e| e.to_string())?;
-    let corrected = correction::fit_merged(&outcome.merged, 7, motion::DT).map_err(|e| e.to_string())?;
+    let corrected =
+        correction::fit_merged(&outcome.merged, 7, motion::DT).map_err(|e| e.to_string())?;
     // Home, then the corrected DMP.
     let here = lab.q();
     lab.run("home", homing(&here, &paper1::START, 3.0)?)?;
@@ -318,7 +330,10 @@ mod tests {
                 .iter()
                 .filter_map(|r| r.clearance_mm)
                 .fold(f64::INFINITY, f64::min);
-            println!("scenario {}: {ok}/50, worst end error {worst:.3} mm, least clearance {least:.1} mm", scenario.as_str());
+            println!(
+                "scenario {}: {ok}/50, worst end error {worst:.3} mm, least clearance {least:.1} mm",
+                scenario.as_str()
+            );
             for r in reports.iter().filter(|r| !r.success) {
                 println!("  failed: {r:?}");
             }
