@@ -196,17 +196,32 @@ fn a_demonstration_by_hand_is_every_cycle_measured_with_the_mark_where_it_was_pr
         .collect();
     assert!(back.len() > 50, "{} states after the recording", back.len());
     for x in &back {
-        assert_eq!(x.robot_mode(), Some(RobotMode::Running), "seq {}", x.seq);
+        // (Holding: a command the host's stall made miss, excused or not
+        // by the canary; judged at the end.)
+        assert!(
+            matches!(
+                x.robot_mode(),
+                Some(RobotMode::Running | RobotMode::Holding)
+            ),
+            "seq {}: {:?}",
+            x.seq,
+            x.robot_mode()
+        );
     }
+    // The hand was moving when the recording stopped: the controller
+    // brakes the arm and holds it there (the dmp's hold is where the hand
+    // left it), not back at the start pose the hold had before.
     let end = back.last().unwrap();
     for j in 0..7 {
         assert!(
-            (end.q[j] - last[j]).abs() < 2e-3,
-            "joint {j}: {} vs {}",
+            (end.q[j] - last[j]).abs() < 1e-2,
+            "joint {j}: {} vs {} where the hand left it",
             end.q[j],
             last[j]
         );
     }
+    assert!(last[0] - Q0[0] > 0.03, "the hand moved joint 0: {}", last[0]);
+    assert!(end.q[0] - Q0[0] > 0.03, "not pulled back to the start: {}", end.q[0]);
     assert_smooth(&states, 7, 10.0, 0.004);
     // A mark or stop now (none under way) is refused, naming the last one.
     let (code, _, err) = ctl(&inst, &["demo", "stop"]);
@@ -387,7 +402,9 @@ fn the_operator_model_retraces_the_run_and_leads_the_arm_to_the_target() {
             }
             let why = d.result.as_str();
             assert!(
-                why.contains("still running its path") || why.contains("has not run a path"),
+                why.contains("still running its path")
+                    || why.contains("has not run a path")
+                    || why.contains("the arm is moving"),
                 "{d:?}"
             );
         } else {

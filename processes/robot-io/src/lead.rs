@@ -238,7 +238,11 @@ pub fn parse_hand_csv(
     max_rows: usize,
 ) -> Result<HandRows, String> {
     let path = std::path::Path::new(file);
-    let t = motion::csv::parse(text, path).map_err(|e| format!("hand file {e}"))?;
+    // One column per joint, and the mark's.
+    let opts = motion::csv::ParseOptions {
+        max_columns: MAX_JOINTS + 1,
+    };
+    let t = motion::csv::parse_with(text, path, opts).map_err(|e| format!("hand file {e}"))?;
     let mark_col = t.columns.iter().position(|n| n == "mark");
     let joint_cols: Vec<usize> = (0..t.dims()).filter(|&c| Some(c) != mark_col).collect();
     if joint_cols.len() != joints {

@@ -179,6 +179,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     let at_rest = robot.arm().at_rest(REST_SPEED);
                     lead.last_run.push(&state.q, at_rest);
                 }
+                // A recording that just ended gives the arm back with this
+                // cycle's command (checked as any other).
+                robot.set_lead(lead.recorder.is_active());
             }
             Some(why) => {
                 if bad_states.report() {
