@@ -220,8 +220,16 @@ fn a_demonstration_by_hand_is_every_cycle_measured_with_the_mark_where_it_was_pr
             last[j]
         );
     }
-    assert!(last[0] - Q0[0] > 0.03, "the hand moved joint 0: {}", last[0]);
-    assert!(end.q[0] - Q0[0] > 0.03, "not pulled back to the start: {}", end.q[0]);
+    assert!(
+        last[0] - Q0[0] > 0.03,
+        "the hand moved joint 0: {}",
+        last[0]
+    );
+    assert!(
+        end.q[0] - Q0[0] > 0.03,
+        "not pulled back to the start: {}",
+        end.q[0]
+    );
     assert_smooth(&states, 7, 10.0, 0.004);
     // A mark or stop now (none under way) is refused, naming the last one.
     let (code, _, err) = ctl(&inst, &["demo", "stop"]);
