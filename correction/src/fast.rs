@@ -41,8 +41,8 @@ use crate::CorrectionError;
 /// line is reached to rounding; at μ = e^−50 (≈ 2·10⁻²²) x = u to rounding.
 const S_MIN: f64 = -50.0;
 const S_MAX: f64 = 70.0;
-/// Largest Newton step in ln μ before the root is bracketed (a factor e⁴).
-const STEP_MAX: f64 = 4.0;
+/// Largest Newton step in ln μ before the root is bracketed (a factor e¹⁰).
+const STEP_MAX: f64 = 10.0;
 /// Convergence: |ln h(μ) − ln λ| below this, or the bracket in ln μ this narrow.
 const PHI_TOL: f64 = 1e-13;
 const BRACKET_TOL: f64 = 1e-14;
@@ -417,6 +417,9 @@ impl FastSolver {
                             qb[col * dims + j] = c * q + s * rhs[j];
                             rhs[j] = -s * q + c * rhs[j];
                         }
+                    } else if w[1] == 0.0 && w[2] == 0.0 {
+                        // Fully rotated in: the rest is residual.
+                        break;
                     } else {
                         w = [w[1], w[2], 0.0];
                     }
