@@ -71,6 +71,14 @@ pub enum FileJob {
         /// The file as the client named it.
         file: String,
     },
+    /// `demo start NAME ...`: the library must not have NAME, and a hand
+    /// file must read.
+    Demo {
+        /// What it asks for.
+        spec: robot_io::lead::DemoSpec,
+        /// Its arguments, for robot-io.
+        text: String,
+    },
     /// `swap PROCESS FILE`.
     Model {
         /// The process to swap.
@@ -91,6 +99,10 @@ impl FileJob {
     pub fn file(&self) -> &str {
         match self {
             FileJob::Dmp { file } | FileJob::Model { file, .. } => file,
+            FileJob::Demo { spec, .. } => match &spec.hand {
+                robot_io::lead::HandSpec::File(f) => f,
+                robot_io::lead::HandSpec::Operator(_) => "the DMP library",
+            },
         }
     }
 
@@ -107,6 +119,11 @@ impl FileJob {
             FileJob::Model { target, role, file } => {
                 model_file(&file, cfg, role).map(|model| Request::Swap { target, model })
             }
+            FileJob::Demo { spec, text } => demo_check(&spec, cfg).map(|hand| Request::DemoStart {
+                name: spec.name.clone(),
+                text,
+                hand,
+            }),
         };
         r.unwrap_or_else(Request::Refused)
     }
@@ -145,6 +162,9 @@ pub fn plan(line: &str, core: &Core) -> Plan {
             joints,
         }),
         Ok(CellCommand::Restart { process }) => Plan::Now(Request::Restart { target: process }),
+        Ok(CellCommand::DemoStart { spec, text }) => Plan::Read(FileJob::Demo { spec, text }),
+        Ok(CellCommand::DemoMark) => Plan::Now(Request::DemoMark),
+        Ok(CellCommand::DemoStop) => Plan::Now(Request::DemoStop),
     }
 }
 
@@ -157,10 +177,44 @@ pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
     }
 }
 
+/// Whether `dmp run ARG` names a file (a path with a `/`, or a name ending
+/// in `.json`) rather than a library entry.
+pub fn names_a_file(arg: &str) -> bool {
+    arg.contains('/') || arg.ends_with(".json")
+}
+
+/// The DMP file of library entry `name` in the cell's library (`library.dir`
+/// of the config, unless `SNAPCELL_LIBRARY` is set; else the XDG default),
+/// checked to be there and a DMP.
+fn library_dmp(name: &str, cfg: &CellConfig) -> Result<String, String> {
+    use motion::library::{self, DEMO_META, DMP_FILE};
+    library::check_name(name).map_err(|e| e.to_string())?;
+    let dir = library::resolve_dir(None, cfg.library.dir.as_deref()).map_err(|e| e.to_string())?;
+    let dir = std::path::absolute(&dir).unwrap_or(dir);
+    let entry = dir.join(name);
+    if !entry.join(DMP_FILE).exists() {
+        if entry.join(DEMO_META).exists() {
+            return Err(format!(
+                "library entry '{name}' ({}) is a demonstration, not a dmp: fit or correct a DMP from it first",
+                entry.display()
+            ));
+        }
+        return Err(format!(
+            "no library entry '{name}' in {} (a file is named with a '/' or '.json')",
+            dir.display()
+        ));
+    }
+    Ok(entry.join(DMP_FILE).display().to_string())
+}
+
 /// Checks a DMP file for `dmp run`: its field named if it is bad, so the
-/// running primitive is never touched.
+/// running primitive is never touched. A library entry's name is its file.
 fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
-    let abs = absolute(file);
+    let abs = if names_a_file(file) {
+        absolute(file)
+    } else {
+        library_dmp(file, cfg)?
+    };
     if abs.len() > 256 {
         return Err(format!("path '{abs}' is longer than 256 bytes"));
     }
@@ -170,6 +224,87 @@ fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
         .map_err(|e| e.to_string())?;
     goal_within_limits(dmp.goal(), cfg).map_err(|e| format!("dmp file '{abs}': {e}"))?;
     Ok(abs)
+}
+
+/// Checks a `demo start`: the name is free in the cell's DMP library, and a
+/// hand file reads as a hand of this arm (every row, within the limits and
+/// `robot.demo_max_s`; its `--mark-at` row inside it). What the hand is,
+/// for the answer.
+fn demo_check(spec: &robot_io::lead::DemoSpec, cfg: &CellConfig) -> Result<String, String> {
+    use robot_io::lead::HandSpec;
+    let dir = motion::library::resolve_dir(None, cfg.library.dir.as_deref())
+        .map_err(|e| e.to_string())?;
+    let lib = motion::library::Library::open(&dir).map_err(|e| e.to_string())?;
+    if lib.contains(&spec.name) {
+        return Err(format!(
+            "the DMP library {} already has an entry '{}' (a demonstration never replaces one): choose another name",
+            dir.display(),
+            spec.name
+        ));
+    }
+    let max_rows = (cfg.robot.demo_max_s * f64::from(cfg.cell.rate_hz)).ceil() as usize;
+    match &spec.hand {
+        HandSpec::File(file) => {
+            let abs = absolute(file);
+            let text = read_small_file(
+                Path::new(&abs),
+                robot_io::demo_worker::MAX_HAND_FILE,
+                "a hand file",
+            )
+            .map_err(|e| format!("hand file {abs}: {e}"))?;
+            let (min, max) = cfg.robot.position_limits();
+            let hand = robot_io::lead::parse_hand_csv(
+                &text,
+                &abs,
+                cfg.robot.joints as usize,
+                (&min, &max),
+                max_rows,
+            )?;
+            if let Some(m) = spec.mark_at
+                && m >= hand.len()
+            {
+                return Err(format!(
+                    "--mark-at {m} is out of range: hand file {abs} has rows 0..={}",
+                    hand.len() - 1
+                ));
+            }
+            Ok(format!("hand file {abs}, {} rows", hand.len()))
+        }
+        HandSpec::Operator(p) => {
+            let n = cfg.robot.joints as usize;
+            if p.target.len() != n {
+                return Err(format!(
+                    "--target has {} values, the arm has {n} joints",
+                    p.target.len()
+                ));
+            }
+            if let Some(v) = p.via.iter().find(|v| v.len() != n) {
+                return Err(format!(
+                    "--via has {} values, the arm has {n} joints",
+                    v.len()
+                ));
+            }
+            let (min, max) = cfg.robot.position_limits();
+            let points =
+                std::iter::once(("--target", &p.target)).chain(p.via.iter().map(|v| ("--via", v)));
+            for (what, point) in points {
+                for j in 0..n {
+                    if !(min[j]..=max[j]).contains(&point[j]) {
+                        return Err(format!(
+                            "{what} value {j} = {} rad is outside the joint's position limits [{}, {}]",
+                            point[j], min[j], max[j]
+                        ));
+                    }
+                }
+            }
+            Ok(format!(
+                "the operator model (retraces the last run to {:.0} % of its length, then on to the target at {} rad/s, seed {})",
+                p.back_to * 100.0,
+                p.speed,
+                p.seed
+            ))
+        }
+    }
 }
 
 /// A primitive's goal must lie within the arm's position limits: the arm
@@ -210,6 +345,57 @@ fn model_file(file: &str, cfg: &CellConfig, role: Role) -> Result<SwappedModel, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dmp_run_takes_a_library_entry_by_name() {
+        let lib_dir = tempfile::tempdir().unwrap();
+        let text = format!(
+            "{}\n[library]\ndir = \"{}\"\n",
+            include_str!("../../config/cell.toml").replace("[library]\n", ""),
+            lib_dir.path().display()
+        );
+        let cfg = CellConfig::parse(&text, "cell.toml").unwrap();
+        let lib = motion::library::Library::open(lib_dir.path()).unwrap();
+        let reach = motion::file::parse_file(
+            include_str!("../../config/dmp/reach7.json"),
+            "reach7.json",
+            Some(7),
+        )
+        .unwrap();
+        lib.save_dmp("reach", &reach).unwrap();
+        let want = lib.dmp_path("reach").display().to_string();
+        assert_eq!(dmp_file("reach", &cfg), Ok(want));
+        let e = dmp_file("nope", &cfg).unwrap_err();
+        assert!(e.starts_with("no library entry 'nope' in "), "{e}");
+        let e = dmp_file("bad name", &cfg).unwrap_err();
+        assert!(e.contains("library entry name 'bad name'"), "{e}");
+        lib.save_demonstration(&motion::library::Demonstration {
+            name: "demo".into(),
+            dims: 7,
+            rows: vec![0.0; 70],
+            mark_row: None,
+            created_at: "2026-01-01T00:00:00Z".into(),
+            source: "test".into(),
+        })
+        .unwrap();
+        let e = dmp_file("demo", &cfg).unwrap_err();
+        assert!(e.contains("is a demonstration, not a dmp"), "{e}");
+        // A path or a .json name is a file, as before.
+        assert!(names_a_file("config/dmp/reach7.json") && names_a_file("x.json"));
+        assert!(!names_a_file("reach7"));
+        let e = dmp_file("reach.json", &cfg).unwrap_err();
+        assert!(e.starts_with("dmp file '"), "{e}");
+        // A library entry with a wrong joint count is refused like a file.
+        let one = motion::file::parse_file(
+            include_str!("../../config/dmp/paper2.json"),
+            "paper2.json",
+            None,
+        )
+        .unwrap();
+        lib.save_dmp("one-joint", &one).unwrap();
+        let e = dmp_file("one-joint", &cfg).unwrap_err();
+        assert!(e.contains("1 joints, expected 7"), "{e}");
+    }
 
     #[test]
     fn a_dmp_goal_outside_the_position_limits_is_refused_naming_joint_value_and_range() {
