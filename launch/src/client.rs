@@ -37,11 +37,19 @@ pub fn status(instance: &str, json: bool) -> ExitCode {
 /// `snapcell ctl WORDS...`: one command on the command channel; a file it
 /// names is sent as an absolute path (it names a place on the client's side).
 pub fn ctl_words(instance: &str, mut words: Vec<String>) -> ExitCode {
+    // (`dmp run NAME` of a library entry names no file: it stays a name.)
+    let names_a_file = match (
+        words.first().map(String::as_str),
+        words.get(1).map(String::as_str),
+    ) {
+        (Some("dmp"), Some("run")) => {
+            supervisor::checks::names_a_file(&words[2.min(words.len() - 1)])
+        }
+        (Some("swap"), _) => true,
+        _ => false,
+    };
     if words.len() == 3
-        && matches!(
-            (words[0].as_str(), words[1].as_str()),
-            ("dmp", "run") | ("swap", _)
-        )
+        && names_a_file
         && let Ok(abs) = std::path::absolute(&words[2])
     {
         words[2] = abs.display().to_string();

@@ -36,9 +36,24 @@ pub fn load_primitives(cfg: &runtime::CellConfig) -> Result<Vec<Primitive>, Stri
         .collect()
 }
 
-/// The name of a primitive queued from a DMP file: its file stem.
+/// The name of a primitive queued from a DMP file: its file stem, or for
+/// the file of a library entry (`LIBRARY/NAME/dmp.json`) the entry's name.
 pub fn dmp_name(path: &str) -> String {
-    std::path::Path::new(path)
-        .file_stem()
-        .map_or_else(|| path.to_string(), |s| s.to_string_lossy().into_owned())
+    let p = std::path::Path::new(path);
+    let of = |s: &std::ffi::OsStr| s.to_string_lossy().into_owned();
+    if p.file_name().is_some_and(|f| f == motion::library::DMP_FILE)
+        && let Some(entry) = p.parent().and_then(std::path::Path::file_name)
+    {
+        return of(entry);
+    }
+    p.file_stem().map_or_else(|| path.to_string(), of)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_library_entry_is_named_by_its_entry() {
+        assert_eq!(super::dmp_name("/lib/place-A0/dmp.json"), "place-A0");
+        assert_eq!(super::dmp_name("config/dmp/reach7.json"), "reach7");
+    }
 }
