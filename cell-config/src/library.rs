@@ -62,9 +62,17 @@ mod tests {
         let long = format!("[library]\ndir = \"/{}\"", "x".repeat(5000));
         assert_rules(&[
             (with("[library]\ndir = \"\""), "library.dir", "empty"),
-            (with("[library]\ndir = \"a\\u0007b\""), "library.dir", "control character"),
+            (
+                with("[library]\ndir = \"a\\u0007b\""),
+                "library.dir",
+                "control character",
+            ),
             (with(&long), "library.dir", "at most 4096"),
-            (with("[library]\ndirectory = \"x\""), "library.directory", "unknown field"),
+            (
+                with("[library]\ndirectory = \"x\""),
+                "library.directory",
+                "unknown field",
+            ),
             (with("[library]\ndir = 3"), "library.dir", ""),
         ]);
     }

@@ -264,11 +264,7 @@ fn show(name: &str, a: &LibraryArgs, json: bool) -> Result<(), Fail> {
             }
             Ok(())
         }
-        EntryKind::Unreadable => {
-            // The precise error: not found, or why it cannot be read.
-            lib.dmp(name)?;
-            Err(Fail::Input(summary.problem.unwrap_or_default()))
-        }
+        EntryKind::Unreadable => Err(Fail::Input(summary.problem.unwrap_or_default())),
     }
 }
 

@@ -58,7 +58,7 @@ pub const HELP: &[(&str, &str)] = &[
     ),
     (
         "dmp",
-        "dmp run FILE: queue the primitive of a DMP file after the current one",
+        "dmp run FILE|NAME: queue the primitive of a DMP file or library entry after the current one",
     ),
     (
         "swap",
@@ -253,7 +253,7 @@ mod tests {
         let long = "f".repeat(257);
         refused(
             &format!("dmp run {long}"),
-            "FILE is 257 bytes long, out of range 1..=256 bytes",
+            "FILE|NAME is 257 bytes long, out of range 1..=256 bytes",
         );
         refused(
             &format!("swap classifier {long}"),
