@@ -35,13 +35,16 @@ pub fn status(instance: &str, json: bool) -> ExitCode {
 }
 
 /// `snapcell ctl WORDS...`: one command on the command channel; a file it
-/// names is sent as an absolute path (it names a place on the client's side).
+/// names is sent as an absolute path (it names a place on the client's side);
+/// a library entry's name (`dmp run NAME`: no '/', not ending in .json) is
+/// sent as it is, for the cell's library.
 pub fn ctl_words(instance: &str, mut words: Vec<String>) -> ExitCode {
     if words.len() == 3
-        && matches!(
-            (words[0].as_str(), words[1].as_str()),
-            ("dmp", "run") | ("swap", _)
-        )
+        && match (words[0].as_str(), words[1].as_str()) {
+            ("dmp", "run") => supervisor::checks::names_a_file(&words[2]),
+            ("swap", _) => true,
+            _ => false,
+        }
         && let Ok(abs) = std::path::absolute(&words[2])
     {
         words[2] = abs.display().to_string();

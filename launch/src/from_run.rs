@@ -6,9 +6,10 @@
 //!   `processes/logger/src/mcap_log.rs`) while the arm's mode is `running`,
 //!   in `seq` order, their measured positions `q`. A `.mcap.part` that a
 //!   killed logger left is read up to where it ends. The recording must be
-//!   of a 250 Hz cell (its `snapcell` metadata's `rate_hz`) and hold one
-//!   state per cycle in the part taken: a gap in `seq` (states the logger
-//!   could not keep) is refused, naming the states missing and when.
+//!   of a 250 Hz cell (its `snapcell` metadata's `rate_hz`). A gap in `seq`
+//!   (states the logger could not keep) of up to [`MAX_FILLED`] states is
+//!   filled in linearly and said so in the description; a longer one is
+//!   refused, naming the states missing and when.
 //!   The recording's config (metadata `config_toml`) says which DMP files
 //!   its tasks ran; `/motion_reference` says which primitive ran when.
 //! - **A sim CSV** (`snapcell sim --out`): its `y_a` column (the arm's true
@@ -45,6 +46,11 @@ fn bad(path: &Path, msg: impl std::fmt::Display) -> Bad {
 }
 
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// The most states in a row missing from a recording (the logger could not
+/// keep them) that are filled in on the straight line between their
+/// neighbours (100 ms); a longer gap is refused.
+pub const MAX_FILLED: usize = 25;
 
 /// Reads `path` (MCAP or sim CSV, told apart by the MCAP magic bytes),
 /// keeping the samples whose time is within `[from, to]`.
@@ -249,6 +255,7 @@ fn read_mcap(path: &Path, from: Option<f64>, to: Option<f64>) -> Result<Run, Bad
         ));
     }
     let mut rows = Vec::with_capacity(kept.len() * dims);
+    let mut filled = 0usize;
     for (i, s) in kept.iter().enumerate() {
         if s.q.len() != dims {
             return Err(bad(
@@ -267,16 +274,24 @@ fn read_mcap(path: &Path, from: Option<f64>, to: Option<f64>) -> Result<Run, Bad
             ));
         }
         if i > 0 && s.seq != kept[i - 1].seq + 1 {
-            return Err(bad(
-                path,
-                format!(
-                    "/joint_state seq {} follows seq {} (at sim_time {:.3} s): {} states missing in the part taken (the recording lost them, or the arm stopped running); choose --from/--to around it",
-                    s.seq,
-                    kept[i - 1].seq,
-                    kept[i - 1].sim_time,
-                    s.seq - kept[i - 1].seq - 1
-                ),
-            ));
+            let prev = kept[i - 1];
+            let missing = s.seq - prev.seq - 1;
+            if missing > MAX_FILLED as u64 {
+                return Err(bad(
+                    path,
+                    format!(
+                        "/joint_state seq {} follows seq {} (at sim_time {:.3} s): {missing} states missing in the part taken, more than the {MAX_FILLED} filled in (the recording lost them, or the arm stopped running); choose --from/--to around it",
+                        s.seq, prev.seq, prev.sim_time
+                    ),
+                ));
+            }
+            // A few states the logger could not keep: filled in on the
+            // straight line between their neighbours (and said so).
+            for m in 1..=missing {
+                let w = m as f64 / (missing + 1) as f64;
+                rows.extend(prev.q.iter().zip(&s.q).map(|(a, b)| a + w * (b - a)));
+            }
+            filled += missing as usize;
         }
         rows.extend_from_slice(&s.q);
     }
@@ -303,8 +318,13 @@ fn read_mcap(path: &Path, from: Option<f64>, to: Option<f64>) -> Result<Run, Bad
         traj: Trajectory::with_default_names(dims, rows),
         span: (kept[0].sim_time, kept[kept.len() - 1].sim_time),
         what: format!(
-            "MCAP recording {} (instance '{instance}', started {started}), measured q of /joint_state",
-            path.display()
+            "MCAP recording {} (instance '{instance}', started {started}), measured q of /joint_state{}",
+            path.display(),
+            if filled > 0 {
+                format!(", {filled} states the recording lost filled in linearly")
+            } else {
+                String::new()
+            }
         ),
         ran,
     })
@@ -370,10 +390,27 @@ mod tests {
     #[test]
     fn a_gap_or_nothing_running_is_refused_naming_where() {
         let dir = tempfile::tempdir().unwrap();
+        // Two states lost: filled in on the line between their neighbours.
         let p = record(dir.path(), (2..=50).chain(53..=60), None);
+        let run = read(&p, None, None).unwrap();
+        assert_eq!(run.traj.n_rows(), 59);
+        assert!(
+            (run.traj.row(49)[0] - 0.51).abs() < 1e-12,
+            "{:?}",
+            run.traj.row(49)
+        );
+        assert!((run.traj.row(50)[0] - 0.52).abs() < 1e-12);
+        assert!(
+            run.what.contains("2 states the recording lost filled in"),
+            "{}",
+            run.what
+        );
+        // More than MAX_FILLED in a row: refused, naming where.
+        let dir = tempfile::tempdir().unwrap();
+        let p = record(dir.path(), (2..=50).chain(77..=90), None);
         let e = read(&p, None, None).unwrap_err().0;
         assert!(
-            e.contains("/joint_state seq 53 follows seq 50") && e.contains("2 states missing"),
+            e.contains("/joint_state seq 77 follows seq 50") && e.contains("26 states missing"),
             "{e}"
         );
         // The part before the gap is fine.
