@@ -13,12 +13,15 @@
 //! - [`control`]: the 2DOF control law and the high-gain baseline, with limits.
 //! - [`plant`]: a simulated joint plant (double integrator) with delay, noise
 //!   and scripted human-like perturbations.
+//! - [`paper1`]: Paper I's scenarios A and B in tool space (targets, obstacle, judging).
 //! - [`paper2`]: the Paper II 1-DoF simulation scenario.
 //! - [`mod@file`]: DMP files (JSON) with validation and atomic save.
+//! - [`kinematics`]: forward kinematics of the simulated 7-joint arm (tool space).
 //! - [`csv`]: trajectory CSV (a header of names, one row per 4 ms sample).
 //! - [`library`]: the DMP library on disk (named DMPs with their history,
 //!   and demonstrations), atomic and never overwriting.
 //! - [`margin`]: delay margin of the PD loop around a double integrator.
+//! - [`operator`]: the built-in operator model, a scripted hand for lead-through.
 //! - [`rng`]: a tiny seeded PRNG (xoshiro256** + Box–Muller).
 //! - [`mod@config`]: the coupling and the controller built from a cell config.
 
@@ -36,8 +39,11 @@ pub mod coupled;
 pub mod csv;
 pub mod dmp;
 pub mod file;
+pub mod kinematics;
 pub mod library;
 pub mod margin;
+pub mod operator;
+pub mod paper1;
 pub mod paper2;
 pub mod plant;
 pub mod rng;
