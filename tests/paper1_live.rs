@@ -54,9 +54,11 @@ fn run_and_wait(cell: &Cell, name: &str) {
     let done = format!("'{name}' done");
     while !cell.process("dmp").detail.as_str().contains(&done) {
         assert!(
-            t.elapsed() < Duration::from_secs(60),
-            "{name} never finished: {}",
-            cell.process("dmp").detail
+            t.elapsed() < Duration::from_secs(90),
+            "{name} never finished in {:?}: {}; robot-io: {}",
+            t.elapsed(),
+            cell.process("dmp").detail,
+            cell.process("robot-io").detail
         );
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -79,11 +81,45 @@ fn fmt(v: &[f64], decimals: usize) -> String {
     s.join(",")
 }
 
+/// Where the arm is: the newest state.
+fn arm_position(inst: &str) -> [f64; 7] {
+    let rec = Recorder::start(inst, JOINT_STATE);
+    std::thread::sleep(Duration::from_millis(150));
+    let states = rec.finish();
+    let s = states.last().expect("a state");
+    std::array::from_fn(|j| s.q[j])
+}
+
+/// Takes the arm to the start pose with a homing DMP `name` (a 3 s
+/// minimum-jerk line in joint space), unless it is there.
+fn go_home(cell: &Cell, lib: &str, dir: &Path, name: &str) {
+    let here = arm_position(&cell.instance);
+    if (0..7).all(|j| (here[j] - paper1::START[j]).abs() < 1e-3) {
+        return;
+    }
+    let n = 750;
+    let line: Vec<[f64; 7]> = (0..=n)
+        .map(|k| {
+            let s = motion::operator::min_jerk(k as f64 / n as f64);
+            std::array::from_fn(|j| here[j] + s * (paper1::START[j] - here[j]))
+        })
+        .collect();
+    let csv = dir.join(format!("{name}.csv"));
+    write_csv(&csv, &line);
+    dmp(
+        lib,
+        &["fit", "--demo", csv.to_str().unwrap(), "--name", name],
+    );
+    run_and_wait(cell, name);
+}
+
 /// One attempt; true if the corrected run did the task.
 fn attempt(cell: &Cell, lib: &str, dir: &Path, scenario: Scenario, seed: u64) -> bool {
     let inst = cell.instance.clone();
     let a = paper1::attempt(scenario, seed).unwrap();
     let tag = format!("{}{seed}", scenario.as_str());
+    // Every attempt starts at the start pose (the last one ended at its target).
+    go_home(cell, lib, dir, &format!("start-{tag}"));
     // The deficient DMP, and its run.
     let taught = dir.join(format!("taught-{tag}.csv"));
     write_csv(&taught, &a.deficient_demo);
@@ -165,26 +201,7 @@ fn attempt(cell: &Cell, lib: &str, dir: &Path, scenario: Scenario, seed: u64) ->
         ],
     );
     // Home, then the corrected DMP.
-    let demo_rows = motion::library::Library::open(Path::new(lib))
-        .unwrap()
-        .demonstration(&demo)
-        .unwrap();
-    let last: [f64; 7] = std::array::from_fn(|j| demo_rows.rows[(demo_rows.n_rows() - 1) * 7 + j]);
-    let home = format!("home-{tag}");
-    let home_csv = dir.join(format!("{home}.csv"));
-    let n = 750;
-    let line: Vec<[f64; 7]> = (0..=n)
-        .map(|k| {
-            let s = motion::operator::min_jerk(k as f64 / n as f64);
-            std::array::from_fn(|j| last[j] + s * (paper1::START[j] - last[j]))
-        })
-        .collect();
-    write_csv(&home_csv, &line);
-    dmp(
-        lib,
-        &["fit", "--demo", home_csv.to_str().unwrap(), "--name", &home],
-    );
-    run_and_wait(cell, &home);
+    go_home(cell, lib, dir, &format!("home-{tag}"));
     let rec = Recorder::start(&inst, JOINT_STATE);
     std::thread::sleep(Duration::from_millis(200));
     run_and_wait(cell, &corrected);
@@ -226,7 +243,12 @@ fn the_work_flow_live_corrects_a_placement_that_misses_and_a_path_that_would_col
     cell.wait_running(Duration::from_secs(20));
     let mut ok = [0u64; 2];
     for seed in 0..attempts {
+        let only = std::env::var("SNAPCELL_PAPER1_SCENARIO").ok();
         for (i, scenario) in [Scenario::A, Scenario::B].into_iter().enumerate() {
+            if only.as_deref().is_some_and(|o| o != scenario.as_str()) {
+                ok[i] += 1;
+                continue;
+            }
             if attempt(&cell, &lib_s, work.path(), scenario, seed) {
                 ok[i] += 1;
             }

@@ -41,7 +41,8 @@ pub fn load_primitives(cfg: &runtime::CellConfig) -> Result<Vec<Primitive>, Stri
 pub fn dmp_name(path: &str) -> String {
     let p = std::path::Path::new(path);
     let of = |s: &std::ffi::OsStr| s.to_string_lossy().into_owned();
-    if p.file_name().is_some_and(|f| f == motion::library::DMP_FILE)
+    if p.file_name()
+        .is_some_and(|f| f == motion::library::DMP_FILE)
         && let Some(entry) = p.parent().and_then(std::path::Path::file_name)
     {
         return of(entry);
