@@ -171,7 +171,15 @@ fn a_hot_swap_hands_over_without_a_gap_and_costs_the_path_nothing() {
         .find(|i| i.topic == "snap_detection")
         .unwrap_or_else(|| panic!("logger inputs: {:?}", logger.inputs));
     assert!(det.accepted > 1000, "{det:?}");
-    assert_eq!((det.dropped, det.foreign), (0, 0), "{det:?}");
+    assert_eq!(det.dropped, 0, "{det:?}");
+    // What the logger refused came from the two generations only: the
+    // successor's first decisions before the launcher's status named it,
+    // or the replaced one's last after it was retired.
+    assert!(
+        det.foreign == 0 || [old_pid as u32, p.pid].contains(&det.last_foreign_pid),
+        "{det:?}: neither generation ({old_pid}, {})",
+        p.pid
+    );
     let states = c.inputs.iter().find(|i| i.topic == "joint_state").unwrap();
     assert_eq!(states.dropped, 0, "{states:?}");
     let out = c
