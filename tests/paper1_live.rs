@@ -97,13 +97,7 @@ fn go_home(cell: &Cell, lib: &str, dir: &Path, name: &str) {
     if (0..7).all(|j| (here[j] - paper1::START[j]).abs() < 1e-3) {
         return;
     }
-    let n = 750;
-    let line: Vec<[f64; 7]> = (0..=n)
-        .map(|k| {
-            let s = motion::operator::min_jerk(k as f64 / n as f64);
-            std::array::from_fn(|j| here[j] + s * (paper1::START[j] - here[j]))
-        })
-        .collect();
+    let line = tools::paper1::homing_line(&here, &paper1::START, 3.0);
     let csv = dir.join(format!("{name}.csv"));
     write_csv(&csv, &line);
     dmp(

@@ -545,7 +545,8 @@ fn correct(a: CorrectArgs) -> Result<(), Fail> {
     let r = &outcome.report;
     if let Some(j) = &a.json {
         let text = serde_json::to_string_pretty(r).map_err(|e| Fail::Other(e.to_string()))?;
-        write_atomic(j, text.as_bytes())?;
+        supervisor::report::write_atomic(j, text.as_bytes())
+            .map_err(|e| Fail::Other(format!("cannot write {}: {e}", j.display())))?;
     }
     println!(
         "kept {} of {} deficient rows (M), then {} corrective rows from row {split}: {} rows to {}; {} in {:.3} ms, deviation {:.4}, second difference {:.3e}, end residuals {:.1e} / {:.1e}",
@@ -578,19 +579,5 @@ fn correct(a: CorrectArgs) -> Result<(), Fail> {
         let stored = lib.save_dmp(name, &file)?;
         println!("stored '{name}' ({})", stored.display());
     }
-    Ok(())
-}
-
-/// Writes `bytes` to `path` through a temporary file in its directory.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Fail> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let fail = |e: std::io::Error| Fail::Other(format!("cannot write {}: {e}", path.display()));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(fail)?;
-    std::io::Write::write_all(&mut tmp, bytes).map_err(fail)?;
-    tmp.as_file().sync_all().map_err(fail)?;
-    tmp.persist(path).map_err(|e| fail(e.error))?;
     Ok(())
 }

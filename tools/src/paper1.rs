@@ -182,17 +182,22 @@ impl Lab {
     }
 }
 
-/// A DMP that takes the arm from `from` to `to` in `seconds` (a
-/// minimum-jerk line in joint space): the homing move between attempts.
-pub fn homing(from: &[f64; 7], to: &[f64; 7], seconds: f64) -> Result<Dmp, String> {
+/// The homing move between attempts: a minimum-jerk line in joint space
+/// from `from` to `to` in `seconds`, one row per 4 ms (both ends included).
+pub fn homing_line(from: &[f64; 7], to: &[f64; 7], seconds: f64) -> Vec<[f64; 7]> {
     let n = (seconds / motion::DT).ceil() as usize;
-    let rows: Vec<[f64; 7]> = (0..=n)
+    (0..=n)
         .map(|k| {
             let s = operator::min_jerk(k as f64 / n as f64);
             std::array::from_fn(|j| from[j] + s * (to[j] - from[j]))
         })
-        .collect();
-    Dmp::fit_rows(&rows, motion::DT).map_err(|e| format!("homing DMP: {e}"))
+        .collect()
+}
+
+/// The DMP of [`homing_line`].
+pub fn homing(from: &[f64; 7], to: &[f64; 7], seconds: f64) -> Result<Dmp, String> {
+    Dmp::fit_rows(&homing_line(from, to, seconds), motion::DT)
+        .map_err(|e| format!("homing DMP: {e}"))
 }
 
 /// The operator for `attempt` after the deficient run `path`: back along
