@@ -4,9 +4,10 @@
 //!
 //! run a DMP whose last part is wrong → lead the arm back along the faulty
 //! path and on along the right one (the built-in operator model, `ctl demo
-//! start --operator`, the mark at its turn) → form the corrected DMP
-//! (`snapcell dmp correct` on the run and the stored demonstration) → take
-//! the arm home → run the corrected DMP → it ends within 2 mm of the target
+//! start --operator`, the mark at its turn) → the cell forms the corrected
+//! DMP itself when the demonstration ends (robot-io's demo worker, from the
+//! run before it and the demonstration from its mark; the launcher names
+//! the DMP that ran as its parent) → take the arm home → run the corrected DMP → it ends within 2 mm of the target
 //! (tool space, forward kinematics) and, in scenario B, clears the box.
 //!
 //! `SNAPCELL_PAPER1_ATTEMPTS=N` runs N seeded attempts of each scenario
@@ -17,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use motion::paper1::{self, Scenario};
 use shared_types::services::JOINT_STATE;
-use shared_types::{DemoState, JointState};
+use shared_types::{CorrectionState, DemoState, JointState};
 use snapcell_e2e::*;
 
 fn ctl(inst: &str, words: &[&str]) -> (i32, String, String) {
@@ -159,11 +160,14 @@ fn attempt(cell: &Cell, lib: &str, dir: &Path, scenario: Scenario, seed: u64) ->
     }
     let (code, _, err) = ctl(&inst, &words);
     assert_eq!(code, 0, "{tag}: demo start: {err}");
+    // The cell forms the corrected DMP itself when the demonstration ends:
+    // the run it followed is the deficient trajectory, the demonstration
+    // from its mark the corrective part.
     let t = Instant::now();
-    loop {
+    let d = loop {
         let d = cell.status().expect("status").demo;
         match d.demo_state() {
-            Some(DemoState::Stored) if d.name.as_str() == demo => break,
+            Some(DemoState::Stored) if d.name.as_str() == demo => break d,
             Some(DemoState::Failed) => panic!("{tag}: the demonstration failed: {d:?}"),
             _ => {}
         }
@@ -172,27 +176,37 @@ fn attempt(cell: &Cell, lib: &str, dir: &Path, scenario: Scenario, seed: u64) ->
             "{tag}: never stored: {d:?}"
         );
         std::thread::sleep(Duration::from_millis(50));
-    }
-    // The corrected DMP, from the run and the stored demonstration (its mark).
-    let deficient = dir.join(format!("deficient-{tag}.csv"));
-    write_csv(&deficient, &run);
+    };
     let corrected = format!("{demo}-dmp");
-    let merged = dir.join(format!("merged-{tag}.csv"));
+    assert_eq!(
+        (d.correction_state(), d.dmp.as_str()),
+        (Some(CorrectionState::Formed), corrected.as_str()),
+        "{tag}: {}",
+        d.correction
+    );
+    // The library holds what it came from, and forms the same correction
+    // again from it (the run kept as its own entry).
+    let again = dir.join(format!("again-{tag}.json"));
     dmp(
         lib,
         &[
             "correct",
             "--deficient",
-            deficient.to_str().unwrap(),
+            &format!("{demo}-run"),
             "--corrective",
             &demo,
             "--out",
-            merged.to_str().unwrap(),
-            "--name",
-            &corrected,
-            "--parent",
-            &parent,
+            dir.join(format!("merged-{tag}.csv")).to_str().unwrap(),
+            "--json",
+            again.to_str().unwrap(),
         ],
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&again).unwrap()).unwrap();
+    assert_eq!(
+        r["retained_until"].as_i64(),
+        Some(d.retained_until),
+        "{tag}: {r}"
     );
     // Home, then the corrected DMP.
     go_home(cell, lib, dir, &format!("home-{tag}"));
@@ -215,10 +229,9 @@ fn attempt(cell: &Cell, lib: &str, dir: &Path, scenario: Scenario, seed: u64) ->
     let v: serde_json::Value = serde_json::from_str(&show).unwrap();
     let text = v.to_string();
     assert!(text.contains(&format!("\"{parent}\"")), "parent: {text}");
-    assert!(
-        text.contains(&format!("\"{demo}\"")),
-        "demonstration: {text}"
-    );
+    for from in [format!("{demo}-run"), demo.clone()] {
+        assert!(text.contains(&format!("\"{from}\"")), "{from}: {text}");
+    }
     after.success
 }
 

@@ -485,3 +485,39 @@ pub fn fit_merged_with(
     check_rows("merged", merged, dims)?;
     Ok(Dmp::fit(merged, dims, dt, params)?)
 }
+
+/// Where a corrected DMP came from, for its library entry.
+#[derive(Debug, Clone)]
+pub struct History {
+    /// What it is, for people.
+    pub description: String,
+    /// RFC 3339 creation time.
+    pub created_at: String,
+    /// The DMP whose run was corrected.
+    pub parent: Option<String>,
+    /// The library entries it was formed from: the deficient run (if it is
+    /// an entry), then the corrective demonstration.
+    pub demonstrations: Vec<String>,
+}
+
+/// The DMP file of a corrected DMP `name`: the fitted DMP with its history
+/// (parent, demonstrations, λ and M from the correction's report). The one
+/// way `snapcell dmp correct` and the running cell write it.
+pub fn corrected_file(
+    dmp: &Dmp,
+    report: &Report,
+    name: &str,
+    history: History,
+) -> motion::file::DmpFile {
+    let mut file = motion::file::DmpFile::from_dmp(
+        dmp,
+        name,
+        history.description,
+        history.created_at,
+        history.parent,
+    );
+    file.demonstrations = history.demonstrations;
+    file.lambda = Some(report.lambda);
+    file.retained_until = Some(report.retained_until);
+    file
+}

@@ -387,19 +387,6 @@ fn rm(name: &str, a: &LibraryArgs) -> Result<(), Fail> {
     Ok(())
 }
 
-/// The library entry whose DMP file `file` is (`LIBRARY/NAME/dmp.json`).
-fn entry_of(lib: &Library, file: &Path) -> Option<String> {
-    let name = file.parent()?.file_name()?.to_str()?.to_string();
-    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => a == b,
-    };
-    (file.file_name()? == motion::library::DMP_FILE
-        && motion::library::check_name(&name).is_ok()
-        && same(file, &lib.dmp_path(&name)))
-    .then_some(name)
-}
-
 fn from_run(a: FromRunArgs) -> Result<(), Fail> {
     let lib = open_library(&a.lib)?;
     free_name(&lib, &a.name)?;
@@ -409,7 +396,7 @@ fn from_run(a: FromRunArgs) -> Result<(), Fail> {
     let run = crate::from_run::read(&a.run, a.from, a.to).map_err(|e| Fail::Input(e.0))?;
     let (dmp, worst) = fit_traj(&run.traj, &a.run, a.basis)?;
     let parent = a.parent.clone().or_else(|| match run.ran.as_slice() {
-        [one] => entry_of(&lib, one),
+        [one] => lib.entry_of(one),
         _ => None,
     });
     let ran = if run.ran.is_empty() {
@@ -572,10 +559,13 @@ fn correct(a: CorrectArgs) -> Result<(), Fail> {
                 a.lambda
             )
         });
-        let mut file = DmpFile::from_dmp(&dmp, name, description, now_rfc3339(), a.parent.clone());
-        file.demonstrations = [d.entry, c.entry].into_iter().flatten().collect();
-        file.lambda = Some(a.lambda);
-        file.retained_until = Some(r.retained_until);
+        let history = correction::History {
+            description,
+            created_at: now_rfc3339(),
+            parent: a.parent.clone(),
+            demonstrations: [d.entry, c.entry].into_iter().flatten().collect(),
+        };
+        let file = correction::corrected_file(&dmp, r, name, history);
         let stored = lib.save_dmp(name, &file)?;
         println!("stored '{name}' ({})", stored.display());
     }

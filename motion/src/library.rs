@@ -508,6 +508,20 @@ impl Library {
         self.entry_path(name).join(DMP_FILE)
     }
 
+    /// The DMP entry whose file `file` is (`LIBRARY/NAME/dmp.json`, the
+    /// same file after resolving links), if it is one.
+    pub fn entry_of(&self, file: &Path) -> Option<String> {
+        let name = file.parent()?.file_name()?.to_str()?.to_string();
+        let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+            (Ok(x), Ok(y)) => x == y,
+            _ => a == b,
+        };
+        (file.file_name()? == DMP_FILE
+            && check_name(&name).is_ok()
+            && same(file, &self.dmp_path(&name)))
+        .then_some(name)
+    }
+
     /// Whether an entry of that name exists (of either kind).
     pub fn contains(&self, name: &str) -> bool {
         check_name(name).is_ok() && std::fs::symlink_metadata(self.entry_path(name)).is_ok()

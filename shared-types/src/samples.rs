@@ -622,11 +622,26 @@ code_enum! {
     }
 }
 
+code_enum! {
+    /// Whether the cell formed the corrected DMP of a stored
+    /// demonstration, in [`DemoStatus::correction_state`].
+    CorrectionState {
+        /// Not (yet) asked: no demonstration stored, or `--no-correct`.
+        None = 0 => "none",
+        /// Formed and stored: [`DemoStatus::dmp`] is its library entry.
+        Formed = 1 => "formed",
+        /// Not formed (no mark, no run before the demonstration, a failed
+        /// solve, a name taken): [`DemoStatus::correction`] says why; the
+        /// demonstration itself is stored.
+        NotFormed = 2 => "not-formed",
+    }
+}
+
 /// The lead-through state of robot-io (on `demo_status`, and in
 /// [`CellStatus::demo`]).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.DemoStatus.v1")]
+#[type_name("snapcell.DemoStatus.v2")]
 pub struct DemoStatus {
     /// Demo commands (start, mark, stop) robot-io has taken so far.
     pub commands_taken: u64,
@@ -651,6 +666,14 @@ pub struct DemoStatus {
     pub first_limited_row: i64,
     /// The file the demonstration was stored in, or why it failed.
     pub result: FixedStr<256>,
+    /// [`CorrectionState`] code: whether the corrected DMP was formed.
+    pub correction_state: u32,
+    /// M, the rows of the run kept by the correction (-1: none formed).
+    pub retained_until: i64,
+    /// The corrected DMP's library entry (empty unless formed).
+    pub dmp: FixedStr<64>,
+    /// The correction: its figures once formed, or why it was not.
+    pub correction: FixedStr<256>,
 }
 
 impl Default for DemoStatus {
@@ -666,6 +689,10 @@ impl Default for DemoStatus {
             limited_cycles: 0,
             first_limited_row: -1,
             result: FixedStr::empty(),
+            correction_state: CorrectionState::None.code(),
+            retained_until: -1,
+            dmp: FixedStr::empty(),
+            correction: FixedStr::empty(),
         }
     }
 }
@@ -674,6 +701,11 @@ impl DemoStatus {
     /// The decoded state.
     pub fn demo_state(&self) -> Option<DemoState> {
         DemoState::from_code(self.state)
+    }
+
+    /// The decoded correction state.
+    pub fn correction_state(&self) -> Option<CorrectionState> {
+        CorrectionState::from_code(self.correction_state)
     }
 
     /// Whether a demonstration is under way (preparing or recording): a
@@ -689,7 +721,7 @@ impl DemoStatus {
 /// The state of the whole cell, published by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellStatus.v5")]
+#[type_name("snapcell.CellStatus.v6")]
 pub struct CellStatus {
     /// Publication counter.
     pub seq: u64,
@@ -798,7 +830,7 @@ code_enum! {
 /// already checked by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellCommand.v1")]
+#[type_name("snapcell.CellCommand.v2")]
 pub struct CellCommand {
     /// Command counter of the launcher.
     pub seq: u64,
@@ -808,8 +840,9 @@ pub struct CellCommand {
     pub joints: u32,
     /// Numeric arguments.
     pub args: [f64; 4],
-    /// Text argument (a file path).
-    pub text: FixedStr<256>,
+    /// Text argument (a file path; the arguments of `demo start`, with
+    /// what the launcher adds to them).
+    pub text: FixedStr<512>,
 }
 
 impl CellCommand {

@@ -75,9 +75,12 @@ pub enum FileJob {
     /// file must read.
     Demo {
         /// What it asks for.
-        spec: robot_io::lead::DemoSpec,
+        spec: Box<robot_io::lead::DemoSpec>,
         /// Its arguments, for robot-io.
         text: String,
+        /// The DMP file of the newest primitive that ran: the corrected
+        /// DMP's parent when it is a library entry and none is given.
+        ran: Option<String>,
     },
     /// `swap PROCESS FILE`.
     Model {
@@ -114,17 +117,19 @@ impl FileJob {
         {
             std::thread::sleep(std::time::Duration::from_millis(ms));
         }
-        let r = match self {
-            FileJob::Dmp { file } => dmp_file(&file, cfg).map(|file| Request::DmpRun { file }),
-            FileJob::Model { target, role, file } => {
-                model_file(&file, cfg, role).map(|model| Request::Swap { target, model })
-            }
-            FileJob::Demo { spec, text } => demo_check(&spec, cfg).map(|hand| Request::DemoStart {
-                name: spec.name.clone(),
-                text,
-                hand,
-            }),
-        };
+        let r =
+            match self {
+                FileJob::Dmp { file } => dmp_file(&file, cfg).map(|file| Request::DmpRun { file }),
+                FileJob::Model { target, role, file } => {
+                    model_file(&file, cfg, role).map(|model| Request::Swap { target, model })
+                }
+                FileJob::Demo { spec, text, ran } => demo_check(&spec, &text, ran.as_deref(), cfg)
+                    .map(|(text, hand)| Request::DemoStart {
+                        name: spec.name.clone(),
+                        text,
+                        hand,
+                    }),
+            };
         r.unwrap_or_else(Request::Refused)
     }
 }
@@ -162,7 +167,11 @@ pub fn plan(line: &str, core: &Core) -> Plan {
             joints,
         }),
         Ok(CellCommand::Restart { process }) => Plan::Now(Request::Restart { target: process }),
-        Ok(CellCommand::DemoStart { spec, text }) => Plan::Read(FileJob::Demo { spec, text }),
+        Ok(CellCommand::DemoStart { spec, text }) => Plan::Read(FileJob::Demo {
+            spec,
+            text,
+            ran: core.ran_file().map(str::to_string),
+        }),
         Ok(CellCommand::DemoMark) => Plan::Now(Request::DemoMark),
         Ok(CellCommand::DemoStop) => Plan::Now(Request::DemoStop),
     }
@@ -226,22 +235,72 @@ fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
     Ok(abs)
 }
 
-/// Checks a `demo start`: the name is free in the cell's DMP library, and a
-/// hand file reads as a hand of this arm (every row, within the limits and
-/// `robot.demo_max_s`; its `--mark-at` row inside it). What the hand is,
-/// for the answer.
-fn demo_check(spec: &robot_io::lead::DemoSpec, cfg: &CellConfig) -> Result<String, String> {
-    use robot_io::lead::HandSpec;
+/// Checks a `demo start`: the name is free in the cell's DMP library (and,
+/// unless `--no-correct`, the names of its run's entry and its corrected
+/// DMP, and a `--parent` is a DMP there), and a hand file reads as a hand
+/// of this arm (every row, within the limits and `robot.demo_max_s`; its
+/// `--mark-at` row inside it). Gives robot-io's arguments (with `--parent`
+/// added when the DMP that ran last is a library entry and none is given)
+/// and what the hand is, for the answer.
+fn demo_check(
+    spec: &robot_io::lead::DemoSpec,
+    text: &str,
+    ran: Option<&str>,
+    cfg: &CellConfig,
+) -> Result<(String, String), String> {
     let dir = motion::library::resolve_dir(None, cfg.library.dir.as_deref())
         .map_err(|e| e.to_string())?;
     let lib = motion::library::Library::open(&dir).map_err(|e| e.to_string())?;
-    if lib.contains(&spec.name) {
-        return Err(format!(
-            "the DMP library {} already has an entry '{}' (a demonstration never replaces one): choose another name",
-            dir.display(),
-            spec.name
+    let c = &spec.correct;
+    let mut names = vec![(spec.name.as_str(), "a demonstration never replaces one")];
+    if c.enabled {
+        names.push((
+            c.run.as_str(),
+            "it would keep the run the demonstration corrects; or give --no-correct",
         ));
+        names.push((c.dmp.as_str(), "it would be the corrected DMP (a corrected DMP never replaces one); give --dmp NAME, or --no-correct"));
     }
+    for (name, why) in names {
+        if lib.contains(name) {
+            return Err(format!(
+                "the DMP library {} already has an entry '{name}' ({why}): choose another name",
+                dir.display(),
+            ));
+        }
+    }
+    let mut text = text.to_string();
+    let mut parent = c.parent.clone();
+    if c.enabled {
+        match &c.parent {
+            Some(p) => {
+                lib.dmp(p).map_err(|e| format!("--parent {p}: {e}"))?;
+            }
+            None => {
+                parent = ran.and_then(|f| lib.entry_of(Path::new(f)));
+                if let Some(p) = &parent {
+                    text.push_str(" --parent ");
+                    text.push_str(p);
+                }
+            }
+        }
+    }
+    let hand = demo_hand(spec, cfg)?;
+    let what = if c.enabled {
+        format!(
+            "{hand}; on its end the cell forms the corrected DMP '{}' (parent {}, lambda {})",
+            c.dmp,
+            parent.as_deref().unwrap_or("not known"),
+            c.lambda
+        )
+    } else {
+        hand
+    };
+    Ok((text, what))
+}
+
+/// Checks the hand of a `demo start`; what it is, for the answer.
+fn demo_hand(spec: &robot_io::lead::DemoSpec, cfg: &CellConfig) -> Result<String, String> {
+    use robot_io::lead::HandSpec;
     let max_rows = (cfg.robot.demo_max_s * f64::from(cfg.cell.rate_hz)).ceil() as usize;
     match &spec.hand {
         HandSpec::File(file) => {
@@ -395,6 +454,97 @@ mod tests {
         lib.save_dmp("one-joint", &one).unwrap();
         let e = dmp_file("one-joint", &cfg).unwrap_err();
         assert!(e.contains("1 joints, expected 7"), "{e}");
+    }
+
+    #[test]
+    fn a_demo_start_names_the_dmp_that_ran_as_the_corrected_dmps_parent() {
+        let lib_dir = tempfile::tempdir().unwrap();
+        let text = format!(
+            "{}\n[library]\ndir = \"{}\"\n",
+            include_str!("../../config/cell.toml").replace("[library]\n", ""),
+            lib_dir.path().display()
+        );
+        let cfg = CellConfig::parse(&text, "cell.toml").unwrap();
+        let lib = motion::library::Library::open(lib_dir.path()).unwrap();
+        let reach = motion::file::parse_file(
+            include_str!("../../config/dmp/reach7.json"),
+            "reach7.json",
+            Some(7),
+        )
+        .unwrap();
+        lib.save_dmp("place", &reach).unwrap();
+        let ran = lib.dmp_path("place").display().to_string();
+        let job = |args: &str, ran: Option<&str>| {
+            let words: Vec<&str> = args.split_whitespace().collect();
+            FileJob::Demo {
+                spec: Box::new(robot_io::lead::DemoSpec::parse(&words).unwrap()),
+                text: args.to_string(),
+                ran: ran.map(str::to_string),
+            }
+            .run(&cfg)
+        };
+        let op = "fix --operator --target 0,0,0,-1.5,0,1.5,0.7";
+        // The entry that ran last becomes the parent robot-io is told of.
+        match job(op, Some(&ran)) {
+            Request::DemoStart { name, text, hand } => {
+                assert_eq!(name, "fix");
+                assert_eq!(text, format!("{op} --parent place"));
+                assert!(
+                    hand.contains("the corrected DMP 'fix-dmp' (parent place, lambda 1)"),
+                    "{hand}"
+                );
+            }
+            r => panic!("{r:?}"),
+        }
+        // A file outside the library, or no run: no parent; a given one wins.
+        for ran in [None, Some("/elsewhere/place/dmp.json")] {
+            match job(op, ran) {
+                Request::DemoStart { text, hand, .. } => {
+                    assert_eq!(text, op);
+                    assert!(hand.contains("(parent not known"), "{hand}");
+                }
+                r => panic!("{r:?}"),
+            }
+        }
+        let given = format!("{op} --parent place");
+        match job(&given, Some("/elsewhere/x/dmp.json")) {
+            Request::DemoStart { text, .. } => assert_eq!(text, given),
+            r => panic!("{r:?}"),
+        }
+        match job(&format!("{op} --no-correct"), Some(&ran)) {
+            Request::DemoStart { text, hand, .. } => {
+                assert_eq!(text, format!("{op} --no-correct"));
+                assert!(!hand.contains("corrected"), "{hand}");
+            }
+            r => panic!("{r:?}"),
+        }
+        // A parent that is not a DMP of the library, and names taken.
+        let refused = |r: Request, why: &str| match r {
+            Request::Refused(e) => assert!(e.contains(why), "{e}"),
+            r => panic!("{r:?}"),
+        };
+        refused(
+            job(&format!("{op} --parent nope"), None),
+            "--parent nope: no library entry 'nope'",
+        );
+        lib.save_dmp("fix-dmp", &reach).unwrap();
+        refused(
+            job(op, None),
+            "already has an entry 'fix-dmp' (it would be the corrected DMP",
+        );
+        match job(&format!("{op} --dmp fix2"), None) {
+            Request::DemoStart { hand, .. } => assert!(hand.contains("'fix2'"), "{hand}"),
+            r => panic!("{r:?}"),
+        }
+        lib.save_dmp("fix-run", &reach).unwrap();
+        refused(
+            job(&format!("{op} --dmp fix2"), None),
+            "already has an entry 'fix-run'",
+        );
+        assert!(matches!(
+            job(&format!("{op} --no-correct"), None),
+            Request::DemoStart { .. }
+        ));
     }
 
     #[test]

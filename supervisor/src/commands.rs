@@ -43,7 +43,7 @@ pub enum CellCommand {
     /// Release the arm to the operator and record a demonstration.
     DemoStart {
         /// What it asks for.
-        spec: robot_io::lead::DemoSpec,
+        spec: Box<robot_io::lead::DemoSpec>,
         /// Its arguments as robot-io gets them (the words after `demo start`).
         text: String,
     },
@@ -190,7 +190,7 @@ pub fn parse(line: &str) -> Result<CellCommand, String> {
         }),
         ["restart", ..] => Err("usage: restart NAME".into()),
         ["demo", "start", rest @ ..] => {
-            let spec = robot_io::lead::DemoSpec::parse(rest)?;
+            let spec = Box::new(robot_io::lead::DemoSpec::parse(rest)?);
             let text = rest.join(" ");
             if text.len() > 255 {
                 return Err(format!(

@@ -125,6 +125,14 @@ pub struct DemoView {
     pub error: Option<String>,
     /// Demo commands robot-io has taken.
     pub commands_taken: u64,
+    /// The corrected DMP: `none` (not asked), `formed` or `not-formed`.
+    pub correction: String,
+    /// Its library entry, once formed.
+    pub dmp: Option<String>,
+    /// M, the rows of the run it kept (once formed).
+    pub retained_until: Option<u64>,
+    /// The correction's figures, or why it was not formed.
+    pub correction_detail: Option<String>,
 }
 
 impl From<&shared_types::DemoStatus> for DemoView {
@@ -144,6 +152,14 @@ impl From<&shared_types::DemoStatus> for DemoView {
             path: (state == Some(DemoState::Stored)).then(|| result.clone()),
             error: (state == Some(DemoState::Failed)).then_some(result),
             commands_taken: d.commands_taken,
+            correction: d.correction_state().map_or_else(
+                || format!("unknown({})", d.correction_state),
+                |c| c.to_string(),
+            ),
+            dmp: (!d.dmp.as_str().is_empty()).then(|| d.dmp.to_string()),
+            retained_until: u64::try_from(d.retained_until).ok(),
+            correction_detail: (!d.correction.as_str().is_empty())
+                .then(|| d.correction.to_string()),
         }
     }
 }
@@ -172,6 +188,14 @@ impl DemoView {
         }
         if let Some(e) = &self.error {
             s.push_str(&format!(": {e}"));
+        }
+        match (self.correction.as_str(), &self.dmp, &self.correction_detail) {
+            ("formed", Some(d), _) => s.push_str(&format!(
+                "; corrected DMP '{d}' (M {}): run it with dmp run {d}",
+                self.retained_until.unwrap_or(0)
+            )),
+            ("not-formed", _, Some(why)) => s.push_str(&format!("; no corrected DMP: {why}")),
+            _ => {}
         }
         s
     }

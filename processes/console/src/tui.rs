@@ -63,7 +63,7 @@ pub struct View {
 }
 
 /// The help line at the bottom.
-pub const HELP: &str = "q quit · : command (e.g. perturb stop 1) · p hold the arm 1 s · S stop the cell · d demo start · m mark · e end demo";
+pub const HELP: &str = "q quit · : command (e.g. perturb stop 1) · p hold the arm 1 s · S stop the cell · d demo start · m mark · e end demo · r run the corrected DMP";
 
 /// What `d` puts on the command line: the user types the name and the hand.
 pub const DEMO_START_PROMPT: &str = "demo start ";
@@ -112,6 +112,24 @@ impl View {
             }
             Key::Char('m') => Action::Send("demo mark".into()),
             Key::Char('e') => Action::Send("demo stop".into()),
+            // The corrected DMP the cell formed from the last demonstration.
+            Key::Char('r') => {
+                let demo = self.status.as_ref().map(|s| &s.demo);
+                match demo {
+                    Some(d)
+                        if d.correction_state() == Some(shared_types::CorrectionState::Formed) =>
+                    {
+                        Action::Send(format!("dmp run {}", d.dmp.as_str()))
+                    }
+                    _ => {
+                        self.answer = Some((
+                            false,
+                            "no corrected DMP yet: it is formed when a demonstration with a mark ends (d, m, e)".into(),
+                        ));
+                        Action::None
+                    }
+                }
+            }
             _ => Action::None,
         }
     }
@@ -446,6 +464,21 @@ mod tests {
         );
         assert_eq!(v.on_key(Key::Char('m')), Action::Send("demo mark".into()));
         assert_eq!(v.on_key(Key::Char('e')), Action::Send("demo stop".into()));
+        // `r` runs the corrected DMP once the cell formed one.
+        assert_eq!(v.on_key(Key::Char('r')), Action::None);
+        assert!(
+            matches!(&v.answer, Some((false, m)) if m.contains("no corrected DMP yet")),
+            "{:?}",
+            v.answer
+        );
+        let mut s = shared_types::CellStatus::default();
+        s.demo.correction_state = shared_types::CorrectionState::Formed.code();
+        s.demo.dmp = FixedStr::new("d1-dmp");
+        v.status = Some(s);
+        assert_eq!(
+            v.on_key(Key::Char('r')),
+            Action::Send("dmp run d1-dmp".into())
+        );
         assert_eq!(v.on_key(Key::Char(':')), Action::None);
         assert_eq!(
             v.on_key(Key::Esc),

@@ -1,15 +1,17 @@
 //! The lead-through worker: robot-io's thread off the 250 Hz path (normal
 //! priority, every CPU) that reads a hand file, plans the operator model's
-//! hand, stores a finished recording in the DMP library, and frees the
-//! buffers the 250 Hz thread is done with. Buffers travel both ways by
+//! hand, stores a finished recording in the DMP library, forms the
+//! corrected DMP from it and the arm's run before it (Paper I), and frees
+//! the buffers the 250 Hz thread is done with. Buffers travel both ways by
 //! move through bounded crossbeam channels (allocated once), so the 250 Hz
 //! thread never allocates, frees or touches a file for a demonstration.
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use shared_types::FixedStr;
 
-use crate::lead::{DemoSpec, HandSpec, Recording, parse_hand_csv};
+use crate::lead::{CorrectSpec, DemoSpec, Formed, HandSpec, Recording, parse_hand_csv};
 use motion::library::{Demonstration, Library};
+use shared_types::CorrectionState;
 
 /// The largest hand file read (a 7-joint hand of 600 s is about 3 MB).
 pub const MAX_HAND_FILE: u64 = 16 << 20;
@@ -21,22 +23,28 @@ pub enum Job {
     /// last run for the operator model (its buffer comes back).
     Prepare {
         /// The arguments of `demo start`.
-        text: FixedStr<256>,
+        text: FixedStr<512>,
         /// The last run's path (operator model only).
         path: Option<Vec<f64>>,
     },
-    /// Store a finished recording (its buffer comes back).
+    /// Store a finished recording and form its corrected DMP (the buffers
+    /// come back).
     Store {
         /// The recording.
         recording: Recording,
         /// The arguments of its `demo start`.
-        text: FixedStr<256>,
+        text: FixedStr<512>,
+        /// The arm's last run before the demonstration (row-major), or why
+        /// there is none.
+        run: Result<Vec<f64>, &'static str>,
     },
     /// Free a buffer.
     Free(Vec<f64>),
 }
 
 /// What the worker hands back.
+// By value, not boxed: a box would be freed on the 250 Hz thread.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum Reply {
     /// The hand's rows and its own mark.
@@ -50,12 +58,16 @@ pub enum Reply {
     HandFailed(FixedStr<256>),
     /// The path buffer, back.
     PathBuffer(Vec<f64>),
-    /// A recording was stored (the file) or not (why); its buffer back.
+    /// A recording was stored (the file) or not (why); its buffers back.
     Stored {
         /// The recording buffer.
         buf: Vec<f64>,
+        /// The run's buffer (if one was sent).
+        run: Option<Vec<f64>>,
         /// The file, or why not.
         result: Result<FixedStr<256>, FixedStr<256>>,
+        /// The corrected DMP.
+        formed: Formed,
     },
 }
 
@@ -91,9 +103,11 @@ impl Worker {
                             }
                             r
                         }
-                        Job::Store { recording, text } => {
-                            store(recording, text.as_str(), n, &instance, &library)
-                        }
+                        Job::Store {
+                            recording,
+                            text,
+                            run,
+                        } => store(recording, text.as_str(), run, n, dt, &instance, &library),
                         Job::Free(v) => {
                             drop(v);
                             continue;
@@ -187,10 +201,13 @@ pub fn read_hand(
     parse_hand_csv(&text, file, n, (&limits.0, &limits.1), max_rows)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn store(
     recording: Recording,
     text: &str,
+    run: Result<Vec<f64>, &'static str>,
     n: usize,
+    dt: f64,
     instance: &str,
     library: &Result<std::path::PathBuf, String>,
 ) -> Reply {
@@ -204,19 +221,23 @@ fn store(
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs() as i64);
+    let created_at = motion::file::rfc3339_utc(now);
     let demo = Demonstration {
         name: name.as_str().to_string(),
         dims: n,
         rows,
         mark_row,
-        created_at: motion::file::rfc3339_utc(now),
+        created_at: created_at.clone(),
         source: format!(
             "lead-through in cell '{instance}' (demo start {text}; ended: {ended:?}; hand held at the arm's limits in {limited_cycles} cycles)"
         ),
     };
-    let result = library
+    let lib = library
         .clone()
-        .and_then(|dir| Library::open(&dir).map_err(|e| e.to_string()))
+        .and_then(|dir| Library::open(&dir).map_err(|e| e.to_string()));
+    let result = lib
+        .as_ref()
+        .map_err(|e| e.clone())
         .and_then(|lib| lib.save_demonstration(&demo).map_err(|e| e.to_string()))
         .map(|p| fixed(&p.display().to_string()))
         .map_err(|e| fixed(&format!("not stored: {e}")));
@@ -229,8 +250,133 @@ fn store(
         ),
         Err(e) => tracing::error!("demonstration '{}' {e}", demo.name),
     }
+    // The launcher checked the arguments; they are parsed again for the
+    // correction's options.
+    let words: Vec<&str> = text.split_whitespace().collect();
+    let formed = match (&result, &lib, DemoSpec::parse(&words)) {
+        (Err(_), _, _) => Formed::not_asked("the demonstration was not stored"),
+        (_, _, Err(e)) => Formed::not_formed(&format!("demo start's arguments: {e}")),
+        (_, _, Ok(spec)) if !spec.correct.enabled => Formed::not_asked("--no-correct"),
+        (Ok(_), Ok(lib), Ok(spec)) => {
+            match form(
+                lib,
+                &demo,
+                &run,
+                &spec.correct,
+                n,
+                dt,
+                instance,
+                &created_at,
+            ) {
+                Ok(f) => f,
+                Err(why) => {
+                    tracing::warn!("demonstration '{}': no corrected DMP: {why}", demo.name);
+                    Formed::not_formed(&why)
+                }
+            }
+        }
+        (Ok(_), Err(_), Ok(_)) => Formed::not_asked("the library did not open"),
+    };
     Reply::Stored {
         buf: demo.rows,
+        run: run.ok(),
         result,
+        formed,
     }
+}
+
+/// Forms and stores the corrected DMP of the stored demonstration `demo`:
+/// its run (the deficient trajectory) as entry `spec.run`, then the DMP
+/// fitted to the merged trajectory as `spec.dmp` (Paper I; the same core
+/// as `snapcell dmp correct`).
+#[allow(clippy::too_many_arguments)]
+fn form(
+    lib: &Library,
+    demo: &Demonstration,
+    run: &Result<Vec<f64>, &'static str>,
+    spec: &CorrectSpec,
+    n: usize,
+    dt: f64,
+    instance: &str,
+    created_at: &str,
+) -> Result<Formed, String> {
+    let Some(split) = demo.mark_row else {
+        return Err(format!(
+            "no mark was pressed in '{}', so there is no corrective part (`snapcell dmp correct --corrective {} --split ROW` forms one)",
+            demo.name, demo.name
+        ));
+    };
+    let run = run
+        .as_ref()
+        .map_err(|why| format!("no run to correct: {why}"))?;
+    let parent = spec.parent.as_deref().unwrap_or("not known");
+    let run_entry = Demonstration {
+        name: spec.run.clone(),
+        dims: n,
+        rows: run.clone(),
+        mark_row: None,
+        created_at: created_at.to_string(),
+        source: format!(
+            "the arm's last run before demonstration '{}' in cell '{instance}' (the DMP that ran: {parent}); the deficient trajectory of its correction",
+            demo.name
+        ),
+    };
+    lib.save_demonstration(&run_entry)
+        .map_err(|e| format!("the run was not stored: {e}"))?;
+    let problem = correction::Problem {
+        dims: n,
+        deficient: run,
+        corrective: &demo.rows,
+        split,
+        lambda: spec.lambda,
+        retain_until: spec.retain_until,
+    };
+    let outcome = correction::correct(&problem, correction::Solver::Auto).map_err(|e| {
+        format!(
+            "{e} (deficient = entry '{}', corrective = entry '{}')",
+            spec.run, demo.name
+        )
+    })?;
+    let dmp = correction::fit_merged(&outcome.merged, n, dt).map_err(|e| e.to_string())?;
+    let r = &outcome.report;
+    let history = correction::History {
+        description: format!(
+            "corrected in cell '{instance}': {} of {} rows of the run '{}' kept, then demonstration '{}' from its mark (row {split}), lambda {}",
+            r.retained_until,
+            run.len() / n.max(1),
+            spec.run,
+            demo.name,
+            r.lambda
+        ),
+        created_at: created_at.to_string(),
+        parent: spec.parent.clone(),
+        demonstrations: vec![spec.run.clone(), demo.name.clone()],
+    };
+    let file = correction::corrected_file(&dmp, r, &spec.dmp, history);
+    let path = lib
+        .save_dmp(&spec.dmp, &file)
+        .map_err(|e| format!("the corrected DMP was not stored: {e}"))?;
+    let text = format!(
+        "M {} of {}, {} in {:.2} ms, deviation {:.4}, second difference {:.2e}, end residuals {:.0e}/{:.0e}: {}",
+        r.retained_until,
+        run.len() / n.max(1),
+        r.solver,
+        r.solve_ms,
+        r.deviation,
+        r.second_difference,
+        r.end_point_residual,
+        r.end_direction_residual,
+        path.display()
+    );
+    tracing::info!(
+        "demonstration '{}': corrected DMP '{}' stored (parent {parent}; {text})",
+        demo.name,
+        spec.dmp
+    );
+    Ok(Formed {
+        state: CorrectionState::Formed,
+        dmp: FixedStr::new(&spec.dmp),
+        retained_until: Some(r.retained_until),
+        text: fixed(&text),
+    })
 }

@@ -31,7 +31,7 @@
 use std::fmt::Write as _;
 
 use motion::operator::OperatorParams;
-use shared_types::{DemoState, DemoStatus, FixedStr, Joints, MAX_JOINTS};
+use shared_types::{CorrectionState, DemoState, DemoStatus, FixedStr, Joints, MAX_JOINTS};
 
 /// The longest demonstration name (bytes).
 pub const MAX_NAME: usize = 64;
@@ -55,7 +55,8 @@ pub enum HandSpec {
 
 /// A demonstration to record: `NAME (--hand FILE | --operator --target
 /// Q,.. [--via Q,..] [--back-to F] [--speed V] [--pause S] [--noise R]
-/// [--seed S]) [--mark-at ROW]`.
+/// [--seed S]) [--mark-at ROW] [--dmp NAME] [--parent NAME] [--lambda L]
+/// [--retain-until M] [--no-correct]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DemoSpec {
     /// The name it is stored under in the library.
@@ -64,10 +65,40 @@ pub struct DemoSpec {
     pub hand: HandSpec,
     /// The row at which the hand presses the mark itself.
     pub mark_at: Option<usize>,
+    /// What the cell forms from it once stored.
+    pub correct: CorrectSpec,
 }
 
+/// The corrected DMP the cell forms when a demonstration with a mark is
+/// stored (Paper I): the arm's last run before the demonstration is the
+/// deficient trajectory, the demonstration from its mark the corrective
+/// part. The run is stored as a demonstration entry of its own, so the
+/// correction can be formed again from the library (`snapcell dmp correct
+/// --deficient RUN --corrective NAME`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CorrectSpec {
+    /// Form it (`--no-correct`: only store the demonstration).
+    pub enabled: bool,
+    /// The corrected DMP's entry (`--dmp NAME`; by default `NAME-dmp`).
+    pub dmp: String,
+    /// The entry the run is stored under (`NAME-run`).
+    pub run: String,
+    /// The DMP that ran (`--parent NAME`; the launcher names the library
+    /// entry it last ran when the operator gives none).
+    pub parent: Option<String>,
+    /// λ (`--lambda`).
+    pub lambda: f64,
+    /// M instead of the nearest-sample rule (`--retain-until`).
+    pub retain_until: Option<usize>,
+}
+
+/// The suffix of the corrected DMP's default entry name.
+pub const DMP_SUFFIX: &str = "-dmp";
+/// The suffix of the entry that keeps the run a demonstration corrects.
+pub const RUN_SUFFIX: &str = "-run";
+
 /// The usage of `demo start`.
-pub const USAGE: &str = "usage: demo start NAME (--hand FILE.csv | --operator --target Q0,Q1,.. [--via Q0,..]... [--back-to F] [--speed RAD_S] [--pause S] [--noise RAD] [--seed S]) [--mark-at ROW] | demo mark | demo stop";
+pub const USAGE: &str = "usage: demo start NAME (--hand FILE.csv | --operator --target Q0,Q1,.. [--via Q0,..]... [--back-to F] [--speed RAD_S] [--pause S] [--noise RAD] [--seed S]) [--mark-at ROW] [--dmp NAME] [--parent NAME] [--lambda L] [--retain-until M] [--no-correct] | demo mark | demo stop";
 
 /// Checks a demonstration name: the DMP library's rule
 /// ([`motion::library::check_name`]: 1 to 64 characters of `A-Z a-z 0-9 .
@@ -111,6 +142,16 @@ impl DemoSpec {
         let mut op = OperatorParams::to_target(Vec::new());
         let mut op_options: Vec<&str> = Vec::new();
         let mut mark_at = None;
+        let mut dmp = None;
+        let mut parent = None;
+        let mut lambda = None;
+        let mut retain_until = None;
+        let mut no_correct = false;
+        let entry = |w: Option<&&str>, what: &str| -> Result<String, String> {
+            let w = w.ok_or_else(|| format!("{what} needs a NAME; {USAGE}"))?;
+            check_name(w).map_err(|e| format!("{what}: {e}"))?;
+            Ok(w.to_string())
+        };
         let mut it = rest.iter();
         while let Some(w) = it.next() {
             match *w {
@@ -166,9 +207,77 @@ impl DemoSpec {
                             .map_err(|_| format!("--mark-at '{w}' is not a row number"))?,
                     );
                 }
+                "--dmp" => dmp = Some(entry(it.next(), "--dmp")?),
+                "--parent" => parent = Some(entry(it.next(), "--parent")?),
+                "--lambda" => {
+                    let l = number(it.next(), "--lambda")?;
+                    if l <= 0.0 {
+                        return Err(format!("--lambda {l} is out of range: it must be > 0"));
+                    }
+                    lambda = Some(l);
+                }
+                "--retain-until" => {
+                    let w = it
+                        .next()
+                        .ok_or_else(|| format!("--retain-until needs a row count M; {USAGE}"))?;
+                    let m = w
+                        .parse::<usize>()
+                        .map_err(|_| format!("--retain-until '{w}' is not a row count"))?;
+                    if m < correction::MIN_RETAINED {
+                        return Err(format!(
+                            "--retain-until {m} is out of range: at least {} rows are kept",
+                            correction::MIN_RETAINED
+                        ));
+                    }
+                    retain_until = Some(m);
+                }
+                "--no-correct" => no_correct = true,
                 other => return Err(format!("unknown option '{other}'; {USAGE}")),
             }
         }
+        if no_correct {
+            let given = [
+                ("--dmp", dmp.is_some()),
+                ("--parent", parent.is_some()),
+                ("--lambda", lambda.is_some()),
+                ("--retain-until", retain_until.is_some()),
+            ];
+            if let Some((o, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(format!(
+                    "{o} applies to the correction, which --no-correct turns off"
+                ));
+            }
+        }
+        let run = format!("{name}{RUN_SUFFIX}");
+        let dmp = dmp.unwrap_or_else(|| format!("{name}{DMP_SUFFIX}"));
+        if !no_correct {
+            check_name(&run).map_err(|_| {
+                format!(
+                    "the name '{name}' is too long for the entry of the run it corrects ('{run}': at most {} characters); choose a shorter one, or give --no-correct",
+                    motion::library::MAX_NAME_LEN
+                )
+            })?;
+            check_name(&dmp)?;
+            let names = [name.to_string(), run.clone(), dmp.clone()];
+            if names[0] == names[2] || names[1] == names[2] {
+                return Err(format!(
+                    "--dmp {dmp}: the corrected DMP needs a name of its own (not the demonstration's or its run's)"
+                ));
+            }
+            if parent.as_deref() == Some(dmp.as_str()) {
+                return Err(format!(
+                    "--parent {dmp}: the corrected DMP cannot be its own parent"
+                ));
+            }
+        }
+        let correct = CorrectSpec {
+            enabled: !no_correct,
+            dmp,
+            run,
+            parent,
+            lambda: lambda.unwrap_or(correction::DEFAULT_LAMBDA),
+            retain_until,
+        };
         let hand = match (hand_file, operator) {
             (Some(_), true) => {
                 return Err(format!("give --hand FILE or --operator, not both; {USAGE}"));
@@ -197,6 +306,7 @@ impl DemoSpec {
             name: name.to_string(),
             hand,
             mark_at,
+            correct,
         })
     }
 }
@@ -614,8 +724,9 @@ impl Recorder {
         self.hand.take()
     }
 
-    /// The writer is done: its buffer comes back (cleared), and the result.
-    pub fn stored(&mut self, mut buf: Vec<f64>, result: Result<&str, &str>) {
+    /// The writer is done: its buffer comes back (cleared), the result and
+    /// what became of the corrected DMP.
+    pub fn stored(&mut self, mut buf: Vec<f64>, result: Result<&str, &str>, formed: &Formed) {
         buf.clear();
         self.buf = Some(buf);
         if self.status.demo_state() == Some(DemoState::Storing) {
@@ -629,6 +740,44 @@ impl Recorder {
                     self.fail_text(format_args!("{why}"));
                 }
             }
+            self.status.correction_state = formed.state.code();
+            self.status.retained_until = formed.retained_until.map_or(-1, |m| m as i64);
+            self.status.dmp = formed.dmp;
+            self.status.correction = formed.text;
+        }
+    }
+}
+
+/// What became of a stored demonstration's corrected DMP (the writer's
+/// answer, for [`DemoStatus`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Formed {
+    /// Formed, not formed, or not asked.
+    pub state: CorrectionState,
+    /// Its library entry (once formed).
+    pub dmp: FixedStr<64>,
+    /// M, the run's rows kept.
+    pub retained_until: Option<usize>,
+    /// Its figures, or why it was not formed.
+    pub text: FixedStr<256>,
+}
+
+impl Formed {
+    /// Not asked (`--no-correct`, or the demonstration was not stored).
+    pub fn not_asked(why: &str) -> Self {
+        Self {
+            state: CorrectionState::None,
+            dmp: FixedStr::empty(),
+            retained_until: None,
+            text: FixedStr::new(why),
+        }
+    }
+
+    /// Not formed, and why.
+    pub fn not_formed(why: &str) -> Self {
+        Self {
+            state: CorrectionState::NotFormed,
+            ..Self::not_asked(why)
         }
     }
 }
@@ -677,6 +826,68 @@ mod tests {
             let e = DemoSpec::parse(w).unwrap_err();
             assert!(e.contains(why), "{w:?}: {e}");
         };
+        // The correction's options, and its default names.
+        let s = DemoSpec::parse(&["fix", "--hand", "/h.csv"]).unwrap();
+        assert_eq!(
+            s.correct,
+            CorrectSpec {
+                enabled: true,
+                dmp: "fix-dmp".into(),
+                run: "fix-run".into(),
+                parent: None,
+                lambda: correction::DEFAULT_LAMBDA,
+                retain_until: None,
+            }
+        );
+        let s = DemoSpec::parse(&[
+            "fix",
+            "--hand",
+            "/h.csv",
+            "--dmp",
+            "place2",
+            "--parent",
+            "place",
+            "--lambda",
+            "3",
+            "--retain-until",
+            "120",
+        ])
+        .unwrap();
+        assert_eq!(s.correct.dmp, "place2");
+        assert_eq!(s.correct.parent.as_deref(), Some("place"));
+        assert_eq!((s.correct.lambda, s.correct.retain_until), (3.0, Some(120)));
+        let s = DemoSpec::parse(&["fix", "--hand", "/h.csv", "--no-correct"]).unwrap();
+        assert!(!s.correct.enabled);
+        refused(
+            &["fix", "--hand", "/h.csv", "--no-correct", "--dmp", "x"],
+            "--dmp applies to the correction, which --no-correct turns off",
+        );
+        refused(
+            &["fix", "--hand", "/h.csv", "--lambda", "0"],
+            "--lambda 0 is out of range",
+        );
+        refused(
+            &["fix", "--hand", "/h.csv", "--retain-until", "2"],
+            "at least 3 rows",
+        );
+        refused(
+            &["fix", "--hand", "/h.csv", "--dmp", "fix"],
+            "a name of its own",
+        );
+        refused(
+            &["fix", "--hand", "/h.csv", "--dmp", "a/b"],
+            "'/' is not allowed",
+        );
+        refused(
+            &["fix", "--hand", "/h.csv", "--parent", "fix-dmp"],
+            "its own parent",
+        );
+        let long = "x".repeat(61);
+        refused(
+            &[&long, "--hand", "/h.csv"],
+            "too long for the entry of the run",
+        );
+        assert!(DemoSpec::parse(&[&long, "--hand", "/h.csv", "--no-correct"]).is_ok());
         refused(&[], "usage: demo start NAME");
         refused(&["d1"], "needs a hand");
         refused(&["d/1", "--operator"], "'/' is not allowed");
@@ -778,8 +989,18 @@ mod tests {
         // While the buffer is away, a new start is refused.
         assert!(!r.start("e", &q(0.0), true));
         assert!(r.status().result.as_str().contains("still being stored"));
-        r.stored(rec.rows, Ok("/lib/d.json"));
+        let formed = Formed {
+            state: CorrectionState::Formed,
+            dmp: FixedStr::new("d-dmp"),
+            retained_until: Some(40),
+            text: FixedStr::new("M 40 of 90"),
+        };
+        r.stored(rec.rows, Ok("/lib/d.json"), &formed);
         assert_eq!(r.buf.as_ref().unwrap().capacity(), cap, "the same buffer");
+        // The refused start above took the status: the store's answer does
+        // not overwrite it.
+        assert_eq!(r.status().demo_state(), Some(DemoState::Failed));
+        assert_eq!(r.status().correction_state(), Some(CorrectionState::None));
         // The buffer's end ends the recording.
         assert!(r.start("f", &q(0.0), true));
         r.hand_arrived(vec![0.0; 10], None, &q(0.0)).unwrap();
@@ -791,6 +1012,45 @@ mod tests {
         let (rec, _) = r.finish(Ended::BufferFull);
         assert_eq!(rec.unwrap().rows.len(), 5);
         assert_eq!(r.buf.as_ref().map(Vec::capacity), None);
+    }
+
+    #[test]
+    fn the_stored_answer_shows_the_corrected_dmp_or_why_there_is_none() {
+        let mut r = Recorder::new(1, 10);
+        for (name, formed) in [
+            (
+                "a",
+                Formed {
+                    state: CorrectionState::Formed,
+                    dmp: FixedStr::new("a-dmp"),
+                    retained_until: Some(40),
+                    text: FixedStr::new("M 40 of 90"),
+                },
+            ),
+            ("b", Formed::not_formed("no mark was pressed in 'b'")),
+        ] {
+            assert!(r.start(name, &q(0.0), true));
+            r.hand_arrived(vec![0.0; 3], None, &q(0.0)).unwrap();
+            r.record(1, &q(0.0));
+            let (rec, _) = r.finish(Ended::Stopped);
+            r.stored(rec.unwrap().rows, Ok("/lib/x"), &formed);
+            let st = r.status();
+            assert_eq!(st.demo_state(), Some(DemoState::Stored));
+            assert_eq!(st.correction_state(), Some(formed.state));
+            assert_eq!(st.dmp, formed.dmp);
+            assert_eq!(
+                st.retained_until,
+                formed.retained_until.map_or(-1, |m| m as i64)
+            );
+            assert_eq!(st.correction, formed.text);
+        }
+        // A new demonstration starts with no correction shown.
+        assert!(r.start("c", &q(0.0), true));
+        assert_eq!(r.status().correction_state(), Some(CorrectionState::None));
+        assert_eq!(
+            (r.status().dmp.as_str(), r.status().retained_until),
+            ("", -1)
+        );
     }
 
     #[test]

@@ -12,7 +12,7 @@ use crate::core::RobotCore;
 use crate::cycle_stats::CycleStatsCollector;
 use crate::demo_worker::{Job, Reply, Worker};
 use crate::gate::Outcome;
-use crate::lead::{Ended, LastRun, REST_SPEED, Recorder};
+use crate::lead::{Ended, Formed, LastRun, REST_SPEED, Recorder};
 use crate::status_watch::{Change, StatusWatch};
 use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
 use runtime::config::Role;
@@ -383,7 +383,7 @@ struct Lead {
     /// at the worker while it plans).
     path_buf: Option<Vec<f64>>,
     /// The arguments of the running demonstration's `demo start`.
-    text: shared_types::FixedStr<256>,
+    text: shared_types::FixedStr<512>,
     worker: Worker,
     published: DemoStatus,
 }
@@ -420,10 +420,20 @@ impl Lead {
                     b.clear();
                     self.path_buf = Some(b);
                 }
-                Reply::Stored { buf, result } => {
+                Reply::Stored {
+                    buf,
+                    run,
+                    result,
+                    formed,
+                } => {
+                    if let Some(mut b) = run {
+                        b.clear();
+                        self.path_buf = Some(b);
+                    }
                     self.recorder.stored(
                         buf,
                         result.as_ref().map(|p| p.as_str()).map_err(|e| e.as_str()),
+                        &formed,
                     );
                 }
             }
@@ -444,13 +454,34 @@ impl Lead {
             self.free(h);
         }
         if let Some(recording) = recording {
+            // The run before the demonstration, for the corrected DMP (copied
+            // into the buffer kept for it: no allocation here).
+            let run = match (self.last_run.path(), self.path_buf.take()) {
+                (Ok(p), Some(mut buf)) => {
+                    buf.clear();
+                    buf.extend_from_slice(p);
+                    Ok(buf)
+                }
+                (Err(why), buf) => {
+                    self.path_buf = buf;
+                    Err(why)
+                }
+                (Ok(_), None) => Err("the run's buffer is still with the demo worker"),
+            };
             let job = Job::Store {
                 recording,
                 text: self.text,
+                run,
             };
-            if let Err(Job::Store { recording, .. }) = self.worker.try_send(job) {
-                self.recorder
-                    .stored(recording.rows, Err("not stored: the demo worker is busy"));
+            if let Err(Job::Store { recording, run, .. }) = self.worker.try_send(job) {
+                if let Ok(b) = run {
+                    self.path_buf = Some(b);
+                }
+                self.recorder.stored(
+                    recording.rows,
+                    Err("not stored: the demo worker is busy"),
+                    &Formed::not_asked("the demonstration was not stored"),
+                );
             }
         }
     }
@@ -458,7 +489,7 @@ impl Lead {
     fn command(
         &mut self,
         kind: CommandKind,
-        text: &shared_types::FixedStr<256>,
+        text: &shared_types::FixedStr<512>,
         robot: &RobotCore,
         cell: CellMode,
     ) {

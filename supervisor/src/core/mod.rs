@@ -166,6 +166,11 @@ pub struct Core {
     /// dmp's list have finished and are no longer kept.
     queued: Vec<String>,
     queue_done: u32,
+    /// The DMP files of the config's task sequence (absolute).
+    task_files: Vec<String>,
+    /// The file of the newest primitive that ran (a `demo start`'s
+    /// correction names its library entry as the corrected DMP's parent).
+    ran_file: Option<String>,
     last_swap: SwapStatus,
     stop_asked: Option<String>,
     fatal: Option<String>,
@@ -221,6 +226,13 @@ impl Core {
             primitive: None,
             queued: Vec::new(),
             queue_done: 0,
+            task_files: cfg
+                .dmp
+                .tasks
+                .iter()
+                .map(|t| t.file.display().to_string())
+                .collect(),
+            ran_file: None,
             last_swap: SwapStatus::default(),
             stop_asked: None,
             fatal: None,
@@ -278,6 +290,16 @@ impl Core {
                     while !self.queued.is_empty() && self.tasks + self.queue_done < primitive {
                         self.queued.remove(0);
                         self.queue_done += 1;
+                    }
+                    let file = if primitive < self.tasks {
+                        self.task_files.get(primitive as usize)
+                    } else {
+                        (primitive - self.tasks)
+                            .checked_sub(self.queue_done)
+                            .and_then(|i| self.queued.get(i as usize))
+                    };
+                    if let Some(f) = file {
+                        self.ran_file = Some(f.clone());
                     }
                 }
             }
@@ -590,6 +612,12 @@ impl Core {
     /// The newest primitive of the sequence that ran.
     pub fn primitive(&self) -> Option<u32> {
         self.primitive
+    }
+
+    /// The DMP file of the newest primitive that ran (a task's or a `dmp
+    /// run`'s), once one ran.
+    pub fn ran_file(&self) -> Option<&str> {
+        self.ran_file.as_deref()
     }
 
     /// How the last swap stands.

@@ -894,15 +894,19 @@ fn a_restarted_generator_resumes_the_sequence_with_the_queued_files() {
         (1, "queued the primitive of '/d/a.json'")
     );
     assert_eq!(c.sent.last().unwrap().3, "/d/a.json");
+    assert_eq!(c.core.ran_file(), None, "queued, not run yet");
     c.on(Event::Reference {
         primitive: 0,
         status: Some(MotionStatus::Executing),
     });
+    // The file that runs is what a demonstration's correction names.
+    assert_eq!(c.core.ran_file(), Some("/d/a.json"));
     // A reference while holding does not move the index.
     c.on(Event::Reference {
         primitive: 5,
         status: Some(MotionStatus::Holding),
     });
+    assert_eq!(c.core.ran_file(), Some("/d/a.json"));
     let pid = c.pid("dmp");
     c.exit(pid, ExitKind::Signal(9));
     c.run(500);
