@@ -46,6 +46,7 @@ pub mod operator;
 pub mod paper1;
 pub mod paper2;
 pub mod plant;
+pub mod preflight;
 pub mod rng;
 
 /// Maximum number of joints handled by one primitive (a 7-joint arm).

@@ -70,6 +70,9 @@ pub enum FileJob {
     Dmp {
         /// The file as the client named it.
         file: String,
+        /// Where the arm is, when the primitive will start from there (its
+        /// path is checked against the arm's limits from there).
+        from: Option<shared_types::Joints>,
     },
     /// `demo start NAME ...`: the library must not have NAME, and a hand
     /// file must read.
@@ -101,7 +104,7 @@ impl FileJob {
     /// The file it reads (as named).
     pub fn file(&self) -> &str {
         match self {
-            FileJob::Dmp { file } | FileJob::Model { file, .. } => file,
+            FileJob::Dmp { file, .. } | FileJob::Model { file, .. } => file,
             FileJob::Demo { spec, .. } => match &spec.hand {
                 robot_io::lead::HandSpec::File(f) => f,
                 robot_io::lead::HandSpec::Operator(_) => "the DMP library",
@@ -119,7 +122,9 @@ impl FileJob {
         }
         let r =
             match self {
-                FileJob::Dmp { file } => dmp_file(&file, cfg).map(|file| Request::DmpRun { file }),
+                FileJob::Dmp { file, from } => {
+                    dmp_file(&file, from.as_ref(), cfg).map(|file| Request::DmpRun { file })
+                }
                 FileJob::Model { target, role, file } => {
                     model_file(&file, cfg, role).map(|model| Request::Swap { target, model })
                 }
@@ -136,10 +141,14 @@ impl FileJob {
 
 /// How to get the request of command `line` as `core` stands: at once, or
 /// by reading a file first.
-pub fn plan(line: &str, core: &Core) -> Plan {
+/// `arm` is the arm's newest measured position.
+pub fn plan(line: &str, core: &Core, arm: Option<&shared_types::Joints>) -> Plan {
     match commands::parse(line) {
         Err(e) => Plan::Now(Request::Refused(e)),
-        Ok(CellCommand::DmpRun { file }) => Plan::Read(FileJob::Dmp { file }),
+        Ok(CellCommand::DmpRun { file }) => Plan::Read(FileJob::Dmp {
+            file,
+            from: arm.copied().filter(|_| core.starts_from_the_arm()),
+        }),
         Ok(CellCommand::Swap { process, file }) => match core.swap_target(&process) {
             Ok((i, _)) => Plan::Read(FileJob::Model {
                 target: process,
@@ -179,8 +188,13 @@ pub fn plan(line: &str, core: &Core) -> Plan {
 
 /// The request of command `line` in the cell `cfg` as `core` stands,
 /// reading the files it names on this thread (tests, tools).
-pub fn request(line: &str, cfg: &CellConfig, core: &Core) -> Request {
-    match plan(line, core) {
+pub fn request(
+    line: &str,
+    cfg: &CellConfig,
+    core: &Core,
+    arm: Option<&shared_types::Joints>,
+) -> Request {
+    match plan(line, core, arm) {
         Plan::Now(r) => r,
         Plan::Read(job) => job.run(cfg),
     }
@@ -218,7 +232,11 @@ fn library_dmp(name: &str, cfg: &CellConfig) -> Result<String, String> {
 
 /// Checks a DMP file for `dmp run`: its field named if it is bad, so the
 /// running primitive is never touched. A library entry's name is its file.
-fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
+fn dmp_file(
+    file: &str,
+    from: Option<&shared_types::Joints>,
+    cfg: &CellConfig,
+) -> Result<String, String> {
     let abs = if names_a_file(file) {
         absolute(file)
     } else {
@@ -232,7 +250,52 @@ fn dmp_file(file: &str, cfg: &CellConfig) -> Result<String, String> {
     let dmp = motion::file::parse_expecting(&text, &abs, cfg.robot.joints as usize)
         .map_err(|e| e.to_string())?;
     goal_within_limits(dmp.goal(), cfg).map_err(|e| format!("dmp file '{abs}': {e}"))?;
+    if let Some(q) = from {
+        path_within_limits(&dmp, q, cfg).map_err(|e| format!("dmp file '{abs}': {e}"))?;
+    }
     Ok(abs)
+}
+
+/// A primitive started from `q` (where the generator starts it: at its own
+/// start when the arm is that close, else where the arm is) must keep to
+/// what robot-io's gate accepts: a path it would refuse puts the arm into
+/// safe stop with the primitive never done (`motion::preflight`).
+fn path_within_limits(
+    dmp: &motion::dmp::Dmp,
+    q: &shared_types::Joints,
+    cfg: &CellConfig,
+) -> Result<(), String> {
+    let n = dmp.n_joints();
+    let mut d = dmp.clone();
+    let tolerance = dmp_process::sequencer::START_TOLERANCE;
+    if (0..n).any(|j| (d.start()[j] - q[j]).abs() > tolerance) {
+        d.set_start(&q[..n]).map_err(|e| e.to_string())?;
+    }
+    let (min, max) = cfg.robot.position_limits();
+    let mut acc = [0.0; shared_types::MAX_JOINTS];
+    for (j, a) in acc.iter_mut().enumerate().take(n) {
+        *a = *cfg
+            .robot
+            .max_acceleration
+            .get(j)
+            .or(cfg.robot.max_acceleration.last())
+            .unwrap_or(&f64::INFINITY);
+    }
+    match motion::preflight::first_breach(&d, &min, &max, &acc, cfg.dt()) {
+        None => Ok(()),
+        Some(b) => Err(format!(
+            "run from where the arm is ([{}]), its path would be refused by robot-io: {b} (the arm would go into safe stop with the primitive never done); take the arm nearer the DMP's start ([{}]) first",
+            fmt_joints(&q[..n]),
+            fmt_joints(&dmp.start()[..n])
+        )),
+    }
+}
+
+fn fmt_joints(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:.3}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Checks a `demo start`: the name is free in the cell's DMP library (and,
@@ -423,10 +486,10 @@ mod tests {
         .unwrap();
         lib.save_dmp("reach", &reach).unwrap();
         let want = lib.dmp_path("reach").display().to_string();
-        assert_eq!(dmp_file("reach", &cfg), Ok(want));
-        let e = dmp_file("nope", &cfg).unwrap_err();
+        assert_eq!(dmp_file("reach", None, &cfg), Ok(want));
+        let e = dmp_file("nope", None, &cfg).unwrap_err();
         assert!(e.starts_with("no library entry 'nope' in "), "{e}");
-        let e = dmp_file("bad name", &cfg).unwrap_err();
+        let e = dmp_file("bad name", None, &cfg).unwrap_err();
         assert!(e.contains("library entry name 'bad name'"), "{e}");
         lib.save_demonstration(&motion::library::Demonstration {
             name: "demo".into(),
@@ -437,12 +500,12 @@ mod tests {
             source: "test".into(),
         })
         .unwrap();
-        let e = dmp_file("demo", &cfg).unwrap_err();
+        let e = dmp_file("demo", None, &cfg).unwrap_err();
         assert!(e.contains("is a demonstration, not a dmp"), "{e}");
         // A path or a .json name is a file, as before.
         assert!(names_a_file("config/dmp/reach7.json") && names_a_file("x.json"));
         assert!(!names_a_file("reach7"));
-        let e = dmp_file("reach.json", &cfg).unwrap_err();
+        let e = dmp_file("reach.json", None, &cfg).unwrap_err();
         assert!(e.starts_with("dmp file '"), "{e}");
         // A library entry with a wrong joint count is refused like a file.
         let one = motion::file::parse_file(
@@ -452,7 +515,7 @@ mod tests {
         )
         .unwrap();
         lib.save_dmp("one-joint", &one).unwrap();
-        let e = dmp_file("one-joint", &cfg).unwrap_err();
+        let e = dmp_file("one-joint", None, &cfg).unwrap_err();
         assert!(e.contains("1 joints, expected 7"), "{e}");
     }
 
@@ -545,6 +608,47 @@ mod tests {
             job(&format!("{op} --no-correct"), None),
             Request::DemoStart { .. }
         ));
+    }
+
+    #[test]
+    fn a_primitive_whose_path_robot_io_would_refuse_from_where_the_arm_is_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = CellConfig::parse(include_str!("../../config/cell.toml"), "cell.toml").unwrap();
+        // A reach of joint 0 from 0 to 1 rad in 2 s, the others still.
+        let rows: Vec<f64> = (0..=500)
+            .flat_map(|k| {
+                let s = k as f64 / 500.0;
+                let y = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+                [y, 0.0, 0.0, -1.5, 0.0, 1.5, 0.7]
+            })
+            .collect();
+        let dmp =
+            motion::dmp::Dmp::fit(&rows, 7, 0.004, motion::dmp::DmpParams::default()).unwrap();
+        let file = dir.path().join("reach.json");
+        let doc =
+            motion::file::DmpFile::from_dmp(&dmp, "reach", "test", "2026-01-01T00:00:00Z", None);
+        std::fs::write(&file, doc.to_json(&file).unwrap()).unwrap();
+        let f = file.to_str().unwrap();
+        let at = |j0: f64| {
+            let mut q = [0.0; shared_types::MAX_JOINTS];
+            q[..7].copy_from_slice(&[j0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.7]);
+            q
+        };
+        // From its start, from near it, and with no position known: taken.
+        for q in [Some(at(0.0)), Some(at(0.005)), Some(at(-0.5)), None] {
+            assert!(dmp_file(f, q.as_ref(), &cfg).is_ok(), "{q:?}");
+        }
+        // From joint 0 near its upper limit (2.9 rad) the generator starts
+        // the primitive there: the reach back down starts moving up, towards
+        // the limit, faster than the arm can stop.
+        let e = dmp_file(f, Some(&at(2.85)), &cfg).unwrap_err();
+        assert!(
+            e.contains("its path would be refused by robot-io: at t = ")
+                && e.contains("joint 0")
+                && e.contains("its limit 2.9 rad")
+                && e.contains("take the arm nearer the DMP's start ([0.000, 0.000, 0.000, -1.500"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -101,6 +101,8 @@ pub struct Supervisor {
     _node: CellNode,
     heartbeats: Sub<Heartbeat>,
     states: Sub<JointState>,
+    /// The arm's newest measured position (for `dmp run`'s path check).
+    arm_q: Option<shared_types::Joints>,
     stats: Sub<CycleStats>,
     /// robot-io's misses, each with its window.
     misses: Sub<PathMiss>,
@@ -253,6 +255,7 @@ impl Supervisor {
             _node: node,
             heartbeats,
             states,
+            arm_q: None,
             stats,
             misses,
             miss_log: Vec::new(),
@@ -439,11 +442,11 @@ impl Supervisor {
         self.last_robot_pid = robot;
         let dmp = self.role_pid(Role::Dmp);
         let mut foreign = Foreign::default();
-        if let Some(m) = foreign
-            .newest(&self.states, robot)
-            .and_then(|s| s.robot_mode())
-        {
-            self.dispatch(Event::RobotMode(m));
+        if let Some(s) = foreign.newest(&self.states, robot) {
+            self.arm_q = Some(s.q);
+            if let Some(m) = s.robot_mode() {
+                self.dispatch(Event::RobotMode(m));
+            }
         }
         if let Some(s) = foreign.newest(&self.stats, robot) {
             self.last_stats = Some(s);
@@ -505,7 +508,7 @@ impl Supervisor {
         };
         while let Some(pending) = server.take() {
             let line = pending.line().to_string();
-            match crate::checks::plan(&line, &self.core) {
+            match crate::checks::plan(&line, &self.core, self.arm_q.as_ref()) {
                 Plan::Now(request) => {
                     let answer = self.answer(&line, request);
                     pending.answer(answer);

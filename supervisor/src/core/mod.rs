@@ -614,6 +614,12 @@ impl Core {
         self.primitive
     }
 
+    /// Whether a primitive `dmp run` queues now starts at once from where
+    /// the arm is (nothing queued or executing).
+    pub fn starts_from_the_arm(&self) -> bool {
+        self.queued.is_empty() && self.motion_status != Some(shared_types::MotionStatus::Executing)
+    }
+
     /// The DMP file of the newest primitive that ran (a task's or a `dmp
     /// run`'s), once one ran.
     pub fn ran_file(&self) -> Option<&str> {
