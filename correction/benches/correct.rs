@@ -61,10 +61,14 @@ fn benches(cr: &mut Criterion) {
                 },
             );
         }
-        let p = problem(&c, 1e3);
-        g.bench_function(BenchmarkId::new("clarabel_lambda_1e3", m), |b| {
-            b.iter(|| correct(black_box(&p), Solver::Clarabel).unwrap())
-        });
+        // clarabel with its polish (see `cone`), at λ = 10³ and near the
+        // corner (where the polish does the most: the ray, 1–3 Newton steps).
+        for (name, lambda) in [("lambda_1e3", 1e3), ("near_corner", 0.9 * line)] {
+            let p = problem(&c, lambda);
+            g.bench_function(BenchmarkId::new(format!("clarabel_{name}"), m), |b| {
+                b.iter(|| correct(black_box(&p), Solver::Clarabel).unwrap())
+            });
+        }
     }
     g.finish();
 }

@@ -114,6 +114,13 @@ pub struct Report {
     /// clarabel's final status ("Solved" or "AlmostSolved") when clarabel
     /// produced y_m; `None` for the fast path.
     pub solver_status: Option<String>,
+    /// What the exact polish of clarabel's answer did ("straight line": the
+    /// apex certificate held; "refined, N Newton steps"; see [`cone`]);
+    /// `None` for the fast path.
+    pub polish: Option<String>,
+    /// max |Δy_m| by which the polish moved clarabel's own answer; `None`
+    /// for the fast path.
+    pub polish_change: Option<f64>,
     /// The fast path's equivalent weight μ of the squared problem
     /// ‖y_dr − y‖² + μ‖Δ²y‖² (`None` for the straight line and clarabel).
     pub mu: Option<f64>,
@@ -381,9 +388,21 @@ pub fn correct_with(
     let mut y = vec![0.0; m * d];
     let start = Instant::now();
     let mut fallback = None;
-    let clarabel = |y: &mut [f64]| {
-        cone::solve(d, ydr, c1, c2, p.lambda, y)
-            .map(|i| ("clarabel", i.iterations, None, None, Some(i.status)))
+    let mut polish = None;
+    let mut clarabel = |y: &mut [f64]| {
+        cone::solve(d, ydr, c1, c2, p.lambda, y).map(|i| {
+            polish = Some((
+                match i.polish {
+                    cone::Polish::Off => "off".to_string(),
+                    cone::Polish::StraightLine => "straight line".to_string(),
+                    cone::Polish::Refined { newton, last_step } => {
+                        format!("refined, {newton} Newton steps, last {last_step:.1e}")
+                    }
+                },
+                i.polish_change,
+            ));
+            ("clarabel", i.iterations, None, None, Some(i.status))
+        })
     };
     let (name, iterations, case, mu, solver_status) = match solver {
         Solver::Clarabel => clarabel(&mut y)?,
@@ -442,6 +461,8 @@ pub fn correct_with(
                 .to_string()
             }),
             solver_status,
+            polish_change: polish.as_ref().map(|p| p.1),
+            polish: polish.map(|p| p.0),
             mu,
         },
         smoothed: y,

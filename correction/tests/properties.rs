@@ -398,13 +398,10 @@ fn squared_problem_cross_check_along_the_pareto_front() {
                 "d{d} μ{mu}: λ {lambda} after {prev_lambda}"
             );
             prev_lambda = lambda;
-            // clarabel: 1e-6 away from the straight-line corner; near it
-            // (λ > 0.1·h(∞)) its solution is only good to ~1e-4 (the front is
-            // flat there), while the fast path still matches the dense
-            // reference to 1e-8.
-            let near_corner = lambda > 0.1 * lambda_line(&c, m);
-            let clarabel_tol = if near_corner { 2e-4 } else { 1e-6 };
-            for (solver, tol) in [(Solver::Fast, 1e-8), (Solver::Clarabel, clarabel_tol)] {
+            // clarabel (polished, see `cone`) matches the dense reference as
+            // closely as the fast path, near the straight-line corner too
+            // (unpolished it was 2·10⁻⁴ off there).
+            for (solver, tol) in [(Solver::Fast, 1e-8), (Solver::Clarabel, 1e-8)] {
                 let o = correct(&problem(&c, lambda, Some(m)), solver).unwrap();
                 let diff = max_abs_diff(&o.smoothed, &y);
                 assert!(
