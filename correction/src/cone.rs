@@ -31,7 +31,7 @@
 //! point method reaches (it stalls with `AlmostSolved` at gaps of 10⁻¹¹..10⁻¹⁰
 //! whatever its tolerances, regularisation and refinement settings). So
 //! clarabel's y_m is refined by three exact steps, each accepted only if the
-//! exact objective does not rise (see [`Polish`]):
+//! exact objective does not rise beyond its rounding (see [`Polish`]):
 //! 1. the apex certificate: the straight line x* is optimal iff
 //!    ‖D⁻ᵀv‖ ≤ λR (the subgradient condition at Δ²y = 0, D the free rows'
 //!    Δ² matrix); then y_m = x* exactly;
@@ -41,10 +41,13 @@
 //!    with the exact Hessian, solved by a banded Cholesky of its
 //!    block-diagonal part, Sherman–Morrison–Woodbury for its two rank-one
 //!    terms and iterative refinement against the exact Hessian, with a
-//!    backtracking line search on the exact objective.
+//!    backtracking line search on the exact objective; at the end the line
+//!    x* itself is taken if its objective is lower.
 //!
 //! None of this uses the fast path's code (its μ search, its QR); the polish
-//! starts from clarabel's point and only ever lowers the objective.
+//! starts from clarabel's point. A stalled clarabel solve
+//! (`InsufficientProgress`) is accepted only if the polish certifies its
+//! result: the apex certificate, or a last Newton step below [`RESCUE_STEP`].
 
 use crate::CorrectionError;
 use clarabel::algebra::CscMatrix;

@@ -205,6 +205,7 @@ fn fast_and_clarabel_agree_at_and_near_the_corner() {
     let mut worst: f64 = 0.0;
     let mut worst_raw_change: f64 = 0.0;
     let mut cases = 0;
+    let mut statuses = std::collections::BTreeMap::<String, usize>::new();
     for (i, &(d, k, junction)) in SHAPES.iter().enumerate() {
         for seed in 0..2u64 {
             let c = case(d, k, junction, 150, 2e-4, 3000 + 10 * i as u64 + seed);
@@ -232,6 +233,9 @@ fn fast_and_clarabel_agree_at_and_near_the_corner() {
                     cl.report.solver_status,
                     cl.report.polish
                 );
+                *statuses
+                    .entry(cl.report.solver_status.clone().unwrap())
+                    .or_default() += 1;
                 worst = worst.max(diff);
                 worst_raw_change = worst_raw_change.max(cl.report.polish_change.unwrap());
                 cases += 1;
@@ -248,7 +252,7 @@ fn fast_and_clarabel_agree_at_and_near_the_corner() {
         }
     }
     println!(
-        "corner sweep: {cases} solves, worst fast vs clarabel {worst:.2e}, polish moved clarabel by up to {worst_raw_change:.2e}"
+        "corner sweep: {cases} solves, worst fast vs clarabel {worst:.2e}, polish moved clarabel by up to {worst_raw_change:.2e}; clarabel statuses {statuses:?}"
     );
 }
 
