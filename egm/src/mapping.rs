@@ -312,6 +312,10 @@ pub struct Feedback {
     pub qd: Joints,
     /// Whether `qd` is a finite difference (false: set to 0, see `qd`).
     pub qd_derived: bool,
+    /// The controller's planned position (`planned.joints` and
+    /// `planned.externalJoints`, in the cell's units), when it sends one
+    /// with enough joints.
+    pub planned: Option<Joints>,
     /// The controller's state.
     pub status: ControllerStatus,
 }
@@ -362,18 +366,29 @@ impl StateMapper {
         self.prev = None;
     }
 
-    /// Maps one message. An error leaves the mapper's memory as it was.
-    pub fn map(&mut self, robot: &EgmRobot) -> Result<Feedback, MappingError> {
-        static EMPTY: Vec<f64> = Vec::new();
+    /// Whether [`map`](Self::map) would take the message (joint counts,
+    /// finite values), without changing the mapper.
+    pub fn check(&self, robot: &EgmRobot) -> Result<(), MappingError> {
+        self.positions(robot).map(|_| ())
+    }
+
+    fn positions(&self, robot: &EgmRobot) -> Result<Joints, MappingError> {
         let fb = robot.feed_back.as_ref();
         let joints = fb
             .and_then(|f| f.joints.as_ref())
-            .map_or(&EMPTY, |j| &j.joints);
+            .map_or(&[][..], |j| &j.joints[..]);
         let ext = fb
             .and_then(|f| f.external_joints.as_ref())
-            .map_or(&EMPTY, |j| &j.joints);
+            .map_or(&[][..], |j| &j.joints[..]);
         let mut q = [0.0; MAX_JOINTS];
         self.map.from_wire(joints, ext, &mut q)?;
+        Ok(q)
+    }
+
+    /// Maps one message. An error leaves the mapper's memory as it was.
+    pub fn map(&mut self, robot: &EgmRobot) -> Result<Feedback, MappingError> {
+        let q = self.positions(robot)?;
+        let fb = robot.feed_back.as_ref();
         let header = robot.header.as_ref();
         let seqno = header.and_then(|h| h.seqno);
         let clock = fb
@@ -412,7 +427,14 @@ impl StateMapper {
             }
         }
         self.prev = Some((time_us, q, seqno));
+        let planned = robot.planned.as_ref().and_then(|p| {
+            let j = p.joints.as_ref().map_or(&[][..], |j| &j.joints[..]);
+            let e = p.external_joints.as_ref().map_or(&[][..], |j| &j.joints[..]);
+            let mut out = [0.0; MAX_JOINTS];
+            self.map.from_wire(j, e, &mut out).ok().map(|_| out)
+        });
         Ok(Feedback {
+            planned,
             seqno,
             time_us,
             time_source,
