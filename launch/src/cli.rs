@@ -119,6 +119,14 @@ pub enum Cmd {
         )]
         words: Vec<String>,
     },
+    /// A simulated ABB robot controller speaking EGM (joint mode) on UDP:
+    /// an `EgmRobot` to --sensor every 4 ms, following the answers through
+    /// its servo model, with an EGM communication timeout and scheduled
+    /// faults (architecture note §35).
+    ///
+    /// Exit status: 0 after --duration, 2 for a bad argument or fault
+    /// spec, 1 when a socket fails.
+    EgmRobot(EgmRobotArgs),
     /// (internal) Run the built-in program of ROLE in this process; the
     /// launcher starts a process whose config section names no `binary` so.
     /// Every argument after ROLE is the program's, `--help` too.
@@ -227,6 +235,46 @@ pub struct BenchArgs {
     /// During a soak, a fault every this long.
     #[arg(long, default_value = "3m", value_parser = parse_duration, requires = "soak")]
     pub fault_every: Duration,
+}
+
+/// `snapcell egm-robot`.
+#[derive(Args)]
+pub struct EgmRobotArgs {
+    /// Where the cell PC (the EGM sensor) listens, e.g. 127.0.0.1:6510.
+    #[arg(long)]
+    pub sensor: std::net::SocketAddr,
+    /// The controller's own address (port 0: any free port).
+    #[arg(long, default_value = "0.0.0.0:0")]
+    pub bind: std::net::SocketAddr,
+    /// Joints: up to 6 robot joints, a 7th as external joint 1.
+    #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u8).range(1..=7))]
+    pub joints: u8,
+    /// Fault schedule, e.g. 'drop@#500+3, dup@2s, reorder@#800..#804,
+    /// corrupt@#900, delay=10ms@3s+20ms, motors-off@4s..5s, foreign@#1000,
+    /// deaf@6s+1.5s, restart@8s' (the syntax: architecture note §35).
+    #[arg(long, default_value = "")]
+    pub faults: String,
+    /// A TOML file whose `faults` key (a spec or an array of specs) adds to --faults.
+    #[arg(long, value_name = "FILE")]
+    pub faults_file: Option<PathBuf>,
+    /// Seed of the measurement noise and of the faults' probabilities.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop after this long (e.g. 30s); without it, until Ctrl-C.
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: Option<Duration>,
+    /// EGM communication timeout: no answer for this long ends the EGM motion.
+    #[arg(long, default_value = "1s", value_parser = parse_duration)]
+    pub comm_timeout: Duration,
+    /// Servo model: transport delay in cycles of 4 ms (0..=32).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(0..=32))]
+    pub servo_delay: u32,
+    /// Servo model: time constant of the first-order lag.
+    #[arg(long, default_value = "20ms", value_parser = parse_duration)]
+    pub servo_lag: Duration,
+    /// Measurement noise on the feedback (sigma, degrees).
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
 }
 
 /// `snapcell train`.

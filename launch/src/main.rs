@@ -6,6 +6,7 @@ mod cli;
 mod client;
 mod config_cmd;
 mod dmp_cmd;
+mod egm_cmd;
 mod from_run;
 mod process_cmd;
 mod sim_cmd;
@@ -38,6 +39,7 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::BenchPong { service, busy } => bench_cmd::pong(&service, busy),
         Cmd::Train(args) => train_cmd::run(args),
         Cmd::Dmp { cmd } => dmp_cmd::run(cmd),
+        Cmd::EgmRobot(args) => egm_cmd::run(args),
         Cmd::Check { config } => config_cmd::check(&Source::from_arg(config)),
         Cmd::Config {
             what: ConfigCmd::Default,
