@@ -10,11 +10,13 @@
 //! - [`controller`] (pure, explicit clock): a simulated ABB controller with
 //!   a servo model and a fault-injection schedule ([`faults`]).
 //! - [`sim_robot`]: the controller behind a UDP socket on its own 4 ms clock.
+//! - [`codec`]: the same per-datagram work without the socket (benches).
 //! - [`sensor`]: the cell PC's UDP endpoint (link checks, decoding and
 //!   answering), which the tests use and robot-io's EGM backend can.
 //!
 //! Design note: `docs/architecture-notes.md` §35.
 
+pub mod codec;
 pub mod controller;
 pub mod faults;
 pub mod link;
