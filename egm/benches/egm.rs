@@ -30,20 +30,23 @@ fn bench(c: &mut Criterion) {
     let mut path = CodecPath::new(axes, from);
     let mut i = 0usize;
     let mut t = 0u64;
-    c.bench_function("egm pair: decode+judge+map EgmRobot, encode EgmSensor", |b| {
-        b.iter(|| {
-            // successive seqnos, so every datagram is applied
-            let bytes = &grams[i % grams.len()];
-            i += 1;
-            t += egm::CYCLE_NS;
-            if i % grams.len() == 0 {
-                path = CodecPath::new(axes, from);
-            }
-            let f = path.receive(t, black_box(bytes));
-            black_box(f);
-            black_box(path.answer(1, &q, Some(&qd)).len())
-        })
-    });
+    c.bench_function(
+        "egm pair: decode+judge+map EgmRobot, encode EgmSensor",
+        |b| {
+            b.iter(|| {
+                // successive seqnos, so every datagram is applied
+                let bytes = &grams[i % grams.len()];
+                i += 1;
+                t += egm::CYCLE_NS;
+                if i.is_multiple_of(grams.len()) {
+                    path = CodecPath::new(axes, from);
+                }
+                let f = path.receive(t, black_box(bytes));
+                black_box(f);
+                black_box(path.answer(1, &q, Some(&qd)).len())
+            })
+        },
+    );
     let robot = EgmRobot::decode(grams[0].as_slice()).unwrap();
     let mut enc = egm::mapping::SensorEncoder::new(axes, 0);
     let sensor = EgmSensor::decode(enc.encode(0, &q, Some(&qd)).unwrap()).unwrap();

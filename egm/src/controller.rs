@@ -42,8 +42,8 @@ use crate::CYCLE_NS;
 use crate::faults::{Fault, FaultKind, FaultSchedule};
 use crate::mapping::ROBOT_JOINTS;
 use crate::proto::{
-    EgmClock, EgmHeader, EgmJoints, EgmMciState, EgmMotorState, EgmRapidCtrlExecState, EgmRobot, EgmSensor, MciStateType, MessageType, MotorStateType,
-    RapidCtrlExecStateType,
+    EgmClock, EgmHeader, EgmJoints, EgmMciState, EgmMotorState, EgmRapidCtrlExecState, EgmRobot,
+    EgmSensor, MciStateType, MessageType, MotorStateType, RapidCtrlExecStateType,
 };
 
 /// Joint values in the controller's units (degrees; mm for a linear axis).
@@ -129,7 +129,10 @@ impl ControllerConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |s: String| Err(ConfigError(s));
         if !(1..=MAX_JOINTS).contains(&self.n_joints) {
-            return bad(format!("joints {} is outside 1..={MAX_JOINTS}", self.n_joints));
+            return bad(format!(
+                "joints {} is outside 1..={MAX_JOINTS}",
+                self.n_joints
+            ));
         }
         if self.servo.delay_cycles as usize > MAX_DELAY_CYCLES {
             return bad(format!(
@@ -395,7 +398,10 @@ impl Controller {
 
     /// Hands the controller an answer that arrived at `now_ns`.
     pub fn receive(&mut self, now_ns: u64, bytes: &[u8]) {
-        if self.active(now_ns, self.k, |k| *k == FaultKind::Deaf).is_some() {
+        if self
+            .active(now_ns, self.k, |k| *k == FaultKind::Deaf)
+            .is_some()
+        {
             self.counters.answers_ignored += 1;
             return;
         }
@@ -424,7 +430,8 @@ impl Controller {
         let se = sr
             .and_then(|s| s.external_joints.as_ref())
             .map_or(&[][..], |j| &j.joints[..]);
-        let speed_ok = sj.len() >= nr && se.len() >= ne && sj.iter().chain(se).all(|v| v.is_finite());
+        let speed_ok =
+            sj.len() >= nr && se.len() >= ne && sj.iter().chain(se).all(|v| v.is_finite());
         self.counters.answers += 1;
         self.last_answer_ns = now_ns;
         if self.mci != MciStateType::MciRunning {
@@ -454,7 +461,11 @@ impl Controller {
         }
         // release the delayed datagrams that are due, oldest first
         self.pending.sort_by_key(|p| (p.due_ns, p.order));
-        let n_due = self.pending.iter().take_while(|p| p.due_ns <= now_ns).count();
+        let n_due = self
+            .pending
+            .iter()
+            .take_while(|p| p.due_ns <= now_ns)
+            .count();
         out.extend(self.pending.drain(..n_due).map(|p| p.out));
     }
 
@@ -610,7 +621,8 @@ impl Controller {
             _ => 0,
         };
         let foreign = self.active(t, k, |k| *k == FaultKind::Foreign).is_some();
-        let reorder = self.held.is_none() && self.active(t, k, |k| *k == FaultKind::Reorder).is_some();
+        let reorder =
+            self.held.is_none() && self.active(t, k, |k| *k == FaultKind::Reorder).is_some();
         let msg = Outgoing {
             bytes,
             foreign: false,
@@ -699,7 +711,10 @@ mod tests {
             assert_eq!(h.seqno, Some(i as u32));
             assert_eq!(h.tm, Some(4 * i as u32));
             assert_eq!(h.mtype, Some(MessageType::MsgtypeData as i32));
-            assert_eq!(r.motor_state.unwrap().state, MotorStateType::MotorsOn as i32);
+            assert_eq!(
+                r.motor_state.unwrap().state,
+                MotorStateType::MotorsOn as i32
+            );
             assert_eq!(r.mci_state.unwrap().state, MciStateType::MciRunning as i32);
             let f = r.feed_back.unwrap();
             assert_eq!(f.joints.unwrap().joints.len(), 6);
@@ -839,7 +854,10 @@ mod tests {
         c.tick(400 * MS, &mut out);
         assert!(!c.status().motors_on);
         let r = decode(out.last().unwrap());
-        assert_eq!(r.motor_state.unwrap().state, MotorStateType::MotorsOff as i32);
+        assert_eq!(
+            r.motor_state.unwrap().state,
+            MotorStateType::MotorsOff as i32
+        );
         c.control(404 * MS, Control::Motors(true));
         c.tick(404 * MS, &mut out);
         assert_eq!(c.status().mci, MciStateType::MciRunning);
@@ -933,13 +951,21 @@ mod tests {
         let b = enc6.encode(0, &[1.0; MAX_JOINTS], None).unwrap().to_vec();
         c.receive(0, &b); // 6 joints for a 7-joint arm
         let s = c.status();
-        assert_eq!((s.counters.answers_malformed, s.counters.answers_bad), (1, 1));
+        assert_eq!(
+            (s.counters.answers_malformed, s.counters.answers_bad),
+            (1, 1)
+        );
         assert_eq!(s.target_deg, [0.0; MAX_JOINTS]);
         let cfg = ControllerConfig {
             n_joints: 8,
             ..Default::default()
         };
-        assert!(Controller::new(cfg).unwrap_err().to_string().contains("joints 8"));
+        assert!(
+            Controller::new(cfg)
+                .unwrap_err()
+                .to_string()
+                .contains("joints 8")
+        );
     }
 
     #[test]

@@ -325,7 +325,13 @@ mod tests {
         let f = &s.faults;
         assert_eq!(f.len(), 11);
         assert_eq!(f[0].kind, FaultKind::Drop);
-        assert_eq!(f[0].window, Window::Count { from: 500, until: 503 });
+        assert_eq!(
+            f[0].window,
+            Window::Count {
+                from: 500,
+                until: 503
+            }
+        );
         assert_eq!(f[1].kind, FaultKind::Duplicate(1));
         assert_eq!(
             f[1].window,
@@ -334,7 +340,13 @@ mod tests {
                 until_ns: 2004 * MS
             }
         );
-        assert_eq!(f[2].window, Window::Count { from: 800, until: 804 });
+        assert_eq!(
+            f[2].window,
+            Window::Count {
+                from: 800,
+                until: 804
+            }
+        );
         assert_eq!(f[3].kind, FaultKind::Corrupt);
         assert_eq!(f[4].kind, FaultKind::Delay(10 * MS));
         assert_eq!(
@@ -356,7 +368,13 @@ mod tests {
         assert_eq!(f[8].kind, FaultKind::Restart);
         assert_eq!(f[9].kind, FaultKind::Duplicate(3));
         assert_eq!(f[9].probability, 0.5);
-        assert_eq!(f[9].window, Window::Count { from: 10, until: 20 });
+        assert_eq!(
+            f[9].window,
+            Window::Count {
+                from: 10,
+                until: 20
+            }
+        );
         assert_eq!(
             f[10].window,
             Window::Time {

@@ -303,7 +303,13 @@ mod tests {
         feed(&mut l, 0, 5);
         assert!(l.admit(peer()));
         assert_eq!(l.malformed(), Verdict::Malformed);
-        assert_eq!(feed(&mut l, 8, 6), Verdict::Apply { lost: 0, resync: false });
+        assert_eq!(
+            feed(&mut l, 8, 6),
+            Verdict::Apply {
+                lost: 0,
+                resync: false
+            }
+        );
         let c = l.counters();
         assert_eq!((c.malformed, c.applied, c.lost), (1, 2, 0));
     }
@@ -326,7 +332,13 @@ mod tests {
     fn gaps_count_lost_and_a_late_arrival_is_reordered_never_applied() {
         let mut l = link();
         feed(&mut l, 0, 10);
-        assert_eq!(feed(&mut l, 4, 14), Verdict::Apply { lost: 3, resync: false });
+        assert_eq!(
+            feed(&mut l, 4, 14),
+            Verdict::Apply {
+                lost: 3,
+                resync: false
+            }
+        );
         assert_eq!(l.counters().lost, 3);
         // 12 arrives late: reordered, not applied, no longer lost
         assert_eq!(feed(&mut l, 5, 12), Verdict::Late);
@@ -359,9 +371,27 @@ mod tests {
     fn seqno_wraps_as_a_u32() {
         let mut l = link();
         feed(&mut l, 0, u32::MAX - 1);
-        assert_eq!(feed(&mut l, 4, u32::MAX), Verdict::Apply { lost: 0, resync: false });
-        assert_eq!(feed(&mut l, 8, 0), Verdict::Apply { lost: 0, resync: false });
-        assert_eq!(feed(&mut l, 12, 2), Verdict::Apply { lost: 1, resync: false });
+        assert_eq!(
+            feed(&mut l, 4, u32::MAX),
+            Verdict::Apply {
+                lost: 0,
+                resync: false
+            }
+        );
+        assert_eq!(
+            feed(&mut l, 8, 0),
+            Verdict::Apply {
+                lost: 0,
+                resync: false
+            }
+        );
+        assert_eq!(
+            feed(&mut l, 12, 2),
+            Verdict::Apply {
+                lost: 1,
+                resync: false
+            }
+        );
         // u32::MAX is older than 2 across the wrap
         assert_eq!(feed(&mut l, 13, u32::MAX), Verdict::Duplicate);
         assert_eq!(feed(&mut l, 14, 1), Verdict::Late);
@@ -376,20 +406,43 @@ mod tests {
         assert_eq!(l.poll(51 * MS), Health::Silent { for_ns: 51 * MS });
         feed(&mut l, 60, 7);
         assert_eq!(l.poll(100 * MS), Health::Ok);
-        assert_eq!(l.poll(110 * MS + 1), Health::Silent { for_ns: 50 * MS + 1 });
+        assert_eq!(
+            l.poll(110 * MS + 1),
+            Health::Silent {
+                for_ns: 50 * MS + 1
+            }
+        );
         assert_eq!(l.poll(200 * MS), Health::Silent { for_ns: 140 * MS });
         assert_eq!(l.counters().silences, 2);
         // after a silence the next datagram starts a new sequence, whatever
         // its seqno: a controller that counts from 0 again is followed, not
         // judged late for ever
-        assert_eq!(feed(&mut l, 201, 7), Verdict::Apply { lost: 0, resync: true });
+        assert_eq!(
+            feed(&mut l, 201, 7),
+            Verdict::Apply {
+                lost: 0,
+                resync: true
+            }
+        );
         assert_eq!(l.counters().resyncs, 1);
         assert_eq!(l.poll(202 * MS), Health::Ok);
-        assert_eq!(feed(&mut l, 205, 8), Verdict::Apply { lost: 0, resync: false });
+        assert_eq!(
+            feed(&mut l, 205, 8),
+            Verdict::Apply {
+                lost: 0,
+                resync: false
+            }
+        );
         let mut l2 = link();
         feed(&mut l2, 0, 1000);
         l2.poll(100 * MS);
-        assert_eq!(feed(&mut l2, 101, 0), Verdict::Apply { lost: 0, resync: true });
+        assert_eq!(
+            feed(&mut l2, 101, 0),
+            Verdict::Apply {
+                lost: 0,
+                resync: true
+            }
+        );
         assert_eq!(l2.counters().lost, 0);
         // restart(): a fresh sequence and timer, counters kept
         l2.restart(200 * MS);
@@ -402,7 +455,13 @@ mod tests {
         let mut l = link();
         feed(&mut l, 0, 5);
         for t in (4..100).step_by(4) {
-            assert_ne!(feed(&mut l, t, 5), Verdict::Apply { lost: 0, resync: false });
+            assert_ne!(
+                feed(&mut l, t, 5),
+                Verdict::Apply {
+                    lost: 0,
+                    resync: false
+                }
+            );
         }
         assert!(matches!(l.poll(100 * MS), Health::Silent { .. }));
     }

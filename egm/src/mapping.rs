@@ -20,8 +20,8 @@
 use shared_types::{JointState, Joints, MAX_JOINTS};
 
 use crate::proto::{
-    EgmHeader, EgmJoints, EgmPlanned, EgmRobot, EgmSensor, EgmSpeedRef, MciStateType,
-    MessageType, MotorStateType, RapidCtrlExecStateType,
+    EgmHeader, EgmJoints, EgmPlanned, EgmRobot, EgmSensor, EgmSpeedRef, MciStateType, MessageType,
+    MotorStateType, RapidCtrlExecStateType,
 };
 
 /// The robot joints an EGM joint array carries.
@@ -176,11 +176,7 @@ impl AxisMap {
         joints.extend(q[..self.robot_joints()].iter().map(|v| v * DEG_PER_RAD));
         external.clear();
         let s = self.external_scale();
-        external.extend(
-            q[ROBOT_JOINTS.min(self.n)..self.n]
-                .iter()
-                .map(|v| v * s),
-        );
+        external.extend(q[ROBOT_JOINTS.min(self.n)..self.n].iter().map(|v| v * s));
         Ok(())
     }
 }
@@ -429,7 +425,10 @@ impl StateMapper {
         self.prev = Some((time_us, q, seqno));
         let planned = robot.planned.as_ref().and_then(|p| {
             let j = p.joints.as_ref().map_or(&[][..], |j| &j.joints[..]);
-            let e = p.external_joints.as_ref().map_or(&[][..], |j| &j.joints[..]);
+            let e = p
+                .external_joints
+                .as_ref()
+                .map_or(&[][..], |j| &j.joints[..]);
             let mut out = [0.0; MAX_JOINTS];
             self.map.from_wire(j, e, &mut out).ok().map(|_| out)
         });
@@ -538,7 +537,10 @@ impl SensorEncoder {
                 }
                 let sr = self.msg.speed_ref.as_mut().expect("storage kept");
                 let sj = &mut sr.joints.as_mut().expect("built in new").joints;
-                let se = sr.external_joints.as_mut().map_or(&mut none, |e| &mut e.joints);
+                let se = sr
+                    .external_joints
+                    .as_mut()
+                    .map_or(&mut none, |e| &mut e.joints);
                 self.map.to_wire(v, sj, se)?;
             }
             None => {
@@ -608,9 +610,7 @@ impl Integrator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::proto::{
-        EgmClock, EgmFeedBack, EgmMciState, EgmMotorState, EgmRapidCtrlExecState,
-    };
+    use crate::proto::{EgmClock, EgmFeedBack, EgmMciState, EgmMotorState, EgmRapidCtrlExecState};
     use prost::Message;
 
     fn robot(seqno: u32, usec: u64, joints: &[f64], ext: &[f64]) -> EgmRobot {
@@ -651,7 +651,12 @@ mod tests {
         let map = AxisMap::new(7, SeventhAxis::Rotational).unwrap();
         let mut m = StateMapper::new(map, 100_000);
         let f = m
-            .map(&robot(1, 0, &[90.0, -45.0, 0.0, 180.0, 30.0, -30.0], &[60.0]))
+            .map(&robot(
+                1,
+                0,
+                &[90.0, -45.0, 0.0, 180.0, 30.0, -30.0],
+                &[60.0],
+            ))
             .unwrap();
         let pi = std::f64::consts::PI;
         let want = [pi / 2.0, -pi / 4.0, 0.0, pi, pi / 6.0, -pi / 6.0, pi / 3.0];
@@ -676,7 +681,10 @@ mod tests {
                 need: 1
             }
         );
-        assert!(e.to_string().contains("feedBack.externalJoints has 0 values"));
+        assert!(
+            e.to_string()
+                .contains("feedBack.externalJoints has 0 values")
+        );
         // a linear 7th axis: mm → m
         let mut ml = StateMapper::new(AxisMap::new(7, SeventhAxis::Linear).unwrap(), 100_000);
         let fl = ml.map(&robot(1, 0, &[0.0; 6], &[1250.0])).unwrap();
@@ -690,7 +698,12 @@ mod tests {
         m.map(&robot(10, 1_000_000, &[0.0; 6], &[0.0])).unwrap();
         // 4.032 ms later joint 0 moved 1 degree, the 7th axis -2 degrees
         let f = m
-            .map(&robot(11, 1_004_032, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], &[-2.0]))
+            .map(&robot(
+                11,
+                1_004_032,
+                &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                &[-2.0],
+            ))
             .unwrap();
         assert!(f.qd_derived);
         assert_eq!(f.time_source, TimeSource::FeedbackClock);
@@ -699,12 +712,22 @@ mod tests {
         assert!((f.qd[6] + 2.0 * want).abs() < 1e-9);
         // a lost message: the difference spans the real 8 ms
         let f = m
-            .map(&robot(13, 1_012_032, &[3.0, 0.0, 0.0, 0.0, 0.0, 0.0], &[-2.0]))
+            .map(&robot(
+                13,
+                1_012_032,
+                &[3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                &[-2.0],
+            ))
             .unwrap();
         assert!((f.qd[0] - 2.0f64.to_radians() / 0.008).abs() < 1e-9);
         // a gap longer than max_gap: velocity 0
         let f = m
-            .map(&robot(14, 1_200_000, &[4.0, 0.0, 0.0, 0.0, 0.0, 0.0], &[-2.0]))
+            .map(&robot(
+                14,
+                1_200_000,
+                &[4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                &[-2.0],
+            ))
             .unwrap();
         assert!(!f.qd_derived);
         assert_eq!(f.qd[0], 0.0);
@@ -730,7 +753,13 @@ mod tests {
         m.reset();
         let mut c0 = c.clone();
         c0.header.as_mut().unwrap().seqno = Some(2);
-        c0.feed_back.as_mut().unwrap().joints.as_mut().unwrap().joints = vec![1.0; 6];
+        c0.feed_back
+            .as_mut()
+            .unwrap()
+            .joints
+            .as_mut()
+            .unwrap()
+            .joints = vec![1.0; 6];
         m.map(&c0).unwrap();
         let f = m.map(&c).unwrap(); // two seqnos later: 8 ms nominal
         assert_eq!(f.time_source, TimeSource::Nominal);
@@ -782,7 +811,10 @@ mod tests {
             state: MotorsOff as i32,
         });
         assert!(!controller_status(&r).path_may_run);
-        assert_eq!(controller_status(&r).rapid, RapidCtrlExecStateType::RapidRunning);
+        assert_eq!(
+            controller_status(&r).rapid,
+            RapidCtrlExecStateType::RapidRunning
+        );
     }
 
     #[test]

@@ -660,11 +660,11 @@ mod tests {
         let f = r.feed_back.as_ref().unwrap();
         assert_eq!(f.joints.as_ref().unwrap().joints, vec![10.0, -20.0]);
         assert_eq!(f.external_joints.as_ref().unwrap().joints, vec![5.0]);
+        assert_eq!(f.time.as_ref().map(|t| (t.sec, t.usec)), Some((2, 500)));
         assert_eq!(
-            f.time.as_ref().map(|t| (t.sec, t.usec)),
-            Some((2, 500))
+            r.motor_state.unwrap().state,
+            MotorStateType::MotorsOn as i32
         );
-        assert_eq!(r.motor_state.unwrap().state, MotorStateType::MotorsOn as i32);
         assert_eq!(r.mci_state.unwrap().state, MciStateType::MciRunning as i32);
         assert_eq!(r.mci_convergence_met, Some(true));
         assert_eq!(
@@ -739,7 +739,14 @@ mod tests {
         assert_eq!(m.mci_convergence_met, None);
         assert_eq!(
             f.joints.as_ref().unwrap().joints,
-            small.feed_back.as_ref().unwrap().joints.as_ref().unwrap().joints
+            small
+                .feed_back
+                .as_ref()
+                .unwrap()
+                .joints
+                .as_ref()
+                .unwrap()
+                .joints
         );
     }
 

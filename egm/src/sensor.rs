@@ -232,7 +232,9 @@ impl Endpoint {
         match self.socket.send_to(bytes, to) {
             Ok(_) => {
                 self.answers += 1;
-                Ok(Some(runtime::clock::monotonic_ns().saturating_sub(self.last_rx_ns)))
+                Ok(Some(
+                    runtime::clock::monotonic_ns().saturating_sub(self.last_rx_ns),
+                ))
             }
             Err(e)
                 if matches!(

@@ -252,7 +252,11 @@ impl SimRobot {
             }
             self.core.tick(now, &mut out);
             for o in out.drain(..) {
-                let sock = if o.foreign { &self.foreign } else { &self.socket };
+                let sock = if o.foreign {
+                    &self.foreign
+                } else {
+                    &self.socket
+                };
                 match sock.send_to(&o.bytes, self.opts.sensor) {
                     Ok(_) => {}
                     Err(e)

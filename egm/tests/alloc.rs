@@ -89,5 +89,8 @@ fn the_receive_and_answer_path_allocates_nothing_per_datagram() {
     let c = path.link().counters();
     // seqno 0 again: a duplicate while it is inside the 64-seqno window
     // (newest 10..=63: 54 times), then late (936 times)
-    assert_eq!((c.applied, c.duplicated, c.reordered), (1000, 990 + 54, 936));
+    assert_eq!(
+        (c.applied, c.duplicated, c.reordered),
+        (1000, 990 + 54, 936)
+    );
 }

@@ -22,6 +22,10 @@ use shared_types::{Joints, MAX_JOINTS};
 
 const MS: u64 = 1_000_000;
 
+/// What a sensor loop saw: the applied states and the link's health, each
+/// with its time (s since the loop started).
+type Run = (Vec<(f64, Received)>, Vec<(f64, Health)>);
+
 struct Rig {
     ep: Endpoint,
     robot: Option<JoinHandle<Result<Report, SimError>>>,
@@ -72,11 +76,7 @@ impl Rig {
     /// answered with `target(t since start, state)` when it gives one; the
     /// link's health is polled every cycle (and on every 10 ms without a
     /// datagram).
-    fn run(
-        &mut self,
-        secs: f64,
-        mut target: impl FnMut(f64, &Received) -> Option<Joints>,
-    ) -> (Vec<(f64, Received)>, Vec<(f64, Health)>) {
+    fn run(&mut self, secs: f64, mut target: impl FnMut(f64, &Received) -> Option<Joints>) -> Run {
         let t0 = monotonic_ns();
         let end = t0 + (secs * 1e9) as u64;
         let mut got = Vec::new();
@@ -170,7 +170,10 @@ fn the_controller_follows_stepped_targets_within_the_servo_bound() {
         let s = f.seqno.unwrap();
         let pl = f.planned.unwrap()[0];
         let i = (pl / step).round() as usize;
-        assert!((pl - i as f64 * step).abs() < 1e-12, "planned {pl} is no target");
+        assert!(
+            (pl - i as f64 * step).abs() < 1e-12,
+            "planned {pl} is no target"
+        );
         if i > 0 {
             let a = first_answer_seqno[i];
             let behind = s.wrapping_sub(a);
@@ -190,7 +193,10 @@ fn the_controller_follows_stepped_targets_within_the_servo_bound() {
         assert!(f.status.path_may_run);
         assert_eq!(f.status.mode, ControllerMode::Running);
         for j in 0..n {
-            assert!(f.q[j] <= pl + 1e-9 && f.q[j] >= -1e-9, "monotone, no overshoot");
+            assert!(
+                f.q[j] <= pl + 1e-9 && f.q[j] >= -1e-9,
+                "monotone, no overshoot"
+            );
         }
     }
     // (c) the last plateau (8 steps, from 2.0 s) is reached within the lag's bound
@@ -204,14 +210,18 @@ fn the_controller_follows_stepped_targets_within_the_servo_bound() {
     );
     assert!(c.applied >= 500, "{c:?}");
     assert!(first_answer_seqno[0] > u32::MAX - 201);
-    assert!(got.last().unwrap().1.feedback.seqno.unwrap() < 400, "wrapped");
+    assert!(
+        got.last().unwrap().1.feedback.seqno.unwrap() < 400,
+        "wrapped"
+    );
     assert_eq!(report.status.counters.comm_timeouts, 0);
     assert!(report.status.counters.answers >= 500);
 }
 
 #[test]
 fn each_injected_fault_shows_in_the_link_counters() {
-    let faults = "drop@#100+3, dup@#200, reorder@#300..#302, corrupt@#400, delay=10ms@#450, foreign@#500";
+    let faults =
+        "drop@#100+3, dup@#200, reorder@#300..#302, corrupt@#400, delay=10ms@#450, foreign@#500";
     let mut rig = Rig::new(6, 100, |o| o.faults = FaultSchedule::parse(faults).unwrap());
     let (got, health) = rig.run(2.4, |_, r| Some(r.feedback.q));
     let (report, c) = rig.finish();
@@ -222,10 +232,16 @@ fn each_injected_fault_shows_in_the_link_counters() {
         assert!(!applied.contains(&s), "dropped {s} applied");
     }
     assert_eq!(applied.iter().filter(|&&s| s == 200).count(), 1);
-    assert!(!applied.contains(&300), "the late half of the swapped pair was applied");
+    assert!(
+        !applied.contains(&300),
+        "the late half of the swapped pair was applied"
+    );
     assert!(applied.contains(&301));
     assert!(!applied.contains(&400), "the corrupted one");
-    assert!(!applied.contains(&450), "the delayed one arrives after 451 and 452");
+    assert!(
+        !applied.contains(&450),
+        "the delayed one arrives after 451 and 452"
+    );
     assert!(applied.contains(&451) && applied.contains(&500));
     // 3 dropped + the corrupted one never arrives intact
     assert_eq!(c.lost, 4, "{c:?}");
@@ -237,7 +253,14 @@ fn each_injected_fault_shows_in_the_link_counters() {
     assert!(health.iter().all(|(_, h)| *h == Health::Ok));
     let k = report.status.counters;
     assert_eq!(
-        (k.dropped, k.duplicated, k.reordered, k.corrupted, k.delayed, k.foreign),
+        (
+            k.dropped,
+            k.duplicated,
+            k.reordered,
+            k.corrupted,
+            k.delayed,
+            k.foreign
+        ),
         (3, 1, 1, 1, 1, 1)
     );
     // every datagram is accounted for once
@@ -278,7 +301,10 @@ fn a_silent_robot_is_a_silence_fault_on_the_receiving_side() {
     assert_eq!(c.resyncs, 1, "the first datagram after the silence resyncs");
     assert_eq!(c.lost, 0, "a resync is not a gap: {c:?}");
     assert!(got.iter().any(|(_, r)| r.resync));
-    assert!(got.last().unwrap().0 > 1.9, "states again after the silence");
+    assert!(
+        got.last().unwrap().0 > 1.9,
+        "states again after the silence"
+    );
 }
 
 #[test]
@@ -295,7 +321,11 @@ fn motors_off_stops_the_path_and_on_resumes_it() {
         .map(|(_, r)| r)
         .collect();
     // 0.6 s of motors off: 150 states
-    assert!((145..=151).contains(&off.len()), "{} states with motors off", off.len());
+    assert!(
+        (145..=151).contains(&off.len()),
+        "{} states with motors off",
+        off.len()
+    );
     assert!(off.iter().all(|r| !r.feedback.status.path_may_run));
     // the arm stands still while the targets step on
     let q_off = off[0].feedback.q[0];
@@ -304,7 +334,11 @@ fn motors_off_stops_the_path_and_on_resumes_it() {
     let after = &got.last().unwrap().1.feedback;
     assert_eq!(after.status.mode, ControllerMode::Running);
     assert!(after.status.path_may_run);
-    assert!(after.q[0] > q_off + 4.0f64.to_radians(), "{} vs {q_off}", after.q[0]);
+    assert!(
+        after.q[0] > q_off + 4.0f64.to_radians(),
+        "{} vs {q_off}",
+        after.q[0]
+    );
     assert_eq!(report.status.counters.motors_off, 1);
     assert_eq!((c.lost, c.malformed), (0, 0));
 }
@@ -333,9 +367,10 @@ fn answers_stopping_ends_egm_with_the_controllers_timeout() {
     // the answers resume: EGM stays in error (a program restart is needed)
     rig.controls.send(Control::Motors(true)).unwrap();
     let (got2, _) = rig.run(0.3, |_, r| Some(r.feedback.q));
-    assert!(got2
-        .iter()
-        .all(|(_, r)| r.feedback.status.mode == ControllerMode::Error));
+    assert!(
+        got2.iter()
+            .all(|(_, r)| r.feedback.status.mode == ControllerMode::Error)
+    );
     rig.controls.send(Control::RestartEgm).unwrap();
     let (got3, _) = rig.run(0.2, |_, r| Some(r.feedback.q));
     assert_eq!(
