@@ -9,7 +9,11 @@ use snapcell_e2e::snapcell;
 
 #[test]
 fn bad_arguments_exit_2_naming_the_problem() {
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["--joints", "2", "--start", "1,2,3"],
+            "--start needs 2 finite values",
+        ),
         (
             &["--faults", "explode@1s"],
             "--faults: fault 'explode@1s': unknown kind 'explode'",

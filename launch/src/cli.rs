@@ -275,6 +275,10 @@ pub struct EgmRobotArgs {
     /// Measurement noise on the feedback (sigma, degrees).
     #[arg(long, default_value_t = 0.0)]
     pub noise: f64,
+    /// Start position, one value per joint in degrees (e.g. 0,-30,0,60,0,45,0;
+    /// a list that starts negative as --start=-10,30); default all 0.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub start: Vec<f64>,
 }
 
 /// `snapcell train`.

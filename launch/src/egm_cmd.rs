@@ -30,6 +30,15 @@ pub fn run(a: EgmRobotArgs) -> ExitCode {
         return crate::usage(&format!("--noise {} must be a number >= 0", a.noise));
     }
     let mut o = Options::new(a.sensor);
+    if !a.start.is_empty() {
+        if a.start.len() != usize::from(a.joints) || a.start.iter().any(|v| !v.is_finite()) {
+            return crate::usage(&format!(
+                "--start needs {} finite values in degrees (one per joint), got {:?}",
+                a.joints, a.start
+            ));
+        }
+        o.q0_deg[..a.start.len()].copy_from_slice(&a.start);
+    }
     o.bind = a.bind;
     o.joints = usize::from(a.joints);
     o.faults = faults;
