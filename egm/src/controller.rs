@@ -990,6 +990,39 @@ mod tests {
     }
 
     #[test]
+    fn measurement_noise_is_seeded_and_only_on_the_feedback() {
+        let run = |seed: u64| {
+            let cfg = ControllerConfig {
+                n_joints: 2,
+                noise_deg: 0.5,
+                seed,
+                ..Default::default()
+            };
+            let mut c = Controller::new(cfg).unwrap();
+            let mut out = Vec::new();
+            for k in 0..2000 {
+                c.tick(k * CYCLE_NS, &mut out);
+            }
+            (out, c.status().q_deg)
+        };
+        let (a, qa) = run(7);
+        let (b, _) = run(7);
+        let (other, _) = run(8);
+        assert_eq!(a, b, "same seed, same datagrams");
+        assert_ne!(a, other);
+        assert_eq!(qa, [0.0; MAX_JOINTS], "the true position has no noise");
+        let v: Vec<f64> = a.iter().map(|o| fb(o)[0]).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+        assert!(
+            mean.abs() < 0.05 && (sd - 0.5).abs() < 0.05,
+            "mean {mean}, sd {sd}"
+        );
+        let pl = decode(&a[5]).planned.unwrap().joints.unwrap().joints;
+        assert_eq!(pl, vec![0.0, 0.0], "the planned position has none");
+    }
+
+    #[test]
     fn a_long_stall_of_the_caller_skips_cycles() {
         let (mut c, _) = setup("", 1);
         let mut out = Vec::new();
