@@ -1,7 +1,7 @@
 //! Preflight of a primitive: would the arm's gate refuse its path?
 //!
-//! robot-io refuses a command that takes a joint past its position limit or
-//! faster towards it than the arm could still stop ([`stoppable_velocity`]
+//! robot-io refuses a command that accelerates a joint towards its position
+//! limit faster than the arm could still stop before it ([`stoppable_velocity`]
 //! with the joint's acceleration limit), and a refused command puts the arm
 //! into safe stop: the primitive then never ends. [`first_breach`] rolls the
 //! DMP out (its reference, as the generator produces it with no coupling
@@ -41,9 +41,9 @@ impl std::fmt::Display for PathBreach {
 }
 
 /// Rolls `dmp` out from its start at `dt` for 1.5 times its nominal
-/// duration (3τ: the fit takes τ as a third of the demonstration) and gives the first
-/// sample outside `[min, max]` or approaching a limit faster than
-/// `max_acceleration` can stop it.
+/// duration (3τ: the fit takes τ as a third of the demonstration) and gives
+/// the first sample outside `[min, max]`, or accelerating towards a limit
+/// while moving faster than `max_acceleration` can stop it before it.
 pub fn first_breach(
     dmp: &Dmp,
     min: &[f64; MAX_JOINTS],
@@ -55,12 +55,14 @@ pub fn first_breach(
     let steps = (4.5 * dmp.tau() / dt).ceil() as usize + 1;
     for (k, s) in dmp.rollout(steps, dt).iter().enumerate() {
         for j in 0..n {
-            let (y, v) = (s.y[j], s.yd[j]);
+            let (y, v, a) = (s.y[j], s.yd[j], s.ydd[j]);
             let up = stoppable_velocity(max[j] - y, max_acceleration[j], dt);
             let down = stoppable_velocity(y - min[j], max_acceleration[j], dt);
-            let limit = if y > max[j] || (v > 0.0 && v > up) {
+            // The gate's rule: a command accelerating towards a limit the arm
+            // could no longer stop before (one braking is taken).
+            let limit = if y > max[j] || (v > up && a > 0.0) {
                 max[j]
-            } else if y < min[j] || (v < 0.0 && -v > down) {
+            } else if y < min[j] || (v < -down && a < 0.0) {
                 min[j]
             } else {
                 continue;
@@ -103,7 +105,7 @@ mod tests {
         // Its goal past the limit: named at the limit's joint, going up.
         let b = first_breach(&reach(0.0, 1.2), &min, &max, &acc, 0.004).unwrap();
         assert_eq!((b.joint, b.limit), (0, 1.0));
-        assert!(b.position <= 1.0 + 1e-9 && b.velocity > 0.0, "{b}");
+        assert!(b.position > 0.9 && b.velocity > 0.0, "{b}");
         assert!(
             b.to_string()
                 .contains("unable to stop before its limit 1 rad"),

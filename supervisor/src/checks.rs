@@ -268,7 +268,8 @@ fn path_within_limits(
     let n = dmp.n_joints();
     let mut d = dmp.clone();
     let tolerance = dmp_process::sequencer::START_TOLERANCE;
-    if (0..n).any(|j| (d.start()[j] - q[j]).abs() > tolerance) {
+    let far = (0..n).any(|j| (d.start()[j] - q[j]).abs() > tolerance);
+    if far {
         d.set_start(&q[..n]).map_err(|e| e.to_string())?;
     }
     let (min, max) = cfg.robot.position_limits();
@@ -283,10 +284,13 @@ fn path_within_limits(
     }
     match motion::preflight::first_breach(&d, &min, &max, &acc, cfg.dt()) {
         None => Ok(()),
-        Some(b) => Err(format!(
+        Some(b) if far => Err(format!(
             "run from where the arm is ([{}]), its path would be refused by robot-io: {b} (the arm would go into safe stop with the primitive never done); take the arm nearer the DMP's start ([{}]) first",
             fmt_joints(&q[..n]),
             fmt_joints(&dmp.start()[..n])
+        )),
+        Some(b) => Err(format!(
+            "its path would be refused by robot-io even from its own start: {b} (the arm would go into safe stop with the primitive never done)"
         )),
     }
 }
@@ -339,7 +343,10 @@ fn demo_check(
                 lib.dmp(p).map_err(|e| format!("--parent {p}: {e}"))?;
             }
             None => {
-                parent = ran.and_then(|f| lib.entry_of(Path::new(f)));
+                // The entry that ran, if it is still a DMP of the library.
+                parent = ran
+                    .and_then(|f| lib.entry_of(Path::new(f)))
+                    .filter(|p| lib.dmp(p).is_ok());
                 if let Some(p) = &parent {
                     text.push_str(" --parent ");
                     text.push_str(p);

@@ -258,16 +258,22 @@ fn store(
         (_, _, Err(e)) => Formed::not_formed(&format!("demo start's arguments: {e}")),
         (_, _, Ok(spec)) if !spec.correct.enabled => Formed::not_asked("--no-correct"),
         (Ok(_), Ok(lib), Ok(spec)) => {
-            match form(
-                lib,
-                &demo,
-                &run,
-                &spec.correct,
-                n,
-                dt,
-                instance,
-                &created_at,
-            ) {
+            // A panic in the solver or the fit must not take the buffers
+            // with it (the 250 Hz thread waits for them back).
+            let formed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                form(
+                    lib,
+                    &demo,
+                    &run,
+                    &spec.correct,
+                    n,
+                    dt,
+                    instance,
+                    &created_at,
+                )
+            }))
+            .unwrap_or_else(|_| Err("the correction panicked (a bug): see robot-io's log".into()));
+            match formed {
                 Ok(f) => f,
                 Err(why) => {
                     tracing::warn!("demonstration '{}': no corrected DMP: {why}", demo.name);

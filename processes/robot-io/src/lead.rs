@@ -451,6 +451,14 @@ impl LastRun {
         }
     }
 
+    /// Ends the run now (keeping its rows): the arm was taken over by the
+    /// hand before it had rested [`REST_CYCLES`], and what the hand does is
+    /// not part of it.
+    pub fn close(&mut self) {
+        self.active = false;
+        self.rest_cycles = REST_CYCLES;
+    }
+
     /// The last run's rows (row-major), once it has ended; why not otherwise.
     pub fn path(&self) -> Result<&[f64], &'static str> {
         if self.active {
@@ -1080,5 +1088,16 @@ mod tests {
         }
         assert_eq!(l.path().unwrap()[0], 0.0);
         assert_eq!(l.path().unwrap().len(), 5 + REST_CYCLES as usize);
+        // Taken over by the hand before it rested: closed where it stands,
+        // and what follows at rest is not added to it.
+        for k in 0..3 {
+            l.push(&q(k as f64), false);
+        }
+        l.push(&q(2.0), true);
+        assert!(l.path().is_err(), "still running");
+        l.close();
+        assert_eq!(l.path().unwrap(), &[0.0, 1.0, 2.0, 2.0]);
+        l.push(&q(7.0), true);
+        assert_eq!(l.path().unwrap().len(), 4);
     }
 }

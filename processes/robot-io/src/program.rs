@@ -506,6 +506,8 @@ impl Lead {
                     return;
                 }
                 self.text = *text;
+                // The run ends where the hand takes the arm over.
+                self.last_run.close();
                 let operator = text.as_str().split_whitespace().any(|w| w == "--operator");
                 let path = if operator {
                     let Some(mut buf) = self.path_buf.take() else {

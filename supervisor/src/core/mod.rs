@@ -617,7 +617,16 @@ impl Core {
     /// Whether a primitive `dmp run` queues now starts at once from where
     /// the arm is (nothing queued or executing).
     pub fn starts_from_the_arm(&self) -> bool {
-        self.queued.is_empty() && self.motion_status != Some(shared_types::MotionStatus::Executing)
+        // The live dmp's list: the config's tasks, the finished files, the
+        // files kept (the last one that ran stays until the next starts).
+        let len = self.tasks + self.queue_done + self.queued.len() as u32;
+        let exhausted = match self.primitive {
+            Some(p) => p + 1 == len,
+            None => len == 0,
+        };
+        exhausted
+            && self.pending.is_none()
+            && self.motion_status != Some(shared_types::MotionStatus::Executing)
     }
 
     /// The DMP file of the newest primitive that ran (a task's or a `dmp

@@ -895,12 +895,26 @@ fn a_restarted_generator_resumes_the_sequence_with_the_queued_files() {
     );
     assert_eq!(c.sent.last().unwrap().3, "/d/a.json");
     assert_eq!(c.core.ran_file(), None, "queued, not run yet");
+    assert!(!c.core.starts_from_the_arm(), "one is queued before it");
     c.on(Event::Reference {
         primitive: 0,
         status: Some(MotionStatus::Executing),
     });
     // The file that runs is what a demonstration's correction names.
     assert_eq!(c.core.ran_file(), Some("/d/a.json"));
+    assert!(!c.core.starts_from_the_arm(), "one is executing");
+    c.on(Event::Reference {
+        primitive: 0,
+        status: Some(MotionStatus::Done),
+    });
+    assert!(
+        c.core.starts_from_the_arm(),
+        "the last one is done: the next starts from the arm"
+    );
+    c.on(Event::Reference {
+        primitive: 0,
+        status: Some(MotionStatus::Executing),
+    });
     // A reference while holding does not move the index.
     c.on(Event::Reference {
         primitive: 5,
@@ -1373,10 +1387,14 @@ fn the_queue_counts_after_the_tasks_of_the_config() {
         "mode = \"tasks\"\ntasks = [{ name = \"a\", file = \"/d/a.json\" }, { name = \"b\", file = \"/d/b.json\" }]",
     )]);
     c.start();
+    assert!(
+        !c.core.starts_from_the_arm(),
+        "the config's tasks run before a queued file"
+    );
     for f in ["/d/q0.json", "/d/q1.json"] {
         c.command("dmp run", Request::DmpRun { file: f.into() });
     }
-    for primitive in [0, 1, 2] {
+    for (primitive, file) in [(0, "/d/a.json"), (1, "/d/b.json"), (2, "/d/q0.json")] {
         c.on(Event::Reference {
             primitive,
             status: Some(MotionStatus::Executing),
@@ -1386,12 +1404,16 @@ fn the_queue_counts_after_the_tasks_of_the_config() {
             2,
             "primitive {primitive}: the config's or q0 runs"
         );
+        assert_eq!(c.core.ran_file(), Some(file));
+        assert!(!c.core.starts_from_the_arm());
     }
     c.on(Event::Reference {
         primitive: 3,
         status: Some(MotionStatus::Done),
     });
     assert_eq!(c.core.queued(), ["/d/q1.json"]);
+    assert_eq!(c.core.ran_file(), Some("/d/q1.json"));
+    assert!(c.core.starts_from_the_arm(), "all done");
     let pid = c.pid("dmp");
     c.exit(pid, ExitKind::Signal(9));
     c.run(300);
