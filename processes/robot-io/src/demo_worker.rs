@@ -386,3 +386,161 @@ fn form(
         text: fixed(&text),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lead::Ended;
+
+    /// A 1-joint reach 0 → 1 rad (2 s) and a demonstration that goes back
+    /// to 0.6 and on to 0.8: the mark at its turn.
+    fn run_and_demo() -> (Vec<f64>, Vec<f64>, usize) {
+        let s = |k: usize, n: usize| {
+            let x = k as f64 / n as f64;
+            10.0 * x.powi(3) - 15.0 * x.powi(4) + 6.0 * x.powi(5)
+        };
+        let run: Vec<f64> = (0..=500).map(|k| s(k, 500)).collect();
+        let mut demo: Vec<f64> = (0..=250).map(|k| 1.0 - 0.4 * s(k, 250)).collect();
+        let turn = demo.len() - 1;
+        demo.extend((1..=250).map(|k| 0.6 + 0.2 * s(k, 250)));
+        (run, demo, turn)
+    }
+
+    fn recording(name: &str, rows: Vec<f64>, mark_row: Option<usize>) -> Recording {
+        Recording {
+            name: FixedStr::new(name),
+            rows,
+            mark_row,
+            ended: Ended::Stopped,
+            limited_cycles: 0,
+        }
+    }
+
+    fn stored(r: Reply) -> (Vec<f64>, Option<Vec<f64>>, Result<String, String>, Formed) {
+        match r {
+            Reply::Stored {
+                buf,
+                run,
+                result,
+                formed,
+            } => (
+                buf,
+                run,
+                result.map(|p| p.to_string()).map_err(|e| e.to_string()),
+                formed,
+            ),
+            r => panic!("{r:?}"),
+        }
+    }
+
+    #[test]
+    fn a_stored_demonstration_with_a_mark_becomes_a_corrected_dmp_with_its_history() {
+        let dir = tempfile::tempdir().unwrap();
+        let lib_dir = Ok(dir.path().to_path_buf());
+        let (run, demo, turn) = run_and_demo();
+        let (given_run, given_demo) = (run.clone(), demo.clone());
+        let (run_cap, demo_cap) = (given_run.capacity(), given_demo.capacity());
+        let text = "fix --hand /h.csv --parent place --lambda 2";
+        let reply = store(
+            recording("fix", given_demo, Some(turn)),
+            text,
+            Ok(given_run),
+            1,
+            0.004,
+            "t",
+            &lib_dir,
+        );
+        let (buf, back, result, formed) = stored(reply);
+        // Both buffers come back whole, for the next demonstration.
+        assert_eq!(
+            (buf.capacity(), back.unwrap().capacity()),
+            (demo_cap, run_cap)
+        );
+        assert!(result.unwrap().ends_with("fix"));
+        assert_eq!(formed.state, CorrectionState::Formed, "{}", formed.text);
+        assert_eq!(formed.dmp.as_str(), "fix-dmp");
+        let lib = Library::open(dir.path()).unwrap();
+        let file = lib.dmp("fix-dmp").unwrap();
+        assert_eq!(file.parent.as_deref(), Some("place"));
+        assert_eq!(file.demonstrations, ["fix-run", "fix"]);
+        assert_eq!(file.lambda, Some(2.0));
+        assert_eq!(file.retained_until, formed.retained_until);
+        // M is the run's sample nearest to where the corrective part starts (0.6 rad).
+        let m = formed.retained_until.unwrap();
+        assert!((run[m - 1] - 0.6).abs() < 0.01, "M {m}: {}", run[m - 1]);
+        let kept = lib.demonstration("fix-run").unwrap();
+        assert_eq!((kept.rows, kept.mark_row), (run, None));
+        assert!(
+            formed.text.as_str().starts_with(&format!("M {m} of 501")),
+            "{}",
+            formed.text
+        );
+    }
+
+    #[test]
+    fn without_a_mark_a_run_or_a_free_name_there_is_no_corrected_dmp_and_the_demonstration_is_kept()
+    {
+        let dir = tempfile::tempdir().unwrap();
+        let lib_dir = Ok(dir.path().to_path_buf());
+        let lib = Library::open(dir.path()).unwrap();
+        let (run, demo, turn) = run_and_demo();
+        let case = |name: &str, mark, run: Result<Vec<f64>, &'static str>, extra: &str| {
+            let text = format!("{name} --hand /h.csv{extra}");
+            stored(store(
+                recording(name, demo.clone(), mark),
+                &text,
+                run,
+                1,
+                0.004,
+                "t",
+                &lib_dir,
+            ))
+        };
+        let (_, _, result, f) = case("a", None, Ok(run.clone()), "");
+        assert!(result.is_ok());
+        assert_eq!(f.state, CorrectionState::NotFormed);
+        assert!(
+            f.text.as_str().contains("no mark was pressed in 'a'"),
+            "{}",
+            f.text
+        );
+        assert!(!lib.contains("a-run") && !lib.contains("a-dmp"));
+        let (_, back, _, f) = case("b", Some(turn), Err("the arm has not run a path"), "");
+        assert!(back.is_none());
+        assert!(
+            f.text
+                .as_str()
+                .contains("no run to correct: the arm has not run"),
+            "{}",
+            f.text
+        );
+        let (_, _, _, f) = case("c", Some(turn), Ok(run.clone()), " --no-correct");
+        assert_eq!(f.state, CorrectionState::None);
+        assert!(lib.contains("c") && !lib.contains("c-run"));
+        // The corrected DMP's name taken meanwhile: the demonstration and
+        // its run are kept, the DMP is not formed, the entry is not touched.
+        lib.save_demonstration(&Demonstration {
+            name: "d-dmp".into(),
+            dims: 1,
+            rows: vec![0.0; 3],
+            mark_row: None,
+            created_at: "2026-01-01T00:00:00Z".into(),
+            source: "in the way".into(),
+        })
+        .unwrap();
+        let (_, _, result, f) = case("d", Some(turn), Ok(run.clone()), "");
+        assert!(result.is_ok());
+        assert_eq!(f.state, CorrectionState::NotFormed);
+        assert!(
+            f.text.as_str().contains("the corrected DMP was not stored"),
+            "{}",
+            f.text
+        );
+        assert!(lib.contains("d") && lib.contains("d-run"));
+        assert_eq!(lib.demonstration("d-dmp").unwrap().source, "in the way");
+        // Every demonstration was stored.
+        for n in ["a", "b", "c", "d"] {
+            assert!(lib.demonstration(n).is_ok(), "{n}");
+        }
+    }
+}
