@@ -313,4 +313,44 @@ mod tests {
         assert_eq!(j["mode"], "starting");
         assert_eq!(j["seq"], 0);
     }
+
+    #[test]
+    fn the_demo_line_and_json_show_the_corrected_dmp_or_why_there_is_none() {
+        use shared_types::{CorrectionState, DemoState, DemoStatus};
+        let mut d = DemoStatus {
+            state: DemoState::Stored.code(),
+            name: FixedStr::new("fix"),
+            rows: 900,
+            mark_row: 412,
+            result: FixedStr::new("/lib/fix"),
+            correction_state: CorrectionState::Formed.code(),
+            retained_until: 377,
+            dmp: FixedStr::new("fix-dmp"),
+            correction: FixedStr::new("M 377 of 800, fast in 0.21 ms"),
+            ..DemoStatus::default()
+        };
+        let v = DemoView::from(&d);
+        assert_eq!(
+            v.line(),
+            "demo fix: stored, 900 rows, mark at row 412, stored in /lib/fix; corrected DMP 'fix-dmp' (M 377): run it with dmp run fix-dmp"
+        );
+        let j = serde_json::to_value(&v).unwrap();
+        assert_eq!(
+            (j["correction"].as_str(), j["dmp"].as_str()),
+            (Some("formed"), Some("fix-dmp"))
+        );
+        assert_eq!(j["retained_until"], 377);
+        d.correction_state = CorrectionState::NotFormed.code();
+        d.dmp = FixedStr::empty();
+        d.retained_until = -1;
+        d.correction = FixedStr::new("no mark was pressed in 'fix'");
+        let v = DemoView::from(&d);
+        assert!(
+            v.line()
+                .ends_with("; no corrected DMP: no mark was pressed in 'fix'"),
+            "{}",
+            v.line()
+        );
+        assert_eq!((v.dmp, v.retained_until), (None, None));
+    }
 }

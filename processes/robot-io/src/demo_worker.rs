@@ -339,11 +339,16 @@ fn form(
     };
     let outcome = correction::correct(&problem, correction::Solver::Auto).map_err(|e| {
         format!(
-            "{e} (deficient = entry '{}', corrective = entry '{}')",
+            "correcting run '{}' by demonstration '{}': {e}",
             spec.run, demo.name
         )
     })?;
-    let dmp = correction::fit_merged(&outcome.merged, n, dt).map_err(|e| e.to_string())?;
+    let dmp = correction::fit_merged(&outcome.merged, n, dt).map_err(|e| {
+        format!(
+            "fitting the DMP of run '{}' corrected by '{}': {e}",
+            spec.run, demo.name
+        )
+    })?;
     let r = &outcome.report;
     let history = correction::History {
         description: format!(
@@ -363,7 +368,7 @@ fn form(
         .save_dmp(&spec.dmp, &file)
         .map_err(|e| format!("the corrected DMP was not stored: {e}"))?;
     let text = format!(
-        "M {} of {}, {} in {:.2} ms, deviation {:.4}, second difference {:.2e}, end residuals {:.0e}/{:.0e}: {}",
+        "M {} of {}, {} in {:.2} ms, deviation {:.4}, second difference {:.2e}, end residuals {:.0e}/{:.0e}; {}",
         r.retained_until,
         run.len() / n.max(1),
         r.solver,
