@@ -475,8 +475,14 @@ fn model_file(file: &str, cfg: &CellConfig, role: Role) -> Result<SwappedModel, 
 mod tests {
     use super::*;
 
-    #[test]
-    fn dmp_run_takes_a_library_entry_by_name() {
+    /// The default cell with its DMP library in a temporary directory (kept
+    /// while the first value lives), and the 7-joint reach DMP.
+    fn cell_with_library() -> (
+        tempfile::TempDir,
+        CellConfig,
+        motion::library::Library,
+        motion::file::DmpFile,
+    ) {
         let lib_dir = tempfile::tempdir().unwrap();
         let text = format!(
             "{}\n[library]\ndir = \"{}\"\n",
@@ -491,6 +497,12 @@ mod tests {
             Some(7),
         )
         .unwrap();
+        (lib_dir, cfg, lib, reach)
+    }
+
+    #[test]
+    fn dmp_run_takes_a_library_entry_by_name() {
+        let (_lib_dir, cfg, lib, reach) = cell_with_library();
         lib.save_dmp("reach", &reach).unwrap();
         let want = lib.dmp_path("reach").display().to_string();
         assert_eq!(dmp_file("reach", None, &cfg), Ok(want));
@@ -528,20 +540,7 @@ mod tests {
 
     #[test]
     fn a_demo_start_names_the_dmp_that_ran_as_the_corrected_dmps_parent() {
-        let lib_dir = tempfile::tempdir().unwrap();
-        let text = format!(
-            "{}\n[library]\ndir = \"{}\"\n",
-            include_str!("../../config/cell.toml").replace("[library]\n", ""),
-            lib_dir.path().display()
-        );
-        let cfg = CellConfig::parse(&text, "cell.toml").unwrap();
-        let lib = motion::library::Library::open(lib_dir.path()).unwrap();
-        let reach = motion::file::parse_file(
-            include_str!("../../config/dmp/reach7.json"),
-            "reach7.json",
-            Some(7),
-        )
-        .unwrap();
+        let (_lib_dir, cfg, lib, reach) = cell_with_library();
         lib.save_dmp("place", &reach).unwrap();
         let ran = lib.dmp_path("place").display().to_string();
         let job = |args: &str, ran: Option<&str>| {
