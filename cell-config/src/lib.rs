@@ -38,7 +38,10 @@ pub use error::{ConfigError, Invalid};
 pub use library::LibrarySection;
 pub use logger::LoggerSection;
 pub use processes::{HandoverKind, ProcessConfig, RealtimeConfig, RestartPolicy, Role, SwapConfig};
-pub use robot::{Backend, ConditionsConfig, PerturbationConfig, PerturbationKind, RobotSection};
+pub use robot::{
+    Backend, ConditionsConfig, DEFAULT_EGM_TIMEOUT_MS, EgmConfig, PerturbationConfig,
+    PerturbationKind, RobotSection,
+};
 
 use error::{line_column, one_line};
 

@@ -13,6 +13,10 @@ pub enum Backend {
     /// The built-in simulated arm.
     #[default]
     Sim,
+    /// An ABB robot over Externally Guided Motion (UDP; `[robot.egm]`).
+    /// Reserved: the config accepts it, robot-io refuses to start with it
+    /// until the EGM backend is built (notes §36).
+    Egm,
 }
 
 impl Backend {
@@ -20,6 +24,7 @@ impl Backend {
     pub fn as_str(self) -> &'static str {
         match self {
             Backend::Sim => "sim",
+            Backend::Egm => "egm",
         }
     }
 }
@@ -28,9 +33,13 @@ impl Backend {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSection {
-    /// Backend: `sim` (the built-in simulated arm).
+    /// Backend: `sim` (the built-in simulated arm) or `egm` (an ABB robot
+    /// over EGM, `[robot.egm]`; reserved, see [`Backend::Egm`]).
     #[serde(default)]
     pub backend: Backend,
+    /// The EGM link (`backend = "egm"`; ignored by the simulated arm).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub egm: Option<EgmConfig>,
     /// Robot model name (informational; selects the default limits).
     #[serde(default = "default_model")]
     pub model: String,
@@ -76,6 +85,62 @@ pub struct RobotSection {
     /// and a recording that reaches it ends there, with a warning.
     #[serde(default = "default_demo_max_s")]
     pub demo_max_s: f64,
+}
+
+/// `[robot.egm]`: where robot-io meets the robot's EGM messages.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EgmConfig {
+    /// The local address robot-io listens on for the robot's `EgmRobot`
+    /// datagrams (an IP address; `0.0.0.0`: every interface).
+    #[serde(default = "default_egm_address")]
+    pub address: String,
+    /// The UDP port (1..=65535; the robot controller's UDP device sends to it).
+    pub port: u16,
+    /// Silence from the robot longer than this is a fault: safe stop (ms,
+    /// 1..=10000).
+    #[serde(default = "default_egm_timeout_ms")]
+    pub timeout_ms: u32,
+}
+
+fn default_egm_address() -> String {
+    "0.0.0.0".into()
+}
+
+/// The default of `robot.egm.timeout_ms`.
+pub const DEFAULT_EGM_TIMEOUT_MS: u32 = 100;
+
+fn default_egm_timeout_ms() -> u32 {
+    DEFAULT_EGM_TIMEOUT_MS
+}
+
+/// The rules of `[robot.egm]` (and that `backend = "egm"` has one).
+fn validate_egm(r: &RobotSection) -> Result<(), Invalid> {
+    let Some(e) = &r.egm else {
+        if r.backend == Backend::Egm {
+            return bad(
+                "robot.egm",
+                "backend \"egm\" needs a [robot.egm] table with at least port",
+            );
+        }
+        return Ok(());
+    };
+    if e.address.parse::<std::net::IpAddr>().is_err() {
+        return bad(
+            "robot.egm.address",
+            format!("'{}' is not an IP address", e.address),
+        );
+    }
+    if e.port == 0 {
+        return bad("robot.egm.port", "0 is out of range 1..=65535");
+    }
+    if !(1..=10_000).contains(&e.timeout_ms) {
+        return bad(
+            "robot.egm.timeout_ms",
+            format!("{} ms is out of range 1..=10000 ms", e.timeout_ms),
+        );
+    }
+    Ok(())
 }
 
 /// The default of `robot.demo_max_s` (s).
@@ -250,6 +315,7 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
         );
     }
     validate_position_limits(r)?;
+    validate_egm(r)?;
     for (key, values) in [
         ("robot.max_velocity", &r.max_velocity),
         ("robot.max_acceleration", &r.max_acceleration),
@@ -398,6 +464,33 @@ mod tests {
                 with("[robot]\nbackend = \"real\""),
                 "robot.backend",
                 "unknown variant `real`",
+            ),
+            (
+                with("[robot]\nbackend = \"egm\""),
+                "robot.egm",
+                "needs a [robot.egm] table",
+            ),
+            (
+                with(
+                    "[robot]\nbackend = \"egm\"\n[robot.egm]\naddress = \"localhost\"\nport = 6510",
+                ),
+                "robot.egm.address",
+                "'localhost' is not an IP address",
+            ),
+            (
+                with("[robot.egm]\nport = 0"),
+                "robot.egm.port",
+                "0 is out of range 1..=65535",
+            ),
+            (
+                with("[robot.egm]\nport = 6510\ntimeout_ms = 0"),
+                "robot.egm.timeout_ms",
+                "0 ms is out of range 1..=10000 ms",
+            ),
+            (
+                with("[robot.egm]\nport = 6510\nrate = 4"),
+                "robot.egm",
+                "unknown field `rate`",
             ),
             (
                 with("[robot]\njoints = 0"),
@@ -591,6 +684,19 @@ mod tests {
             assert!(text.contains(kind.as_str()));
         }
         assert_eq!(accepted(crate::testing::BASE).robot.backend, Backend::Sim);
+        // `egm` is reserved: accepted with its link, the defaults filled in.
+        let egm = accepted(&with(
+            "[robot]\nbackend = \"egm\"\n[robot.egm]\nport = 6510",
+        ));
+        assert_eq!(egm.robot.backend, Backend::Egm);
+        assert_eq!(
+            egm.robot.egm,
+            Some(EgmConfig {
+                address: "0.0.0.0".into(),
+                port: 6510,
+                timeout_ms: DEFAULT_EGM_TIMEOUT_MS,
+            })
+        );
     }
 
     #[test]

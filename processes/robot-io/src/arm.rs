@@ -13,11 +13,11 @@
 //! limit ([`motion::plant::stoppable_velocity`]). A command that would need
 //! that cap ([`SimArm::limit_breach`]) is the caller's to refuse.
 
-use motion::plant::{
-    Conditions, Perturbation, Plant, PlantError, PositionLimits, stoppable_velocity,
-};
+use motion::plant::{Conditions, Perturbation, Plant, PlantError, PositionLimits};
 use motion::rng::Rng;
 use shared_types::{Joints, MAX_JOINTS};
+
+use crate::backend::{BackendMode, ClockSource, Command, JointLimits, Read, RobotBackend};
 
 /// Limits and model parameters of the simulated arm.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,33 +44,13 @@ pub struct ArmParams {
     pub conditions: Conditions,
 }
 
-/// A command that would take a joint past its position limit.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LimitBreach {
-    /// The joint.
-    pub joint: usize,
-    /// Its position after the command's step (rad).
-    pub position: f64,
-    /// Its velocity after the step (rad/s).
-    pub velocity: f64,
-    /// The limit it would pass or could no longer stop before (rad).
-    pub limit: f64,
-}
-
-impl std::fmt::Display for LimitBreach {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "joint {} would reach {:.4} rad at {:.3} rad/s, past or unable to stop before its limit {} rad",
-            self.joint, self.position, self.velocity, self.limit
-        )
-    }
-}
+pub use crate::backend::LimitBreach;
 
 /// The simulated arm's state.
 #[derive(Debug, Clone)]
 pub struct SimArm {
     params: ArmParams,
+    limits: JointLimits,
     plant: Plant,
     tau: Joints,
     rng: Rng,
@@ -89,8 +69,16 @@ impl SimArm {
         // The torque noise has its own stream, so that it never shifts the
         // plant's noise (the numbers the paper's scenario depends on).
         let rng = Rng::new(params.seed ^ 0x746f_7271_7565);
+        let limits = JointLimits {
+            n: params.n,
+            max_velocity: params.max_velocity,
+            max_acceleration: params.max_acceleration,
+            position_min: params.position_min,
+            position_max: params.position_max,
+        };
         Ok(Self {
             params,
+            limits,
             plant,
             tau: [0.0; MAX_JOINTS],
             rng,
@@ -139,29 +127,13 @@ impl SimArm {
 
     /// Whether every joint is at rest (true |q̇| below `eps`).
     pub fn at_rest(&self, eps: f64) -> bool {
-        self.true_qd()[..self.params.n]
-            .iter()
-            .all(|v| v.abs() < eps)
+        self.limits.at_rest(self.true_qd(), eps)
     }
 
     /// Clamps `accel` to the acceleration limit and to what keeps the
     /// velocity within its limit after a step of `dt`.
     pub fn limit(&self, accel: &Joints, dt: f64) -> Joints {
-        let qd = self.true_qd();
-        let mut a = [0.0; MAX_JOINTS];
-        for j in 0..self.params.n {
-            let amax = self.params.max_acceleration[j];
-            let vmax = self.params.max_velocity[j];
-            let mut aj = accel[j].clamp(-amax, amax);
-            let v_next = qd[j] + aj * dt;
-            if v_next > vmax {
-                aj = ((vmax - qd[j]) / dt).clamp(-amax, amax);
-            } else if v_next < -vmax {
-                aj = ((-vmax - qd[j]) / dt).clamp(-amax, amax);
-            }
-            a[j] = aj;
-        }
-        a
+        self.limits.limit(self.true_qd(), accel, dt)
     }
 
     /// Whether the (already limited) acceleration `accel` for a step of
@@ -173,26 +145,8 @@ impl SimArm {
     /// (a co-worker's push) drives towards it is the arm's to stop, and a
     /// command that holds or slows it is not refused for that.
     pub fn limit_breach(&self, accel: &Joints, dt: f64) -> Option<LimitBreach> {
-        let (q, qd) = (self.true_q(), self.true_qd());
-        let p = &self.params;
-        (0..p.n).find_map(|j| {
-            let v = qd[j] + accel[j] * dt;
-            let up = stoppable_velocity(p.position_max[j] - q[j], p.max_acceleration[j], dt);
-            let down = stoppable_velocity(q[j] - p.position_min[j], p.max_acceleration[j], dt);
-            let limit = if v > up && accel[j] > 0.0 {
-                p.position_max[j]
-            } else if v < -down && accel[j] < 0.0 {
-                p.position_min[j]
-            } else {
-                return None;
-            };
-            Some(LimitBreach {
-                joint: j,
-                position: q[j] + v * dt,
-                velocity: v,
-                limit,
-            })
-        })
+        self.limits
+            .limit_breach(self.true_q(), self.true_qd(), accel, dt)
     }
 
     /// Lead-through: the acceleration that takes the arm to `target` at the
@@ -203,31 +157,14 @@ impl SimArm {
     /// then goes as far as its limits let it (the plant stops it at a
     /// position limit), and the caller counts the cycle.
     pub fn follow(&self, target: &Joints, dt: f64) -> (Joints, bool) {
-        let (q, qd) = (self.true_q(), self.true_qd());
-        let p = &self.params;
-        let mut want = [0.0; MAX_JOINTS];
-        let mut limited = false;
-        for j in 0..p.n {
-            let t = target[j].clamp(p.position_min[j], p.position_max[j]);
-            limited |= t != target[j];
-            want[j] = ((t - q[j]) / dt - qd[j]) / dt;
-        }
-        let a = self.limit(&want, dt);
-        limited |= (0..p.n).any(|j| (a[j] - want[j]).abs() > 1e-9 * (1.0 + want[j].abs()));
-        limited |= self.limit_breach(&a, dt).is_some();
-        (a, limited)
+        self.limits
+            .follow(self.true_q(), self.true_qd(), target, dt)
     }
 
     /// The acceleration that brings the arm to rest fastest within the
     /// acceleration limit (zero at rest): the safe-stop brake.
     pub fn brake(&self, dt: f64) -> Joints {
-        let qd = self.true_qd();
-        let mut a = [0.0; MAX_JOINTS];
-        for j in 0..self.params.n {
-            let amax = self.params.max_acceleration[j];
-            a[j] = (-qd[j] / dt).clamp(-amax, amax);
-        }
-        a
+        self.limits.brake(self.true_qd(), dt)
     }
 
     /// Advances one step of `dt` with the (already limited) acceleration
@@ -244,6 +181,71 @@ impl SimArm {
             };
             self.tau[j] = p.inertia[j] * accel[j] + p.viscous_friction[j] * qd[j] + noise;
         }
+    }
+}
+
+/// The simulated arm as a backend: it ticks on robot-io's timer, its read
+/// never waits (the state is the plant's measurement, current whenever
+/// asked), its write steps the plant by the gate's acceleration, and it is
+/// always ready.
+impl RobotBackend for SimArm {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+
+    fn clock(&self) -> ClockSource {
+        ClockSource::Timer
+    }
+
+    fn read(&mut self, _deadline_ns: u64) -> Read {
+        Read::State { rx_ns: 0 }
+    }
+
+    fn write(&mut self, cmd: &Command) {
+        if !cmd.stand {
+            self.step(&cmd.qdd, cmd.dt);
+        }
+    }
+
+    fn mode(&self) -> BackendMode {
+        BackendMode::Ready
+    }
+
+    fn limits(&self) -> &JointLimits {
+        &self.limits
+    }
+
+    fn q(&self) -> Joints {
+        SimArm::q(self)
+    }
+
+    fn qd(&self) -> Joints {
+        SimArm::qd(self)
+    }
+
+    fn tau(&self) -> &Joints {
+        SimArm::tau(self)
+    }
+
+    fn time(&self) -> f64 {
+        SimArm::time(self)
+    }
+
+    fn true_q(&self) -> &Joints {
+        SimArm::true_q(self)
+    }
+
+    fn true_qd(&self) -> &Joints {
+        SimArm::true_qd(self)
+    }
+
+    fn at_rest(&self, eps: f64) -> bool {
+        SimArm::at_rest(self, eps)
+    }
+
+    fn perturb(&mut self, p: Perturbation) -> bool {
+        self.add_perturbation(p);
+        true
     }
 }
 

@@ -5,17 +5,21 @@ use motion::plant::{ALL_JOINTS, Conditions, Knot, Perturbation};
 use runtime::config::{CellConfig, PerturbationConfig, PerturbationKind, RobotSection};
 use shared_types::{CellMode, JointCommand, JointState, Joints, MAX_JOINTS};
 
-use crate::arm::{ArmParams, LimitBreach, SimArm};
+use crate::arm::{ArmParams, SimArm};
+use crate::backend::{
+    ClockSource, Command, Hardware, Lifecycle, LimitBreach, Read, RobotBackend, TransitionError,
+};
 use crate::gate::{Gate, Outcome, REST_EPS};
 
 /// Cycles a stopping robot-io brakes beyond what its limits need before it
 /// exits anyway (see [`RobotCore::cycles_to_rest`]).
 pub const EXIT_MARGIN_CYCLES: u64 = 10;
 
-/// The arm and its gate, stepped once per cycle.
+/// The arm (a backend in its lifecycle, [`crate::backend`]) and its gate,
+/// stepped once per cycle; the simulated arm unless said otherwise.
 #[derive(Debug, Clone)]
-pub struct RobotCore {
-    arm: SimArm,
+pub struct RobotCore<B = SimArm> {
+    hw: Hardware<B>,
     gate: Gate,
     n: u32,
     dt: f64,
@@ -150,8 +154,8 @@ pub fn perturbation(p: &PerturbationConfig, n: u32) -> Perturbation {
     }
 }
 
-impl RobotCore {
-    /// The robot of a (validated) cell config.
+impl RobotCore<SimArm> {
+    /// The simulated arm of a (validated) cell config, configured and active.
     pub fn from_config(cfg: &CellConfig) -> Result<Self, String> {
         let r = &cfg.robot;
         let n = r.joints;
@@ -183,12 +187,26 @@ impl RobotCore {
         for p in &r.perturbations {
             arm.add_perturbation(perturbation(p, n));
         }
+        let mut core = RobotCore::new(cfg, arm).map_err(|e| format!("robot backend sim: {e}"))?;
+        core.activate()
+            .map_err(|e| format!("robot backend sim: {e}"))?;
+        Ok(core)
+    }
+}
+
+impl<B: RobotBackend> RobotCore<B> {
+    /// The robot of a (validated) cell config on `backend`, configured
+    /// (lifecycle inactive: [`RobotCore::activate`] lets the path run).
+    pub fn new(cfg: &CellConfig, backend: B) -> Result<Self, TransitionError> {
+        let c = &cfg.robot.conditions;
         let measurement_margin =
             MEASUREMENT_MARGIN + MEASUREMENT_SIGMAS * (c.position_noise + c.slow_error);
+        let mut hw = Hardware::new(backend);
+        hw.configure()?;
         Ok(Self {
-            arm,
+            hw,
             gate: Gate::new(cfg.cell.hold_cycles),
-            n,
+            n: cfg.robot.joints,
             dt: cfg.dt(),
             seq: 0,
             measurement_margin,
@@ -196,9 +214,81 @@ impl RobotCore {
         })
     }
 
-    /// The arm.
-    pub fn arm(&self) -> &SimArm {
-        &self.arm
+    /// The arm (its backend).
+    pub fn arm(&self) -> &B {
+        self.hw.backend()
+    }
+
+    /// The arm (its backend), mutable: for what a backend is told besides
+    /// its cycle (its own settings, a test's script).
+    pub fn arm_mut(&mut self) -> &mut B {
+        self.hw.backend_mut()
+    }
+
+    /// The backend in its lifecycle.
+    pub fn hardware(&self) -> &Hardware<B> {
+        &self.hw
+    }
+
+    /// The backend's lifecycle state.
+    pub fn lifecycle(&self) -> Lifecycle {
+        self.hw.state()
+    }
+
+    /// inactive → active: the path may run (while the robot is ready).
+    pub fn activate(&mut self) -> Result<(), TransitionError> {
+        self.hw.activate()
+    }
+
+    /// active → inactive: the path stops (the gate brakes the arm).
+    pub fn deactivate(&mut self) -> Result<(), TransitionError> {
+        self.hw.deactivate()
+    }
+
+    /// Puts the backend's lifecycle into error: safe stop.
+    pub fn fail(&mut self) {
+        self.hw.fail();
+    }
+
+    /// error → inactive → active again (configure, activate); only with the
+    /// arm at rest.
+    pub fn recover(&mut self) -> Result<(), TransitionError> {
+        if !self.at_rest() {
+            return Err(TransitionError::NotFrom {
+                transition: "recover (the arm still moves)",
+                state: self.hw.state(),
+            });
+        }
+        self.hw.configure()?;
+        self.hw.activate()
+    }
+
+    /// Where the cycles come from.
+    pub fn clock(&self) -> ClockSource {
+        self.hw.backend().clock()
+    }
+
+    /// Reads the backend's next state until `deadline_ns` (see
+    /// [`RobotBackend::read`]; the simulated arm returns at once).
+    pub fn read(&mut self, deadline_ns: u64) -> Read {
+        self.hw.read(deadline_ns)
+    }
+
+    /// Whether the path runs in cell mode `cell`: the cell runs, the
+    /// backend is active and the robot ready (motors on, following).
+    pub fn path_runs(&self, cell: CellMode) -> bool {
+        cell == CellMode::Running && self.hw.path_runs()
+    }
+
+    /// The cell mode the gate goes by: a running cell whose robot cannot
+    /// run the path (motors off, not following, lifecycle not active) is a
+    /// safe stop for the gate; it follows commands again when it can.
+    pub fn gate_cell(&self, cell: CellMode) -> CellMode {
+        if cell == CellMode::Running && !self.hw.path_runs() {
+            CellMode::SafeStop
+        } else {
+            cell
+        }
     }
 
     /// The gate.
@@ -208,7 +298,7 @@ impl RobotCore {
 
     /// Whether the arm is at rest (every joint's true |q̇| below [`REST_EPS`]).
     pub fn at_rest(&self) -> bool {
-        self.arm.at_rest(REST_EPS)
+        self.arm().at_rest(REST_EPS)
     }
 
     /// The most cycles the safe-stop brake needs to bring the arm to rest
@@ -218,8 +308,8 @@ impl RobotCore {
     /// until the arm rests or this many cycles have passed (a coworker
     /// pushing the arm can keep it from rest), then exits.
     pub fn cycles_to_rest(&self) -> u64 {
-        let p = self.arm.params();
-        let qd = self.arm.true_qd();
+        let p = self.arm().limits();
+        let qd = self.arm().true_qd();
         let seconds = (0..p.n)
             .map(|j| qd[j].abs().max(p.max_velocity[j]) / p.max_acceleration[j])
             .fold(0.0f64, f64::max);
@@ -249,8 +339,9 @@ impl RobotCore {
         if cmd.safe_stop != 0 {
             return Ok(Outcome::SafeStopRequested);
         }
-        let accel = self.arm.limit(&cmd.qdd, self.dt);
-        match self.arm.limit_breach(&accel, self.dt) {
+        let (arm, limits) = (self.arm(), self.arm().limits());
+        let accel = limits.limit(arm.true_qd(), &cmd.qdd, self.dt);
+        match limits.limit_breach(arm.true_q(), arm.true_qd(), &accel, self.dt) {
             Some(b) => Err(Refusal::PassesLimit(b)),
             None => Ok(Outcome::Command(cmd.qdd)),
         }
@@ -267,7 +358,7 @@ impl RobotCore {
     /// margin, and the arm's true position within its limits.
     pub fn check_state(&self, state: &JointState) -> Result<(), StateFault> {
         let n = self.n as usize;
-        let p = self.arm.params();
+        let p = self.arm().limits();
         if !state.sim_time.is_finite() {
             return Err(StateFault::NotFinite {
                 field: "sim_time",
@@ -285,7 +376,7 @@ impl RobotCore {
             }
         }
         let m = self.measurement_margin;
-        for (field, values, margin) in [("q", &state.q, m), ("true q", self.arm.true_q(), 0.0)] {
+        for (field, values, margin) in [("q", &state.q, m), ("true q", self.arm().true_q(), 0.0)] {
             for j in 0..n {
                 let range = (p.position_min[j] - margin, p.position_max[j] + margin);
                 if !(range.0..=range.1).contains(&values[j]) {
@@ -301,10 +392,11 @@ impl RobotCore {
         Ok(())
     }
 
-    /// Adds a perturbation starting `after_s` from now (a command at run time).
-    pub fn perturb_from_now(&mut self, p: &PerturbationConfig) {
+    /// Adds a perturbation starting `after_s` from now (a command at run
+    /// time); `false`: the backend has no simulated co-worker.
+    pub fn perturb_from_now(&mut self, p: &PerturbationConfig) -> bool {
         let mut p = p.clone();
-        let now = self.arm.time();
+        let now = self.arm().time();
         p.t0 += now;
         p.t1 += now;
         for k in &mut p.knots {
@@ -312,7 +404,8 @@ impl RobotCore {
                 *t += now;
             }
         }
-        self.arm.add_perturbation(perturbation(&p, self.n));
+        let p = perturbation(&p, self.n);
+        self.hw.backend_mut().perturb(p)
     }
 
     /// Puts the arm in the hand's control (lead-through) or gives it back.
@@ -325,10 +418,12 @@ impl RobotCore {
         self.lead
     }
 
-    /// Starts a cycle: the state to publish (its `stamp_ns` is the caller's).
-    /// In lead-through the state's mode says so while the gate would follow
+    /// Starts a cycle: the state to publish (its `stamp_ns` is the caller's),
+    /// from the backend's last read (the simulated arm needs none). In
+    /// lead-through the state's mode says so while the gate would follow
     /// commands.
     pub fn begin_cycle(&mut self, cell: CellMode) -> JointState {
+        let cell = self.gate_cell(cell);
         self.seq += 1;
         let mut mode = self.gate.begin_cycle(cell);
         if self.lead
@@ -340,28 +435,38 @@ impl RobotCore {
         {
             mode = shared_types::RobotMode::LeadThrough;
         }
+        let arm = self.hw.backend();
         JointState {
             seq: self.seq,
             stamp_ns: 0,
             n_joints: self.n,
             mode: mode.code(),
-            q: self.arm.q(),
-            qd: self.arm.qd(),
-            tau: *self.arm.tau(),
-            sim_time: self.arm.time(),
+            q: arm.q(),
+            qd: arm.qd(),
+            tau: *arm.tau(),
+            sim_time: arm.time(),
         }
     }
 
-    /// Ends a cycle with its outcome: decides and applies the acceleration;
-    /// returns it. An idle arm of a starting cell is not stepped (its time
-    /// starts when the cell runs).
+    /// Ends a cycle with its outcome: decides the acceleration and writes
+    /// it to the backend; returns it. An idle arm of a starting cell stands
+    /// (the simulated one is not stepped: its time starts when the cell runs).
     pub fn end_cycle(&mut self, outcome: Outcome, cell: CellMode) -> Joints {
-        let accel = self.gate.decide(outcome, cell, &self.arm, self.dt);
-        let idle = cell == CellMode::Starting && self.gate.mode() == shared_types::RobotMode::Idle;
-        if !idle {
-            self.arm.step(&accel, self.dt);
-        }
+        let cell = self.gate_cell(cell);
+        let accel = self.gate.decide(outcome, cell, self.hw.backend(), self.dt);
+        let stand = cell == CellMode::Starting && self.gate.mode() == shared_types::RobotMode::Idle;
+        self.write(accel, stand);
         accel
+    }
+
+    fn write(&mut self, qdd: Joints, stand: bool) {
+        let cmd = Command {
+            qdd,
+            dt: self.dt,
+            mode: self.gate.mode(),
+            stand,
+        };
+        self.hw.write(&cmd);
     }
 }
 
@@ -378,28 +483,32 @@ pub struct LedStep {
     pub led: bool,
 }
 
-impl RobotCore {
+impl<B: RobotBackend> RobotCore<B> {
     /// Ends a lead-through cycle: the gate judges the cycle's outcome as
     /// always (a missing or refused command still counts), but while it
     /// would follow commands, the arm follows the hand to `target`
     /// instead of the controller's command.
     pub fn end_cycle_led(&mut self, outcome: Outcome, cell: CellMode, target: &Joints) -> LedStep {
-        let accel = self.gate.decide(outcome, cell, &self.arm, self.dt);
+        let cell = self.gate_cell(cell);
+        let accel = self.gate.decide(outcome, cell, self.hw.backend(), self.dt);
         let following = cell == CellMode::Running
             && matches!(
                 self.gate.mode(),
                 shared_types::RobotMode::Running | shared_types::RobotMode::Holding
             );
         if following {
-            let (a, limited) = self.arm.follow(target, self.dt);
-            self.arm.step(&a, self.dt);
+            let arm = self.hw.backend();
+            let (a, limited) = arm
+                .limits()
+                .follow(arm.true_q(), arm.true_qd(), target, self.dt);
+            self.write(a, false);
             LedStep {
                 accel: a,
                 limited,
                 led: true,
             }
         } else {
-            self.arm.step(&accel, self.dt);
+            self.write(accel, false);
             LedStep {
                 accel,
                 limited: false,

@@ -4,6 +4,22 @@
 use runtime::stats::Histogram;
 use shared_types::{CycleStats, PathTrace};
 
+use crate::gate::Outcome;
+
+/// What a cycle counted as ([`CycleStatsCollector::judge`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Judged {
+    /// No command was expected (the path does not run).
+    NotExpected,
+    /// A command answered in time (or the controller asked for a safe stop).
+    Answered,
+    /// A deadline miss: no command in time, or no state to answer (a robot
+    /// clock's read that timed out).
+    Miss,
+    /// A command was refused, or robot-io's own state was not published.
+    Rejected,
+}
+
 /// Collects the statistics of every cycle (allocation-free after `new`).
 #[derive(Debug, Clone)]
 pub struct CycleStatsCollector {
@@ -19,6 +35,7 @@ pub struct CycleStatsCollector {
     hop_robot: Histogram,
     plot: shared_types::LatencyHistogram,
     stats: CycleStats,
+    read_timeouts: u64,
 }
 
 impl CycleStatsCollector {
@@ -41,6 +58,7 @@ impl CycleStatsCollector {
                 period_ns: period_ns as u32,
                 ..CycleStats::default()
             },
+            read_timeouts: 0,
         }
     }
 
@@ -65,6 +83,40 @@ impl CycleStatsCollector {
             self.stats.overrun_max_ns = self.stats.overrun_max_ns.max(late);
         }
         late / self.period_ns
+    }
+
+    /// Counts a cycle whose state did not come by its deadline (a robot
+    /// clock's read that timed out): a cycle, not a wake-up; the miss is
+    /// [`CycleStatsCollector::judge`]'s, if the path runs.
+    pub fn on_read_timeout(&mut self) {
+        self.stats.cycles += 1;
+        self.read_timeouts += 1;
+        self.last_late_ns = 0;
+    }
+
+    /// Reads that timed out so far.
+    pub fn read_timeouts(&self) -> u64 {
+        self.read_timeouts
+    }
+
+    /// Counts a cycle's outcome: while a command was `expected`, a missing
+    /// one is a miss and a rejected one is counted; what it counted as.
+    pub fn judge(&mut self, expected: bool, outcome: &Outcome) -> Judged {
+        if !expected {
+            return Judged::NotExpected;
+        }
+        self.on_expected();
+        match outcome {
+            Outcome::Missing => {
+                self.on_miss();
+                Judged::Miss
+            }
+            Outcome::Rejected => {
+                self.on_rejected();
+                Judged::Rejected
+            }
+            Outcome::Command(_) | Outcome::SafeStopRequested => Judged::Answered,
+        }
     }
 
     /// Counts ticks given up after a stall too long to catch up on.

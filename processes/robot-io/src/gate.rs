@@ -10,7 +10,7 @@
 
 use shared_types::{CellMode, Joints, RobotMode};
 
-use crate::arm::SimArm;
+use crate::backend::RobotBackend;
 
 /// The outcome of one cycle's wait for its command.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,8 +83,16 @@ impl Gate {
         self.mode = RobotMode::SafeStopping;
     }
 
-    /// Decides this cycle's acceleration (already within the arm's limits).
-    pub fn decide(&mut self, outcome: Outcome, cell: CellMode, arm: &SimArm, dt: f64) -> Joints {
+    /// Decides this cycle's acceleration (already within the arm's limits),
+    /// for any backend: its limits, from the state it judges safety on.
+    pub fn decide<B: RobotBackend + ?Sized>(
+        &mut self,
+        outcome: Outcome,
+        cell: CellMode,
+        arm: &B,
+        dt: f64,
+    ) -> Joints {
+        let limits = arm.limits();
         match outcome {
             Outcome::Missing => self.missed_in_row += 1,
             _ => self.missed_in_row = 0,
@@ -97,7 +105,7 @@ impl Gate {
                 } else {
                     RobotMode::SafeStopping
                 };
-                return arm.brake(dt);
+                return limits.brake(arm.true_qd(), dt);
             }
             CellMode::SafeStop | CellMode::ShuttingDown => self.begin_safe_stop(),
             CellMode::Running => match outcome {
@@ -120,10 +128,10 @@ impl Gate {
         match self.mode {
             // The gate itself never enters lead-through (RobotCore reports it).
             RobotMode::Running | RobotMode::Holding | RobotMode::LeadThrough => {
-                arm.limit(&self.last, dt)
+                limits.limit(arm.true_qd(), &self.last, dt)
             }
             RobotMode::Idle | RobotMode::SafeStopping | RobotMode::Stopped => {
-                let brake = arm.brake(dt);
+                let brake = limits.brake(arm.true_qd(), dt);
                 if self.mode == RobotMode::SafeStopping && brake_reaches_rest(arm, &brake, dt) {
                     self.mode = RobotMode::Stopped;
                 }
@@ -133,15 +141,15 @@ impl Gate {
     }
 }
 
-fn brake_reaches_rest(arm: &SimArm, brake: &Joints, dt: f64) -> bool {
-    let n = arm.params().n;
+fn brake_reaches_rest<B: RobotBackend + ?Sized>(arm: &B, brake: &Joints, dt: f64) -> bool {
+    let n = arm.limits().n;
     (0..n).all(|j| (arm.true_qd()[j] + brake[j] * dt).abs() < REST_EPS)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arm::uniform_params;
+    use crate::arm::{SimArm, uniform_params};
     use shared_types::MAX_JOINTS;
 
     fn arm() -> SimArm {

@@ -8,14 +8,16 @@ use std::fmt::Write;
 use std::process::ExitCode;
 use std::time::Duration;
 
+use crate::backend::{ClockSource, Lifecycle, RobotBackend};
 use crate::core::RobotCore;
-use crate::cycle_stats::CycleStatsCollector;
+use crate::cycle_stats::{CycleStatsCollector, Judged};
 use crate::demo_worker::{Job, Reply, Worker};
 use crate::gate::Outcome;
 use crate::lead::{Ended, LastRun, REST_SPEED, Recorder};
+use crate::pace::{Pace, Tick};
 use crate::status_watch::{Change, StatusWatch};
-use runtime::clock::{monotonic_ns, sleep_until_ns, spin_until_ns};
-use runtime::config::Role;
+use runtime::clock::monotonic_ns;
+use runtime::config::{Backend, Role};
 use runtime::trust::Source;
 use runtime::{ProcessContext, ProcessError, signals};
 use shared_types::services::{
@@ -26,11 +28,6 @@ use shared_types::{CellMode, CommandKind, DemoStatus, JointCommand, PathMiss, Pr
 
 /// How often the cycle statistics are published (cycles).
 const STATS_EVERY: u64 = 50;
-/// After a stall of the clock, late ticks are run back to back (so the
-/// simulated time keeps up with the wall clock) up to this many; a longer
-/// stall gives up the ticks beyond it (counted as skipped), so the arm never
-/// sees a long burst of cycles.
-const MAX_CATCH_UP: u64 = 5;
 
 /// The process's entry point (its own executable, or `snapcell` started by
 /// the launcher for this role).
@@ -39,6 +36,24 @@ pub fn main() -> ExitCode {
 }
 
 fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
+    // The backend behind the seam (notes §36), by `robot.backend`.
+    match ctx.config().robot.backend {
+        Backend::Sim => {
+            let robot = RobotCore::from_config(ctx.config()).map_err(ProcessError::Other)?;
+            run_with(ctx, robot)
+        }
+        Backend::Egm => Err(ProcessError::BadInput(
+            "config key 'robot.backend': backend egm is not built yet (only \"sim\" runs in this build)"
+                .into(),
+        )),
+    }
+}
+
+/// robot-io's loop on the robot `robot` (any backend, in its lifecycle).
+fn run_with<B: RobotBackend>(
+    ctx: &mut ProcessContext,
+    mut robot: RobotCore<B>,
+) -> Result<(), ProcessError> {
     let cfg = ctx.config().clone();
     let n = cfg.robot.joints;
     let period = cfg.period_ns();
@@ -78,7 +93,6 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     };
     demo_pub.send(lead.recorder.status());
 
-    let mut robot = RobotCore::from_config(&cfg).map_err(ProcessError::Other)?;
     let mut stats =
         CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
     let mut watch = StatusWatch::new(u64::from(cfg.cell.status_timeout_ms) * 1_000_000);
@@ -91,7 +105,8 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let mut exit_brake: Option<u64> = None;
 
     ctx.ready();
-    let mut due = monotonic_ns() + period;
+    let mut pace = Pace::new(robot.clock(), period, busy, monotonic_ns());
+    let mut backend_mode = robot.arm().mode();
     loop {
         if exit_brake.is_none() && signals::stop_requested() {
             if robot.at_rest() {
@@ -104,26 +119,43 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             ctx.set_state(ProcessState::Stopping);
             exit_brake = Some(cycles);
         }
-        if busy {
-            spin_until_ns(due);
-        } else {
-            sleep_until_ns(due);
-        }
-        let wake = monotonic_ns();
-        if wake < due {
-            continue; // interrupted by a signal: check the stop flag, sleep again
-        }
-        let behind = stats.on_wake(due, wake);
-        if behind > MAX_CATCH_UP {
-            let skipped = behind - MAX_CATCH_UP;
-            stats.on_skipped(skipped);
-            due += period * skipped;
+        // The cycle's pace: robot-io's timer, or the robot's messages
+        // (a read that timed out is a cycle without a state).
+        let Tick::Cycle {
+            wake_ns: wake,
+            fresh,
+            skipped,
+            late_ns,
+            window,
+        } = pace.next(&mut robot, &mut stats)
+        else {
+            continue; // interrupted by a signal: check the stop flag, wait again
+        };
+        if skipped > 0 {
             tracing::warn!(
                 "clock woke {:.1} ms late: {skipped} tick(s) given up (overrun, not a miss)",
-                (wake - due) as f64 / 1e6
+                late_ns as f64 / 1e6
             );
         }
-        due += period;
+        if robot.arm().mode() != backend_mode {
+            let was = std::mem::replace(&mut backend_mode, robot.arm().mode());
+            tracing::warn!(
+                "robot ({} backend) {was} -> {backend_mode}: the path {}",
+                robot.arm().name(),
+                if robot.hardware().path_runs() {
+                    "runs again"
+                } else {
+                    "stops (safe stop)"
+                }
+            );
+        }
+        if robot.lifecycle() == Lifecycle::Error && robot.arm().mode().is_ready() && robot.at_rest()
+        {
+            match robot.recover() {
+                Ok(()) => tracing::warn!("robot backend recovered from its error: active again"),
+                Err(e) => tracing::error!("robot backend: {e}"),
+            }
+        }
 
         let status = peers
             .poll()
@@ -164,6 +196,9 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         // a refused one).
         let state_fault = robot.check_state(&state).err();
         match state_fault {
+            // No new state from the robot (its message did not come): none
+            // to publish, and this cycle is a miss while the path runs.
+            _ if !fresh => {}
             None => {
                 states.send(&state);
                 // One line per cycle under `SNAPCELL_LOG=info,robot_io=trace`
@@ -204,13 +239,13 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
 
         // Wait for the command answering this state, within the budget
         // (none is expected for a state that was not published).
-        let expected = cell_mode == CellMode::Running && state_fault.is_none();
+        let expected = robot.path_runs(cell_mode) && (state_fault.is_none() || !fresh);
         let deadline = state.stamp_ns + budget;
         let mut outcome = Outcome::Missing;
-        if state_fault.is_some() {
+        if fresh && state_fault.is_some() {
             outcome = Outcome::Rejected;
         }
-        while state_fault.is_none() {
+        while fresh && state_fault.is_none() {
             if let Some(cmd) = newest_answer(&commands, seq, &mut late) {
                 let rx = monotonic_ns();
                 stats.on_command(&cmd.trace, rx);
@@ -250,26 +285,25 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 commands.wait_wakeup(Duration::from_nanos(deadline - now));
             }
         }
-        if expected {
-            stats.on_expected();
-            match outcome {
-                Outcome::Missing => {
-                    stats.on_miss();
-                    // Each miss with its window, for the launcher to hold
-                    // against the host's stalls (rare: a send per miss).
-                    miss_pub.send(&PathMiss {
-                        state_seq: seq,
-                        state_tx_ns: state.stamp_ns,
-                        deadline_ns: deadline,
-                        count: stats.counters().misses,
-                    });
-                }
-                Outcome::Rejected => {
-                    stats.on_rejected();
-                    ctx.fault();
-                }
-                _ => {}
+        match stats.judge(expected, &outcome) {
+            Judged::Miss => {
+                // Each miss with its window, for the launcher to hold
+                // against the host's stalls (rare: a send per miss); a
+                // robot's message that did not come, by its due window.
+                let (from, to) = if fresh {
+                    (state.stamp_ns, deadline)
+                } else {
+                    window
+                };
+                miss_pub.send(&PathMiss {
+                    state_seq: seq,
+                    state_tx_ns: from,
+                    deadline_ns: to,
+                    count: stats.counters().misses,
+                });
             }
+            Judged::Rejected => ctx.fault(),
+            Judged::Answered | Judged::NotExpected => {}
         }
 
         let accel = if lead.recorder.is_active() {
@@ -305,7 +339,12 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     p.kind.as_str(),
                     p.t1
                 );
-                robot.perturb_from_now(&p);
+                if !robot.perturb_from_now(&p) {
+                    tracing::warn!(
+                        "perturbation refused: the {} backend has no simulated co-worker",
+                        robot.arm().name()
+                    );
+                }
             }
             if let Some(
                 k @ (CommandKind::DemoStart | CommandKind::DemoMark | CommandKind::DemoStop),
@@ -341,6 +380,22 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 s.rejected,
                 bad_states.count
             );
+            // A robot on a link says how the link does (the simulated arm
+            // has none: its line stays as it was).
+            let link = robot.arm().counters();
+            if robot.clock() == ClockSource::Robot || link.any_fault() {
+                let _ = write!(
+                    detail,
+                    " robot={} lost={} late={} dup={} bad={} foreign={} timeouts={}",
+                    robot.arm().mode(),
+                    link.lost,
+                    link.late,
+                    link.duplicated,
+                    link.malformed,
+                    link.foreign,
+                    stats.read_timeouts()
+                );
+            }
             ctx.send_heartbeat();
         }
     }
@@ -357,6 +412,11 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         }
     }
     ctx.set_state(ProcessState::Stopping);
+    if robot.lifecycle() == Lifecycle::Active {
+        if let Err(e) = robot.deactivate() {
+            tracing::warn!("robot backend: {e}");
+        }
+    }
     let last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
     stats_pub.send(&last);
     hist_pub.send(stats.latency_histogram());
@@ -455,11 +515,11 @@ impl Lead {
         }
     }
 
-    fn command(
+    fn command<B: RobotBackend>(
         &mut self,
         kind: CommandKind,
         text: &shared_types::FixedStr<256>,
-        robot: &RobotCore,
+        robot: &RobotCore<B>,
         cell: CellMode,
     ) {
         self.recorder.command_taken();
@@ -488,7 +548,7 @@ impl Lead {
                             buf.extend_from_slice(p);
                             // The path ends where the arm stands now (it may
                             // have crept since), so the hand starts there.
-                            let n = robot.arm().params().n;
+                            let n = robot.arm().limits().n;
                             if buf.len() + n <= buf.capacity() {
                                 buf.extend_from_slice(&robot.arm().q()[..n]);
                             }
