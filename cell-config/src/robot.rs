@@ -489,7 +489,7 @@ mod tests {
             ),
             (
                 with("[robot.egm]\nport = 6510\nrate = 4"),
-                "robot.egm",
+                "robot.egm.rate",
                 "unknown field `rate`",
             ),
             (
