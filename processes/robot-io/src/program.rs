@@ -100,6 +100,7 @@ fn run_with<B: RobotBackend>(
     // Rate-limited reports of refused commands and of states not published.
     let mut refused = RateLog::default();
     let mut bad_states = RateLog::default();
+    let mut failed_recoveries = RateLog::default();
     // Once a stop is asked (SIGTERM; the launcher's death, by the parent-death
     // signal it set): the cycles left to brake the arm to rest before exiting.
     let mut exit_brake: Option<u64> = None;
@@ -153,7 +154,14 @@ fn run_with<B: RobotBackend>(
         {
             match robot.recover() {
                 Ok(()) => tracing::warn!("robot backend recovered from its error: active again"),
-                Err(e) => tracing::error!("robot backend: {e}"),
+                Err(e) => {
+                    if failed_recoveries.report() {
+                        tracing::error!(
+                            "robot backend (#{}): {e}; safe stop",
+                            failed_recoveries.count
+                        );
+                    }
+                }
             }
         }
 
@@ -412,10 +420,10 @@ fn run_with<B: RobotBackend>(
         }
     }
     ctx.set_state(ProcessState::Stopping);
-    if robot.lifecycle() == Lifecycle::Active {
-        if let Err(e) = robot.deactivate() {
-            tracing::warn!("robot backend: {e}");
-        }
+    if robot.lifecycle() == Lifecycle::Active
+        && let Err(e) = robot.deactivate()
+    {
+        tracing::warn!("robot backend: {e}");
     }
     let last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
     stats_pub.send(&last);

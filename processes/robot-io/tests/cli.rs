@@ -1,3 +1,33 @@
 //! The robot-io binary refuses bad usage with exit status 2 and a message.
 
 runtime::process_cli_tests!(env!("CARGO_BIN_EXE_snapcell-robot-io"));
+
+/// `robot.backend = "egm"` is accepted by the config (notes §36) but not
+/// built yet: robot-io refuses to start with it, exit status 2, saying so.
+#[test]
+fn the_reserved_egm_backend_is_refused_with_exit_status_2() {
+    let dir = std::env::temp_dir().join(format!("robot-io-egm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("egm.toml");
+    let instance = format!("robot-io-egm-{}", std::process::id());
+    std::fs::write(
+        &config,
+        format!(
+            "[cell]\ninstance = \"{instance}\"\n[robot]\nbackend = \"egm\"\njoints = 2\nmax_velocity = [1.0]\nmax_acceleration = [10.0]\n[robot.egm]\nport = 6510\n[processes.robot-io]\nrole = \"robot-io\"\n"
+        ),
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_snapcell-robot-io"))
+        .arg("--config")
+        .arg(&config)
+        .env_remove("SNAPCELL_CONFIG_TOML")
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("config key 'robot.backend': backend egm is not built yet"),
+        "{err}"
+    );
+}

@@ -275,7 +275,7 @@ fn motors_off_mid_run_stops_the_path_without_misses_and_it_resumes() {
         let (mode, judged) = cycle(&mut robot, &mut stats, Outcome::Missing);
         assert_eq!(judged, Judged::NotExpected);
         let a = robot.arm().writes.last().unwrap().qdd[0];
-        assert!(a <= 0.0 && a >= -10.0, "a brake within the limit: {a}");
+        assert!((-10.0..=0.0).contains(&a), "a brake within the limit: {a}");
         assert!(robot.arm().qd()[0] <= before + 1e-12);
         braked += 1;
         if robot.gate().mode() == RobotMode::Stopped {
