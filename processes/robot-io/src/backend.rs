@@ -95,8 +95,9 @@ pub struct BackendCounters {
     pub received: u64,
     /// States the robot sent that never came (sequence gaps).
     pub lost: u64,
-    /// States that came after a newer one (reordered or late): dropped.
-    pub late: u64,
+    /// States that came after a newer one (reordered or late): never
+    /// applied (`egm::link::LinkCounters::reordered`).
+    pub reordered: u64,
     /// States that came twice: dropped.
     pub duplicated: u64,
     /// Datagrams that did not parse: dropped.
@@ -108,7 +109,7 @@ pub struct BackendCounters {
 impl BackendCounters {
     /// Whether anything went wrong on the link.
     pub fn any_fault(&self) -> bool {
-        self.lost + self.late + self.duplicated + self.malformed + self.foreign > 0
+        self.lost + self.reordered + self.duplicated + self.malformed + self.foreign > 0
     }
 }
 

@@ -394,10 +394,10 @@ fn run_with<B: RobotBackend>(
             if robot.clock() == ClockSource::Robot || link.any_fault() {
                 let _ = write!(
                     detail,
-                    " robot={} lost={} late={} dup={} bad={} foreign={} timeouts={}",
+                    " robot={} lost={} reord={} dup={} bad={} foreign={} timeouts={}",
                     robot.arm().mode(),
                     link.lost,
-                    link.late,
+                    link.reordered,
                     link.duplicated,
                     link.malformed,
                     link.foreign,
