@@ -24,6 +24,16 @@ fn the_reserved_egm_backend_is_refused_with_exit_status_2() {
         .output()
         .unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
+    // The refused process's node leaves its management file: removed.
+    for e in std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        if e.file_name().to_string_lossy().contains(&instance) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
