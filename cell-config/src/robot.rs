@@ -101,6 +101,10 @@ pub struct EgmConfig {
     /// 1..=10000).
     #[serde(default = "default_egm_timeout_ms")]
     pub timeout_ms: u32,
+    /// The robot controller's IP address: datagrams from any other address
+    /// are ignored and counted (`foreign`). Unset: any sender is taken.
+    #[serde(default)]
+    pub controller: Option<String>,
 }
 
 fn default_egm_address() -> String {
@@ -133,6 +137,14 @@ fn validate_egm(r: &RobotSection) -> Result<(), Invalid> {
     }
     if e.port == 0 {
         return bad("robot.egm.port", "0 is out of range 1..=65535");
+    }
+    if let Some(c) = &e.controller
+        && c.parse::<std::net::IpAddr>().is_err()
+    {
+        return bad(
+            "robot.egm.controller",
+            format!("'{c}' is not an IP address"),
+        );
     }
     if !(1..=10_000).contains(&e.timeout_ms) {
         return bad(
@@ -695,6 +707,7 @@ mod tests {
                 address: "0.0.0.0".into(),
                 port: 6510,
                 timeout_ms: DEFAULT_EGM_TIMEOUT_MS,
+                controller: None,
             })
         );
     }

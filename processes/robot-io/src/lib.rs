@@ -16,6 +16,7 @@ pub mod backend;
 pub mod core;
 pub mod cycle_stats;
 pub mod demo_worker;
+pub mod egm_arm;
 pub mod gate;
 pub mod lead;
 pub mod pace;

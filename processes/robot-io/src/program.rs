@@ -42,10 +42,19 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             let robot = RobotCore::from_config(ctx.config()).map_err(ProcessError::Other)?;
             run_with(ctx, robot)
         }
-        Backend::Egm => Err(ProcessError::BadInput(
-            "config key 'robot.backend': backend egm is not built yet (only \"sim\" runs in this build)"
-                .into(),
-        )),
+        Backend::Egm => {
+            let arm = crate::egm_arm::EgmArm::from_config(ctx.config())
+                .map_err(ProcessError::BadInput)?;
+            let mut robot = RobotCore::new(ctx.config(), arm)
+                .map_err(|e| ProcessError::BadInput(format!("robot backend egm: {e}")))?;
+            robot
+                .activate()
+                .map_err(|e| ProcessError::Other(format!("robot backend egm: {e}")))?;
+            if let Some(a) = robot.arm().local_addr() {
+                tracing::info!("EGM: listening on {a} for the robot's messages");
+            }
+            run_with(ctx, robot)
+        }
     }
 }
 

@@ -2,10 +2,11 @@
 
 runtime::process_cli_tests!(env!("CARGO_BIN_EXE_snapcell-robot-io"));
 
-/// `robot.backend = "egm"` is accepted by the config (notes §36) but not
-/// built yet: robot-io refuses to start with it, exit status 2, saying so.
+/// The EGM backend on an address this machine does not have (TEST-NET-1)
+/// cannot listen: robot-io refuses to start, exit status 2, naming the key
+/// and the address.
 #[test]
-fn the_reserved_egm_backend_is_refused_with_exit_status_2() {
+fn an_egm_backend_that_cannot_listen_is_refused_with_exit_status_2() {
     let dir = std::env::temp_dir().join(format!("robot-io-egm-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("egm.toml");
@@ -13,7 +14,7 @@ fn the_reserved_egm_backend_is_refused_with_exit_status_2() {
     std::fs::write(
         &config,
         format!(
-            "[cell]\ninstance = \"{instance}\"\n[robot]\nbackend = \"egm\"\njoints = 2\nmax_velocity = [1.0]\nmax_acceleration = [10.0]\n[robot.egm]\nport = 6510\n[processes.robot-io]\nrole = \"robot-io\"\n"
+            "[cell]\ninstance = \"{instance}\"\n[robot]\nbackend = \"egm\"\njoints = 2\nmax_velocity = [1.0]\nmax_acceleration = [10.0]\n[robot.egm]\naddress = \"192.0.2.1\"\nport = 6510\n[processes.robot-io]\nrole = \"robot-io\"\n"
         ),
     )
     .unwrap();
@@ -37,7 +38,7 @@ fn the_reserved_egm_backend_is_refused_with_exit_status_2() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
-        err.contains("config key 'robot.backend': backend egm is not built yet"),
+        err.contains("config key 'robot.egm': cannot listen for EGM on 192.0.2.1:6510"),
         "{err}"
     );
 }

@@ -1,0 +1,276 @@
+//! The ABB EGM backend (`robot.backend = "egm"`, issue 11): robot-io's end
+//! of Externally Guided Motion over UDP, behind the seam of
+//! [`crate::backend`] (notes §35, §36).
+//!
+//! The robot's `EgmRobot` datagrams are the clock ([`ClockSource::Robot`]):
+//! [`RobotBackend::read`] waits for the next one (no spinning) through
+//! `egm::sensor::Endpoint`, which ignores other senders, drops malformed,
+//! duplicated and older datagrams (counted, never applied out of order) and
+//! maps the newest to radians. [`RobotBackend::write`] integrates the cell's
+//! acceleration command into the position and speed reference EGM guides
+//! by (`egm::mapping::Integrator`) and answers the sender at once, without
+//! waiting. While the robot does not follow (motors off, EGM stopped) or
+//! the cell stands, the answer is a hold of where the robot is: never a
+//! jump. Silence for longer than `robot.egm.timeout_ms` is a fault.
+
+use std::net::{IpAddr, SocketAddr};
+
+use egm::link::{Health, LinkConfig, PeerFilter};
+use egm::mapping::{AxisMap, ControllerMode, Integrator, SeventhAxis};
+use egm::sensor::{Endpoint, EndpointConfig};
+use runtime::config::{CellConfig, RobotSection};
+use shared_types::{Joints, MAX_JOINTS};
+
+use crate::backend::{
+    BackendCounters, BackendError, BackendMode, ClockSource, Command, JointLimits, Read,
+    RobotBackend,
+};
+
+/// Velocities are differences over gaps up to this (µs); longer gaps give 0.
+const MAX_GAP_US: u64 = 20_000;
+
+/// The EGM robot.
+pub struct EgmArm {
+    cfg: EndpointConfig,
+    ep: Option<Endpoint>,
+    limits: JointLimits,
+    q: Joints,
+    qd: Joints,
+    tau: Joints,
+    time: f64,
+    mode: BackendMode,
+    controller: Option<ControllerMode>,
+    reference: Option<Integrator>,
+    active: bool,
+    timeout_ns: u64,
+    /// Applied datagrams superseded by a newer one before robot-io read them.
+    superseded: u64,
+}
+
+impl EgmArm {
+    /// The EGM robot of a (validated) cell config's `[robot.egm]`.
+    pub fn from_config(cfg: &CellConfig) -> Result<Self, String> {
+        let r = &cfg.robot;
+        let e = r
+            .egm
+            .as_ref()
+            .ok_or("config key 'robot.egm': backend egm needs a [robot.egm] table")?;
+        let ip: IpAddr = e.address.parse().map_err(|_| {
+            format!(
+                "config key 'robot.egm.address': '{}' is not an IP address",
+                e.address
+            )
+        })?;
+        let peer = match &e.controller {
+            None => PeerFilter::Any,
+            Some(c) => PeerFilter::Ip(c.parse().map_err(|_| {
+                format!("config key 'robot.egm.controller': '{c}' is not an IP address")
+            })?),
+        };
+        let n = r.joints;
+        let axes = AxisMap::new(n as usize, SeventhAxis::Rotational)
+            .map_err(|e| format!("config key 'robot.joints': {e}"))?;
+        let timeout_ns = u64::from(e.timeout_ms) * 1_000_000;
+        let (position_min, position_max) = r.position_limits();
+        Ok(Self {
+            cfg: EndpointConfig {
+                bind: SocketAddr::new(ip, e.port),
+                link: LinkConfig {
+                    peer,
+                    silence_timeout_ns: timeout_ns,
+                },
+                axes,
+                max_gap_us: MAX_GAP_US,
+            },
+            ep: None,
+            limits: JointLimits {
+                n: n as usize,
+                max_velocity: RobotSection::per_joint(&r.max_velocity, n),
+                max_acceleration: RobotSection::per_joint(&r.max_acceleration, n),
+                position_min,
+                position_max,
+            },
+            q: [0.0; MAX_JOINTS],
+            qd: [0.0; MAX_JOINTS],
+            tau: [0.0; MAX_JOINTS],
+            time: 0.0,
+            mode: BackendMode::NotFollowing,
+            controller: None,
+            reference: None,
+            active: false,
+            timeout_ns,
+            superseded: 0,
+        })
+    }
+
+    /// Where it listens (after configure).
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.ep.as_ref().and_then(|e| e.local_addr().ok())
+    }
+
+    /// The controller's own mode, as of the last applied message.
+    pub fn controller_mode(&self) -> Option<ControllerMode> {
+        self.controller
+    }
+
+    /// Answers sent, sends that failed, and applied datagrams superseded
+    /// by a newer one before robot-io read them.
+    pub fn answers(&self) -> (u64, u64, u64) {
+        let (sent, failed) = self.ep.as_ref().map_or((0, 0), |e| e.answers());
+        (sent, failed, self.superseded)
+    }
+}
+
+fn backend_mode(m: ControllerMode) -> BackendMode {
+    match m {
+        ControllerMode::Running => BackendMode::Ready,
+        ControllerMode::MotorsOff => BackendMode::MotorsOff,
+        ControllerMode::Idle | ControllerMode::Stopped | ControllerMode::Error => {
+            BackendMode::NotFollowing
+        }
+    }
+}
+
+impl RobotBackend for EgmArm {
+    fn name(&self) -> &'static str {
+        "egm"
+    }
+
+    fn clock(&self) -> ClockSource {
+        ClockSource::Robot
+    }
+
+    fn on_configure(&mut self) -> Result<(), BackendError> {
+        let ep = Endpoint::bind(self.cfg).map_err(|e| {
+            BackendError(format!(
+                "config key 'robot.egm': cannot listen for EGM on {}: {e}",
+                self.cfg.bind
+            ))
+        })?;
+        self.ep = Some(ep);
+        Ok(())
+    }
+
+    fn on_activate(&mut self) -> Result<(), BackendError> {
+        if let Some(ep) = self.ep.as_mut() {
+            ep.restart(runtime::clock::monotonic_ns());
+        }
+        self.active = true;
+        Ok(())
+    }
+
+    fn on_deactivate(&mut self) -> Result<(), BackendError> {
+        self.active = false;
+        if let Some(r) = self.reference.as_mut() {
+            r.hold();
+        }
+        Ok(())
+    }
+
+    fn on_error(&mut self) {
+        if let Some(r) = self.reference.as_mut() {
+            r.hold();
+        }
+    }
+
+    fn read(&mut self, deadline_ns: u64) -> Read {
+        let Some(ep) = self.ep.as_mut() else {
+            return Read::Timeout;
+        };
+        match ep.wait_state(deadline_ns) {
+            Ok(Some(r)) => {
+                let f = &r.feedback;
+                self.q = f.q;
+                self.qd = f.qd;
+                self.time = f.time_us as f64 * 1e-6;
+                self.controller = Some(f.status.mode);
+                self.mode = backend_mode(f.status.mode);
+                self.superseded += u64::from(r.superseded);
+                // The reference starts where the robot is: on the first
+                // message, after a silence, and whenever the robot does not
+                // follow (it may have been moved or stopped by itself).
+                if r.resync || self.reference.is_none() || !self.mode.is_ready() {
+                    self.reference = Some(Integrator::at_rest(f.q, self.limits.n));
+                }
+                Read::State { rx_ns: r.rx_ns }
+            }
+            Ok(None) => {
+                if let Health::Silent { .. } = ep.health(runtime::clock::monotonic_ns()) {
+                    self.mode = BackendMode::Fault;
+                }
+                Read::Timeout
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => Read::Interrupted,
+            Err(e) => {
+                tracing::error!("EGM socket: {e}");
+                self.mode = BackendMode::Fault;
+                Read::Timeout
+            }
+        }
+    }
+
+    fn write(&mut self, cmd: &Command) {
+        let (Some(ep), Some(r)) = (self.ep.as_mut(), self.reference.as_mut()) else {
+            return; // nothing received yet: no one to answer
+        };
+        if cmd.stand || !self.active || !self.mode.is_ready() {
+            r.hold();
+        } else {
+            r.step(&cmd.qdd, cmd.dt);
+        }
+        if let Err(e) = ep.answer(&r.q, Some(&r.qd)) {
+            tracing::warn!("EGM answer not sent: {e}");
+        }
+    }
+
+    fn mode(&self) -> BackendMode {
+        self.mode
+    }
+
+    fn counters(&self) -> BackendCounters {
+        let c = self.ep.as_ref().map(|e| e.counters()).unwrap_or_default();
+        BackendCounters {
+            received: c.received,
+            lost: c.lost,
+            reordered: c.reordered,
+            duplicated: c.duplicated,
+            malformed: c.malformed,
+            foreign: c.foreign,
+        }
+    }
+
+    fn limits(&self) -> &JointLimits {
+        &self.limits
+    }
+
+    fn q(&self) -> Joints {
+        self.q
+    }
+
+    fn qd(&self) -> Joints {
+        self.qd
+    }
+
+    fn tau(&self) -> &Joints {
+        &self.tau
+    }
+
+    fn time(&self) -> f64 {
+        self.time
+    }
+
+    fn true_q(&self) -> &Joints {
+        &self.q
+    }
+
+    fn true_qd(&self) -> &Joints {
+        &self.qd
+    }
+}
+
+impl EgmArm {
+    /// The silence after which the link is a fault (ns).
+    pub fn timeout_ns(&self) -> u64 {
+        self.timeout_ns
+    }
+}
