@@ -267,21 +267,10 @@ fn path_within_limits(
 ) -> Result<(), String> {
     let n = dmp.n_joints();
     let mut d = dmp.clone();
-    let tolerance = dmp_process::sequencer::START_TOLERANCE;
-    let far = (0..n).any(|j| (d.start()[j] - q[j]).abs() > tolerance);
-    if far {
-        d.set_start(&q[..n]).map_err(|e| e.to_string())?;
-    }
+    let far = dmp_process::sequencer::start_from(&mut d, q);
     let (min, max) = cfg.robot.position_limits();
-    let mut acc = [0.0; shared_types::MAX_JOINTS];
-    for (j, a) in acc.iter_mut().enumerate().take(n) {
-        *a = *cfg
-            .robot
-            .max_acceleration
-            .get(j)
-            .or(cfg.robot.max_acceleration.last())
-            .unwrap_or(&f64::INFINITY);
-    }
+    let acc =
+        runtime::config::RobotSection::per_joint(&cfg.robot.max_acceleration, cfg.robot.joints);
     match motion::preflight::first_breach(&d, &min, &max, &acc, cfg.dt()) {
         None => Ok(()),
         Some(b) if far => Err(format!(

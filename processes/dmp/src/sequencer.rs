@@ -23,6 +23,19 @@ pub const DONE_DISTANCE: f64 = 1e-3;
 /// where the arm is, so the reference never jumps.
 pub const START_TOLERANCE: f64 = 1e-2;
 
+/// Where a primitive started with the arm at `from` begins: at its own y₀
+/// when every joint is within [`START_TOLERANCE`] of it, else at `from`
+/// (moved there; the reference never jumps). Whether it was moved.
+pub fn start_from(dmp: &mut motion::dmp::Dmp, from: &[f64; MAX_JOINTS]) -> bool {
+    let n = dmp.n_joints();
+    let far = (0..n).any(|j| (dmp.start()[j] - from[j]).abs() > START_TOLERANCE);
+    if far {
+        // Validated DMPs accept any finite start.
+        let _ = dmp.set_start(&from[..n]);
+    }
+    far
+}
+
 /// Runs primitives one after another.
 #[derive(Debug, Clone)]
 pub struct Sequencer {
@@ -94,12 +107,7 @@ impl Sequencer {
 
     fn start(&mut self, i: usize, from: &[f64; MAX_JOINTS]) {
         let mut dmp = self.primitives[i].dmp.clone();
-        let n = dmp.n_joints();
-        let far = (0..n).any(|j| (dmp.start()[j] - from[j]).abs() > START_TOLERANCE);
-        if far {
-            // Validated DMPs accept any finite start.
-            let _ = dmp.set_start(&from[..n]);
-        }
+        start_from(&mut dmp, from);
         self.active = Some((i, CoupledDmp::new(dmp, self.coupling)));
     }
 

@@ -350,14 +350,11 @@ fn form(
         )
     })?;
     let r = &outcome.report;
+    let run_rows = run.len() / n.max(1);
     let history = correction::History {
         description: format!(
             "corrected in cell '{instance}': {} of {} rows of the run '{}' kept, then demonstration '{}' from its mark (row {split}), lambda {}",
-            r.retained_until,
-            run.len() / n.max(1),
-            spec.run,
-            demo.name,
-            r.lambda
+            r.retained_until, run_rows, spec.run, demo.name, r.lambda
         ),
         created_at: created_at.to_string(),
         parent: spec.parent.clone(),
@@ -370,7 +367,7 @@ fn form(
     let text = format!(
         "M {} of {}, {} in {:.2} ms, deviation {:.4}, second difference {:.2e}, end residuals {:.0e}/{:.0e}; {}",
         r.retained_until,
-        run.len() / n.max(1),
+        run_rows,
         r.solver,
         r.solve_ms,
         r.deviation,

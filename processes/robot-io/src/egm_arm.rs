@@ -39,12 +39,8 @@ pub struct EgmArm {
     tau: Joints,
     time: f64,
     mode: BackendMode,
-    controller: Option<ControllerMode>,
     reference: Option<Integrator>,
     active: bool,
-    timeout_ns: u64,
-    /// Applied datagrams superseded by a newer one before robot-io read them.
-    superseded: u64,
 }
 
 impl EgmArm {
@@ -70,14 +66,14 @@ impl EgmArm {
         let n = r.joints;
         let axes = AxisMap::new(n as usize, SeventhAxis::Rotational)
             .map_err(|e| format!("config key 'robot.joints': {e}"))?;
-        let timeout_ns = u64::from(e.timeout_ms) * 1_000_000;
+        let silence_timeout_ns = u64::from(e.timeout_ms) * 1_000_000;
         let (position_min, position_max) = r.position_limits();
         Ok(Self {
             cfg: EndpointConfig {
                 bind: SocketAddr::new(ip, e.port),
                 link: LinkConfig {
                     peer,
-                    silence_timeout_ns: timeout_ns,
+                    silence_timeout_ns,
                 },
                 axes,
                 max_gap_us: MAX_GAP_US,
@@ -95,29 +91,14 @@ impl EgmArm {
             tau: [0.0; MAX_JOINTS],
             time: 0.0,
             mode: BackendMode::NotFollowing,
-            controller: None,
             reference: None,
             active: false,
-            timeout_ns,
-            superseded: 0,
         })
     }
 
     /// Where it listens (after configure).
     pub fn local_addr(&self) -> Option<SocketAddr> {
         self.ep.as_ref().and_then(|e| e.local_addr().ok())
-    }
-
-    /// The controller's own mode, as of the last applied message.
-    pub fn controller_mode(&self) -> Option<ControllerMode> {
-        self.controller
-    }
-
-    /// Answers sent, sends that failed, and applied datagrams superseded
-    /// by a newer one before robot-io read them.
-    pub fn answers(&self) -> (u64, u64, u64) {
-        let (sent, failed) = self.ep.as_ref().map_or((0, 0), |e| e.answers());
-        (sent, failed, self.superseded)
     }
 }
 
@@ -183,9 +164,7 @@ impl RobotBackend for EgmArm {
                 self.q = f.q;
                 self.qd = f.qd;
                 self.time = f.time_us as f64 * 1e-6;
-                self.controller = Some(f.status.mode);
                 self.mode = backend_mode(f.status.mode);
-                self.superseded += u64::from(r.superseded);
                 // The reference starts where the robot is: on the first
                 // message, after a silence, and whenever the robot does not
                 // follow (it may have been moved or stopped by itself).
@@ -265,12 +244,5 @@ impl RobotBackend for EgmArm {
 
     fn true_qd(&self) -> &Joints {
         &self.qd
-    }
-}
-
-impl EgmArm {
-    /// The silence after which the link is a fault (ns).
-    pub fn timeout_ns(&self) -> u64 {
-        self.timeout_ns
     }
 }
