@@ -48,6 +48,9 @@ pub struct Received {
     pub feedback: Feedback,
     /// When the datagram was read (CLOCK_MONOTONIC, ns).
     pub rx_ns: u64,
+    /// When the kernel received it (CLOCK_REALTIME, ns; `SO_TIMESTAMPNS`),
+    /// 0 where the kernel gave no stamp.
+    pub kernel_rx_rt_ns: u64,
     /// Seqnos lost just before it.
     pub lost: u32,
     /// It restarted the sequence (the first, or the first after a silence).
@@ -68,6 +71,7 @@ pub struct Endpoint {
     buf: Box<[u8; MAX_DATAGRAM]>,
     reply_to: Option<SocketAddr>,
     last_rx_ns: u64,
+    last_kernel_rx_rt_ns: u64,
     answers: u64,
     send_errors: u64,
 }
@@ -79,9 +83,25 @@ impl Endpoint {
     }
 
     /// An endpoint on a socket bound already (`cfg.bind` is not used);
-    /// the link's silence timer starts now.
+    /// the link's silence timer starts now. The kernel is asked to stamp
+    /// each datagram's arrival (`SO_TIMESTAMPNS`), so that the answer
+    /// latency counts from the arrival, not from the read.
     pub fn from_socket(socket: UdpSocket, cfg: EndpointConfig) -> io::Result<Self> {
         socket.set_nonblocking(true)?;
+        let on: libc::c_int = 1;
+        // SAFETY: a valid socket and a c_int option value of the right size.
+        let r = unsafe {
+            libc::setsockopt(
+                socket.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_TIMESTAMPNS,
+                (&on as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        if r != 0 {
+            return Err(io::Error::last_os_error());
+        }
         Ok(Self {
             socket,
             link: Link::new(cfg.link, runtime::clock::monotonic_ns()),
@@ -91,6 +111,7 @@ impl Endpoint {
             buf: Box::new([0; MAX_DATAGRAM]),
             reply_to: None,
             last_rx_ns: 0,
+            last_kernel_rx_rt_ns: 0,
             answers: 0,
             send_errors: 0,
         })
@@ -129,10 +150,10 @@ impl Endpoint {
     pub fn drain(&mut self) -> io::Result<Option<Received>> {
         let mut newest: Option<Received> = None;
         loop {
-            match self.socket.recv_from(&mut self.buf[..]) {
-                Ok((n, from)) => {
+            match recv_stamped(&self.socket, &mut self.buf[..]) {
+                Ok((n, from, kernel_rt)) => {
                     let rx_ns = runtime::clock::monotonic_ns();
-                    if let Some(mut r) = self.judge(rx_ns, n, from) {
+                    if let Some(mut r) = self.judge(rx_ns, kernel_rt, n, from) {
                         r.superseded = newest.map_or(0, |o| o.superseded + 1);
                         newest = Some(r);
                     }
@@ -178,7 +199,13 @@ impl Endpoint {
         }
     }
 
-    fn judge(&mut self, rx_ns: u64, n: usize, from: SocketAddr) -> Option<Received> {
+    fn judge(
+        &mut self,
+        rx_ns: u64,
+        kernel_rx_rt_ns: u64,
+        n: usize,
+        from: SocketAddr,
+    ) -> Option<Received> {
         if !self.link.admit(from) {
             return None;
         }
@@ -204,9 +231,11 @@ impl Endpoint {
                 let feedback = self.mapper.map(&self.msg).ok()?;
                 self.reply_to = Some(from);
                 self.last_rx_ns = rx_ns;
+                self.last_kernel_rx_rt_ns = kernel_rx_rt_ns;
                 Some(Received {
                     feedback,
                     rx_ns,
+                    kernel_rx_rt_ns,
                     lost,
                     resync,
                     superseded: 0,
@@ -218,8 +247,9 @@ impl Endpoint {
 
     /// Answers the sender of the newest applied `EgmRobot` with the target
     /// `q` (rad / m) and optional speed `qd`; the answer latency (ns from
-    /// that datagram's arrival to the send). `Ok(None)` before any
-    /// `EgmRobot` was applied (there is no one to answer).
+    /// that datagram's arrival, the kernel's stamp where it gave one, else
+    /// its read, to the send). `Ok(None)` before any `EgmRobot` was applied
+    /// (there is no one to answer), or when the socket did not take it.
     pub fn answer(&mut self, q: &Joints, qd: Option<&Joints>) -> io::Result<Option<u64>> {
         let Some(to) = self.reply_to else {
             return Ok(None);
@@ -229,12 +259,16 @@ impl Endpoint {
             .encoder
             .encode(tm, q, qd)
             .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+        // The stamp just before the send: the send itself is the kernel's.
+        let latency = if self.last_kernel_rx_rt_ns != 0 {
+            realtime_ns().saturating_sub(self.last_kernel_rx_rt_ns)
+        } else {
+            runtime::clock::monotonic_ns().saturating_sub(self.last_rx_ns)
+        };
         match self.socket.send_to(bytes, to) {
             Ok(_) => {
                 self.answers += 1;
-                Ok(Some(
-                    runtime::clock::monotonic_ns().saturating_sub(self.last_rx_ns),
-                ))
+                Ok(Some(latency))
             }
             Err(e)
                 if matches!(
@@ -247,5 +281,83 @@ impl Endpoint {
             }
             Err(e) => Err(e),
         }
+    }
+}
+
+/// CLOCK_REALTIME now (ns): the clock of the kernel's receive stamps.
+fn realtime_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// One datagram with its sender and the kernel's receive stamp
+/// (CLOCK_REALTIME ns, 0 if none came): `recvmsg` with `SO_TIMESTAMPNS`'s
+/// control message. No allocation: the control buffer is on the stack.
+fn recv_stamped(socket: &UdpSocket, buf: &mut [u8]) -> io::Result<(usize, SocketAddr, u64)> {
+    // SAFETY: zeroed sockaddr_storage and msghdr are valid initial values.
+    let mut addr: libc::sockaddr_storage = unsafe { std::mem::zeroed() };
+    let mut iov = libc::iovec {
+        iov_base: buf.as_mut_ptr().cast(),
+        iov_len: buf.len(),
+    };
+    // room for one timespec control message (and some to spare)
+    let mut control = [0u64; 16];
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_name = (&mut addr as *mut libc::sockaddr_storage).cast();
+    msg.msg_namelen = std::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr().cast();
+    msg.msg_controllen = std::mem::size_of_val(&control) as _;
+    // SAFETY: msg points at live buffers of the sizes given.
+    let n = unsafe { libc::recvmsg(socket.as_raw_fd(), &mut msg, 0) };
+    if n < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    let mut stamp = 0u64;
+    // SAFETY: the CMSG macros walk the control buffer the kernel filled,
+    // within msg_controllen.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts: libc::timespec = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast());
+                stamp = ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64;
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    let from = sockaddr_to_std(&addr)
+        .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, "datagram from no IP address"))?;
+    Ok((n as usize, from, stamp))
+}
+
+fn sockaddr_to_std(a: &libc::sockaddr_storage) -> Option<SocketAddr> {
+    use std::net::{Ipv4Addr, Ipv6Addr, SocketAddrV4, SocketAddrV6};
+    match a.ss_family as libc::c_int {
+        libc::AF_INET => {
+            // SAFETY: the family says the storage holds a sockaddr_in.
+            let v4: &libc::sockaddr_in = unsafe { &*(a as *const _ as *const libc::sockaddr_in) };
+            Some(SocketAddr::V4(SocketAddrV4::new(
+                Ipv4Addr::from(u32::from_be(v4.sin_addr.s_addr)),
+                u16::from_be(v4.sin_port),
+            )))
+        }
+        libc::AF_INET6 => {
+            // SAFETY: the family says the storage holds a sockaddr_in6.
+            let v6: &libc::sockaddr_in6 = unsafe { &*(a as *const _ as *const libc::sockaddr_in6) };
+            Some(SocketAddr::V6(SocketAddrV6::new(
+                Ipv6Addr::from(v6.sin6_addr.s6_addr),
+                u16::from_be(v6.sin6_port),
+                v6.sin6_flowinfo, // as std keeps it
+                v6.sin6_scope_id,
+            )))
+        }
+        _ => None,
     }
 }

@@ -36,6 +36,22 @@ pub fn run(args: UpArgs) -> ExitCode {
                 r.state_to_command_us.p50,
                 r.state_to_command_us.p99
             );
+            if let Some(l) = &r.robot_link {
+                println!(
+                    "robot link: {} received, {} lost, {} reordered, {} duplicated, {} malformed, {} foreign, {} late cycles, {} silences; answer p50 {:.0} us p99 {:.0} us max {:.0} us",
+                    l.received,
+                    l.lost,
+                    l.reordered,
+                    l.duplicated,
+                    l.malformed,
+                    l.foreign,
+                    l.read_timeouts,
+                    l.silences,
+                    l.answer_latency_us.p50,
+                    l.answer_latency_us.p99,
+                    l.answer_latency_us.max
+                );
+            }
             if r.ok {
                 ExitCode::SUCCESS
             } else {

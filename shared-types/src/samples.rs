@@ -336,7 +336,7 @@ pub struct Percentiles {
 /// Cycle statistics of the 250 Hz clock, published by robot-io.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CycleStats.v1")]
+#[type_name("snapcell.CycleStats.v2")]
 pub struct CycleStats {
     /// Cycles executed (states published).
     pub cycles: u64,
@@ -374,6 +374,49 @@ pub struct CycleStats {
     pub mode: u32,
     /// Nominal period (ns).
     pub period_ns: u32,
+    /// The robot's link (a real robot's messages; all zero for the
+    /// simulated arm).
+    pub link: RobotLink,
+}
+
+/// How the link to a robot that is the cell's clock does (the EGM
+/// backend's datagrams), inside [`CycleStats`]. Its faults are the link's,
+/// not the path's: a robot message that did not come is counted here as a
+/// read timeout, not as a deadline miss of the path.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("snapcell.RobotLink.v1")]
+pub struct RobotLink {
+    /// 1 when the robot's messages are the clock (a robot on a link).
+    pub robot_clocked: u32,
+    /// The backend's mode code (0 ready, 1 motors off, 2 not following, 3 fault).
+    pub backend_mode: u32,
+    /// Datagrams received (every one, before the checks).
+    pub received: u64,
+    /// Sequence numbers that never arrived.
+    pub lost: u64,
+    /// Datagrams older than one applied already (never applied).
+    pub reordered: u64,
+    /// Copies of one applied already.
+    pub duplicated: u64,
+    /// Datagrams that did not decode or lacked what the cell needs.
+    pub malformed: u64,
+    /// Datagrams from an address other than the robot's (not decoded).
+    pub foreign: u64,
+    /// Cycles whose robot message did not come by its due time plus grace.
+    pub read_timeouts: u64,
+    /// Silences longer than the configured timeout (each a safe stop).
+    pub silences: u64,
+    /// The longest silence at the moment it was declared a fault (ns since
+    /// the last applied message): the configured timeout plus at most a cycle.
+    pub silence_detected_after_max_ns: u64,
+    /// Answers sent to the robot.
+    pub answers: u64,
+    /// Answers the socket did not take (counted, never waited on).
+    pub answer_errors: u64,
+    /// A robot message's arrival (the kernel's receive stamp) to its
+    /// answer's send.
+    pub answer_latency: Percentiles,
 }
 
 /// One deadline miss of the 250 Hz path, published by robot-io when it

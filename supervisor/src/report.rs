@@ -48,6 +48,69 @@ pub struct Overruns {
     pub skipped_ticks: u64,
 }
 
+/// The link to a robot whose messages are the cell's clock (the EGM
+/// backend), from robot-io's [`shared_types::RobotLink`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RobotLinkReport {
+    /// The backend's mode at the end (`ready`, `motors-off`,
+    /// `not-following`, `fault`).
+    pub mode: String,
+    /// Datagrams received (every one, before the checks).
+    pub received: u64,
+    /// Sequence numbers that never arrived.
+    pub lost: u64,
+    /// Datagrams older than one applied already (never applied).
+    pub reordered: u64,
+    /// Copies of one applied already.
+    pub duplicated: u64,
+    /// Datagrams that did not decode.
+    pub malformed: u64,
+    /// Datagrams from another address than the robot's.
+    pub foreign: u64,
+    /// Cycles whose robot message did not come in time (late or lost: the
+    /// link's, not the path's misses).
+    pub read_timeouts: u64,
+    /// Silences longer than the configured timeout (each a safe stop).
+    pub silences: u64,
+    /// The longest silence when it was declared a fault (ms).
+    pub silence_detected_after_max_ms: f64,
+    /// Answers sent.
+    pub answers: u64,
+    /// Answers the socket did not take.
+    pub answer_errors: u64,
+    /// A robot message's arrival (kernel stamp) → its answer's send.
+    pub answer_latency_us: PercentilesUs,
+}
+
+impl RobotLinkReport {
+    /// The report of robot-io's link statistics; `None` for a backend
+    /// without a link (the simulated arm).
+    pub fn from_link(l: &shared_types::RobotLink) -> Option<Self> {
+        (l.robot_clocked != 0 || l.received > 0).then(|| Self {
+            mode: match l.backend_mode {
+                0 => "ready",
+                1 => "motors-off",
+                2 => "not-following",
+                3 => "fault",
+                _ => "unknown",
+            }
+            .to_string(),
+            received: l.received,
+            lost: l.lost,
+            reordered: l.reordered,
+            duplicated: l.duplicated,
+            malformed: l.malformed,
+            foreign: l.foreign,
+            read_timeouts: l.read_timeouts,
+            silences: l.silences,
+            silence_detected_after_max_ms: l.silence_detected_after_max_ns as f64 / 1e6,
+            answers: l.answers,
+            answer_errors: l.answer_errors,
+            answer_latency_us: l.answer_latency.into(),
+        })
+    }
+}
+
 /// Latency of each hop of the 250 Hz path.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Hops {
@@ -200,6 +263,10 @@ pub struct RunReport {
     pub safe_stops: u64,
     /// Largest |acceleration| applied to any joint.
     pub max_applied_accel: f64,
+    /// The robot's link, for a robot on one (the EGM backend); absent for
+    /// the simulated arm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot_link: Option<RobotLinkReport>,
     /// Processes in start order.
     pub processes: Vec<ProcessReport>,
     /// Total CPU of the cell's processes, share of one core (%).
@@ -252,6 +319,7 @@ impl RunReport {
         };
         self.safe_stops = s.safe_stops;
         self.max_applied_accel = s.max_applied_accel;
+        self.robot_link = RobotLinkReport::from_link(&s.link);
     }
 
     /// Writes the report as JSON atomically (temporary file, then rename),

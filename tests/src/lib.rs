@@ -10,6 +10,8 @@ use shared_types::{CellMode, CellStatus, ProcessStatus, SupervisedState};
 pub use supervisor::misses::MissReport;
 use supervisor::report::RunReport;
 
+pub mod egm_robot;
+
 /// The default cell config, as shipped.
 pub const DEFAULT_CONFIG: &str = include_str!("../../config/cell.toml");
 

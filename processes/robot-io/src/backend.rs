@@ -17,7 +17,7 @@
 //! [`RobotBackend::read`] waits for the next one until a deadline: a read
 //! that times out is a cycle without a state (a miss while the path runs).
 
-use shared_types::{Joints, MAX_JOINTS, RobotMode};
+use shared_types::{Joints, MAX_JOINTS, Percentiles, RobotMode};
 
 /// Where a backend's cycles come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,6 +75,28 @@ impl BackendMode {
 }
 
 impl BackendMode {
+    /// Its code in [`shared_types::RobotLink::backend_mode`].
+    pub fn code(self) -> u32 {
+        match self {
+            BackendMode::Ready => 0,
+            BackendMode::MotorsOff => 1,
+            BackendMode::NotFollowing => 2,
+            BackendMode::Fault => 3,
+        }
+    }
+
+    /// The mode of a code (`None` for an unknown one).
+    pub fn from_code(code: u32) -> Option<Self> {
+        [
+            BackendMode::Ready,
+            BackendMode::MotorsOff,
+            BackendMode::NotFollowing,
+            BackendMode::Fault,
+        ]
+        .into_iter()
+        .find(|m| m.code() == code)
+    }
+
     /// Whether the robot follows commands.
     pub fn is_ready(self) -> bool {
         self == BackendMode::Ready
@@ -104,6 +126,15 @@ pub struct BackendCounters {
     pub malformed: u64,
     /// Datagrams from an unexpected sender: dropped.
     pub foreign: u64,
+    /// Silences longer than the backend's timeout (each a fault).
+    pub silences: u64,
+    /// The longest silence when it was declared a fault (ns since the
+    /// last state taken).
+    pub silence_detected_after_max_ns: u64,
+    /// Answers (commands) sent to the robot.
+    pub answers: u64,
+    /// Answers the link did not take (counted, never waited on).
+    pub answer_errors: u64,
 }
 
 impl BackendCounters {
@@ -316,6 +347,13 @@ pub trait RobotBackend {
     /// The link's counters.
     fn counters(&self) -> BackendCounters {
         BackendCounters::default()
+    }
+
+    /// The time from a robot message's arrival to its answer's send
+    /// (percentiles computed now: call it a few times a second, not per
+    /// cycle); empty for a backend without a link.
+    fn answer_latency(&self) -> Percentiles {
+        Percentiles::default()
     }
 
     /// The arm's joint limits.

@@ -19,7 +19,8 @@ use egm::link::{Health, LinkConfig, PeerFilter};
 use egm::mapping::{AxisMap, ControllerMode, Integrator, SeventhAxis};
 use egm::sensor::{Endpoint, EndpointConfig};
 use runtime::config::{CellConfig, RobotSection};
-use shared_types::{Joints, MAX_JOINTS};
+use runtime::stats::Histogram;
+use shared_types::{Joints, MAX_JOINTS, Percentiles};
 
 use crate::backend::{
     BackendCounters, BackendError, BackendMode, ClockSource, Command, JointLimits, Read,
@@ -41,6 +42,12 @@ pub struct EgmArm {
     mode: BackendMode,
     reference: Option<Integrator>,
     active: bool,
+    /// Arrival → answer sent, per answer.
+    answer_latency: Histogram,
+    answer_errors: u64,
+    silence_detected_after_max_ns: u64,
+    /// The silence now is counted (once per silent stretch).
+    silent: bool,
 }
 
 impl EgmArm {
@@ -93,6 +100,10 @@ impl EgmArm {
             mode: BackendMode::NotFollowing,
             reference: None,
             active: false,
+            answer_latency: Histogram::new(),
+            answer_errors: 0,
+            silence_detected_after_max_ns: 0,
+            silent: false,
         })
     }
 
@@ -165,6 +176,7 @@ impl RobotBackend for EgmArm {
                 self.qd = f.qd;
                 self.time = f.time_us as f64 * 1e-6;
                 self.mode = backend_mode(f.status.mode);
+                self.silent = false;
                 // The reference starts where the robot is: on the first
                 // message, after a silence, and whenever the robot does not
                 // follow (it may have been moved or stopped by itself).
@@ -174,8 +186,13 @@ impl RobotBackend for EgmArm {
                 Read::State { rx_ns: r.rx_ns }
             }
             Ok(None) => {
-                if let Health::Silent { .. } = ep.health(runtime::clock::monotonic_ns()) {
+                if let Health::Silent { for_ns } = ep.health(runtime::clock::monotonic_ns()) {
                     self.mode = BackendMode::Fault;
+                    if !self.silent {
+                        self.silent = true;
+                        self.silence_detected_after_max_ns =
+                            self.silence_detected_after_max_ns.max(for_ns);
+                    }
                 }
                 Read::Timeout
             }
@@ -197,8 +214,13 @@ impl RobotBackend for EgmArm {
         } else {
             r.step(&cmd.qdd, cmd.dt);
         }
-        if let Err(e) = ep.answer(&r.q, Some(&r.qd)) {
-            tracing::warn!("EGM answer not sent: {e}");
+        match ep.answer(&r.q, Some(&r.qd)) {
+            Ok(Some(ns)) => self.answer_latency.record(ns),
+            Ok(None) => self.answer_errors += 1,
+            Err(e) => {
+                self.answer_errors += 1;
+                tracing::warn!("EGM answer not sent: {e}");
+            }
         }
     }
 
@@ -208,7 +230,12 @@ impl RobotBackend for EgmArm {
 
     fn counters(&self) -> BackendCounters {
         let c = self.ep.as_ref().map(|e| e.counters()).unwrap_or_default();
+        let (answers, _) = self.ep.as_ref().map(|e| e.answers()).unwrap_or_default();
         BackendCounters {
+            silences: c.silences,
+            silence_detected_after_max_ns: self.silence_detected_after_max_ns,
+            answers,
+            answer_errors: self.answer_errors,
             received: c.received,
             lost: c.lost,
             reordered: c.reordered,
@@ -216,6 +243,10 @@ impl RobotBackend for EgmArm {
             malformed: c.malformed,
             foreign: c.foreign,
         }
+    }
+
+    fn answer_latency(&self) -> Percentiles {
+        self.answer_latency.percentiles()
     }
 
     fn limits(&self) -> &JointLimits {

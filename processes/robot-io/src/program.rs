@@ -24,7 +24,9 @@ use shared_types::services::{
     CELL_COMMAND, CYCLE_STATS, DEMO_STATUS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM,
     PATH_MISS,
 };
-use shared_types::{CellMode, CommandKind, DemoStatus, JointCommand, PathMiss, ProcessState};
+use shared_types::{
+    CellMode, CommandKind, DemoStatus, JointCommand, PathMiss, ProcessState, RobotLink,
+};
 
 /// How often the cycle statistics are published (cycles).
 const STATS_EVERY: u64 = 50;
@@ -136,7 +138,7 @@ fn run_with<B: RobotBackend>(
             fresh,
             skipped,
             late_ns,
-            window,
+            ..
         } = pace.next(&mut robot, &mut stats)
         else {
             continue; // interrupted by a signal: check the stop flag, wait again
@@ -214,7 +216,9 @@ fn run_with<B: RobotBackend>(
         let state_fault = robot.check_state(&state).err();
         match state_fault {
             // No new state from the robot (its message did not come): none
-            // to publish, and this cycle is a miss while the path runs.
+            // to publish. The link's fault, not the path's: counted as a
+            // read timeout (and `lost`, if it never comes), not a miss;
+            // the gate holds, then brakes, as for any missing command.
             _ if !fresh => {}
             None => {
                 states.send(&state);
@@ -256,7 +260,7 @@ fn run_with<B: RobotBackend>(
 
         // Wait for the command answering this state, within the budget
         // (none is expected for a state that was not published).
-        let expected = robot.path_runs(cell_mode) && (state_fault.is_none() || !fresh);
+        let expected = robot.path_runs(cell_mode) && fresh && state_fault.is_none();
         let deadline = state.stamp_ns + budget;
         let mut outcome = Outcome::Missing;
         if fresh && state_fault.is_some() {
@@ -305,17 +309,11 @@ fn run_with<B: RobotBackend>(
         match stats.judge(expected, &outcome) {
             Judged::Miss => {
                 // Each miss with its window, for the launcher to hold
-                // against the host's stalls (rare: a send per miss); a
-                // robot's message that did not come, by its due window.
-                let (from, to) = if fresh {
-                    (state.stamp_ns, deadline)
-                } else {
-                    window
-                };
+                // against the host's stalls (rare: a send per miss).
                 miss_pub.send(&PathMiss {
                     state_seq: seq,
-                    state_tx_ns: from,
-                    deadline_ns: to,
+                    state_tx_ns: state.stamp_ns,
+                    deadline_ns: deadline,
                     count: stats.counters().misses,
                 });
             }
@@ -376,7 +374,10 @@ fn run_with<B: RobotBackend>(
         }
 
         if seq.is_multiple_of(STATS_EVERY) {
-            stats_pub.send(&stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops()));
+            let mut snapshot =
+                stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
+            snapshot.link = link_stats(&robot, &stats);
+            stats_pub.send(&snapshot);
             hist_pub.send(stats.latency_histogram());
         }
         if seq.is_multiple_of(heartbeat_every) {
@@ -719,4 +720,27 @@ fn perturbation_command(
         joints,
         knots: vec![],
     })
+}
+
+/// How the robot's link does, for the cycle statistics (all zero for the
+/// simulated arm, which has no link).
+fn link_stats<B: RobotBackend>(robot: &RobotCore<B>, stats: &CycleStatsCollector) -> RobotLink {
+    let arm = robot.arm();
+    let c = arm.counters();
+    RobotLink {
+        robot_clocked: u32::from(robot.clock() == ClockSource::Robot),
+        backend_mode: arm.mode().code(),
+        received: c.received,
+        lost: c.lost,
+        reordered: c.reordered,
+        duplicated: c.duplicated,
+        malformed: c.malformed,
+        foreign: c.foreign,
+        read_timeouts: stats.read_timeouts(),
+        silences: c.silences,
+        silence_detected_after_max_ns: c.silence_detected_after_max_ns,
+        answers: c.answers,
+        answer_errors: c.answer_errors,
+        answer_latency: arm.answer_latency(),
+    }
 }
