@@ -32,6 +32,10 @@ pub struct Options {
     pub sensor: SocketAddr,
     /// The controller's own address (port 0: any free port).
     pub bind: SocketAddr,
+    /// Where the `foreign` fault's copies come from (None: `bind`'s IP, any
+    /// port; on loopback another address such as 127.0.0.2 plays another
+    /// host, which a sensor filtering by IP must ignore).
+    pub foreign_bind: Option<SocketAddr>,
     /// Joints (1..=7).
     pub joints: usize,
     /// Scheduled faults.
@@ -61,6 +65,7 @@ impl Options {
         Self {
             sensor,
             bind: "0.0.0.0:0".parse().expect("an address"),
+            foreign_bind: None,
             joints: 7,
             faults: FaultSchedule::default(),
             seed: 1,
@@ -177,8 +182,11 @@ impl SimRobot {
             faults: opts.faults.clone(),
         })?;
         let socket = UdpSocket::bind(opts.bind).map_err(io_err(format!("bind {}", opts.bind)))?;
-        let mut fb = opts.bind;
-        fb.set_port(0);
+        let fb = opts.foreign_bind.unwrap_or_else(|| {
+            let mut fb = opts.bind;
+            fb.set_port(0);
+            fb
+        });
         let foreign = UdpSocket::bind(fb).map_err(io_err(format!("bind {fb} (foreign sender)")))?;
         socket
             .set_nonblocking(true)

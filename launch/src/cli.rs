@@ -246,6 +246,11 @@ pub struct EgmRobotArgs {
     /// The controller's own address (port 0: any free port).
     #[arg(long, default_value = "0.0.0.0:0")]
     pub bind: std::net::SocketAddr,
+    /// Where the `foreign` fault's copies come from (default: --bind's
+    /// address, another port; e.g. 127.0.0.2:0 to play another host on
+    /// loopback).
+    #[arg(long)]
+    pub foreign_bind: Option<std::net::SocketAddr>,
     /// Joints: up to 6 robot joints, a 7th as external joint 1.
     #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u8).range(1..=7))]
     pub joints: u8,

@@ -40,6 +40,7 @@ pub fn run(a: EgmRobotArgs) -> ExitCode {
         o.q0_deg[..a.start.len()].copy_from_slice(&a.start);
     }
     o.bind = a.bind;
+    o.foreign_bind = a.foreign_bind;
     o.joints = usize::from(a.joints);
     o.faults = faults;
     o.seed = a.seed;

@@ -63,8 +63,14 @@ impl Robot {
         Self(child)
     }
 
-    /// Stops it and returns what it printed (stdout, stderr).
+    /// Stops it (SIGTERM: it prints its counters) and returns what it
+    /// printed (stdout, stderr).
     pub fn finish(mut self) -> (String, String) {
+        crate::signal(self.0.id() as i32, libc::SIGTERM);
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while self.0.try_wait().ok().flatten().is_none() && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
         let _ = self.0.kill();
         let _ = self.0.wait();
         let mut out = String::new();

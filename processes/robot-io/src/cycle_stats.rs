@@ -86,15 +86,19 @@ impl CycleStatsCollector {
     }
 
     /// Counts a cycle whose state did not come by its deadline (a robot
-    /// clock's read that timed out): a cycle, not a wake-up; the miss is
-    /// [`CycleStatsCollector::judge`]'s, if the path runs.
-    pub fn on_read_timeout(&mut self) {
+    /// clock's read that timed out): a cycle, not a wake-up, and not a miss
+    /// of the path (no state was published); `late`: the robot was
+    /// following, so its message is late (or lost), counted in
+    /// [`CycleStatsCollector::read_timeouts`].
+    pub fn on_read_timeout(&mut self, late: bool) {
         self.stats.cycles += 1;
-        self.read_timeouts += 1;
+        if late {
+            self.read_timeouts += 1;
+        }
         self.last_late_ns = 0;
     }
 
-    /// Reads that timed out so far.
+    /// Reads that timed out while the robot was following, so far.
     pub fn read_timeouts(&self) -> u64 {
         self.read_timeouts
     }

@@ -48,6 +48,14 @@ pub struct EgmArm {
     silence_detected_after_max_ns: u64,
     /// The silence now is counted (once per silent stretch).
     silent: bool,
+    /// Silences declared a fault.
+    silences: u64,
+    /// A state came since the backend was activated: silence before the
+    /// first one is a robot not started yet (not following), not a fault.
+    connected: bool,
+    /// The newest state is not answered yet: one answer per robot message
+    /// (a cycle without one sends nothing).
+    unanswered: bool,
 }
 
 impl EgmArm {
@@ -104,6 +112,9 @@ impl EgmArm {
             answer_errors: 0,
             silence_detected_after_max_ns: 0,
             silent: false,
+            silences: 0,
+            connected: false,
+            unanswered: false,
         })
     }
 
@@ -133,6 +144,12 @@ impl RobotBackend for EgmArm {
     }
 
     fn on_configure(&mut self) -> Result<(), BackendError> {
+        if self.ep.is_some() {
+            // Configured again after an error: the socket stays bound (the
+            // robot goes on sending to this port); activation restarts
+            // the link.
+            return Ok(());
+        }
         let ep = Endpoint::bind(self.cfg).map_err(|e| {
             BackendError(format!(
                 "config key 'robot.egm': cannot listen for EGM on {}: {e}",
@@ -147,6 +164,7 @@ impl RobotBackend for EgmArm {
         if let Some(ep) = self.ep.as_mut() {
             ep.restart(runtime::clock::monotonic_ns());
         }
+        self.connected = false;
         self.active = true;
         Ok(())
     }
@@ -177,6 +195,8 @@ impl RobotBackend for EgmArm {
                 self.time = f.time_us as f64 * 1e-6;
                 self.mode = backend_mode(f.status.mode);
                 self.silent = false;
+                self.connected = true;
+                self.unanswered = true;
                 // The reference starts where the robot is: on the first
                 // message, after a silence, and whenever the robot does not
                 // follow (it may have been moved or stopped by itself).
@@ -186,13 +206,22 @@ impl RobotBackend for EgmArm {
                 Read::State { rx_ns: r.rx_ns }
             }
             Ok(None) => {
-                if let Health::Silent { for_ns } = ep.health(runtime::clock::monotonic_ns()) {
+                if let Health::Silent { for_ns } = ep.health(runtime::clock::monotonic_ns())
+                    && self.connected
+                    && !self.silent
+                {
+                    // A robot that spoke and went silent: a fault (the
+                    // lifecycle's error, a safe stop), once per silence.
                     self.mode = BackendMode::Fault;
-                    if !self.silent {
-                        self.silent = true;
-                        self.silence_detected_after_max_ns =
-                            self.silence_detected_after_max_ns.max(for_ns);
-                    }
+                    self.silent = true;
+                    self.silences += 1;
+                    self.silence_detected_after_max_ns =
+                        self.silence_detected_after_max_ns.max(for_ns);
+                    tracing::error!(
+                        "EGM: no message from the robot for {:.1} ms (robot.egm.timeout_ms = {}): safe stop",
+                        for_ns as f64 / 1e6,
+                        self.cfg.link.silence_timeout_ns / 1_000_000
+                    );
                 }
                 Read::Timeout
             }
@@ -214,6 +243,12 @@ impl RobotBackend for EgmArm {
         } else {
             r.step(&cmd.qdd, cmd.dt);
         }
+        if !std::mem::take(&mut self.unanswered) {
+            // No message this cycle (late, lost, silent): nothing to
+            // answer; the robot keeps the last answer, a hold or the
+            // reference it was given.
+            return;
+        }
         match ep.answer(&r.q, Some(&r.qd)) {
             Ok(Some(ns)) => self.answer_latency.record(ns),
             Ok(None) => self.answer_errors += 1,
@@ -232,7 +267,7 @@ impl RobotBackend for EgmArm {
         let c = self.ep.as_ref().map(|e| e.counters()).unwrap_or_default();
         let (answers, _) = self.ep.as_ref().map(|e| e.answers()).unwrap_or_default();
         BackendCounters {
-            silences: c.silences,
+            silences: self.silences,
             silence_detected_after_max_ns: self.silence_detected_after_max_ns,
             answers,
             answer_errors: self.answer_errors,

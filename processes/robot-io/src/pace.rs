@@ -157,7 +157,9 @@ impl Pace {
                 }
             }
             Read::Timeout => {
-                stats.on_read_timeout();
+                // Late only if the robot was following: before its first
+                // message, in a silence declared a fault, it is not.
+                stats.on_read_timeout(robot.arm().mode().is_ready());
                 self.due_ns = due + self.period_ns;
                 Tick::Cycle {
                     wake_ns: monotonic_ns(),

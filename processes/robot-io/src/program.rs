@@ -149,18 +149,6 @@ fn run_with<B: RobotBackend>(
                 late_ns as f64 / 1e6
             );
         }
-        if robot.arm().mode() != backend_mode {
-            let was = std::mem::replace(&mut backend_mode, robot.arm().mode());
-            tracing::warn!(
-                "robot ({} backend) {was} -> {backend_mode}: the path {}",
-                robot.arm().name(),
-                if robot.hardware().path_runs() {
-                    "runs again"
-                } else {
-                    "stops (safe stop)"
-                }
-            );
-        }
         if robot.lifecycle() == Lifecycle::Error && robot.arm().mode().is_ready() && robot.at_rest()
         {
             match robot.recover() {
@@ -176,6 +164,18 @@ fn run_with<B: RobotBackend>(
             }
         }
 
+        if robot.arm().mode() != backend_mode {
+            let was = std::mem::replace(&mut backend_mode, robot.arm().mode());
+            tracing::warn!(
+                "robot ({} backend) {was} -> {backend_mode}: the path {}",
+                robot.arm().name(),
+                if robot.hardware().path_runs() {
+                    "runs again"
+                } else {
+                    "stops (safe stop)"
+                }
+            );
+        }
         let status = peers
             .poll()
             .map(|s| s.cell_mode().unwrap_or(CellMode::SafeStop));
@@ -388,23 +388,30 @@ fn run_with<B: RobotBackend>(
             // Formatted in place: no allocation in the 250 Hz loop.
             let _ = write!(
                 detail,
-                "mode={} cycles={} misses={} overruns={} safe_stops={} status_timeouts={} rejected={} unpublished_states={}",
+                "mode={} cycles={} misses={} overruns={} safe_stops={}",
                 robot.gate().mode(),
                 s.cycles,
                 s.misses,
                 s.overruns,
                 safe_stops,
-                watch.timeouts(),
-                s.rejected,
-                bad_states.count
             );
+            // The rare ones only when they happened (the line holds 160 bytes).
+            for (what, n) in [
+                ("status_timeouts", watch.timeouts()),
+                ("rejected", s.rejected),
+                ("unpublished_states", bad_states.count),
+            ] {
+                if n > 0 {
+                    let _ = write!(detail, " {what}={n}");
+                }
+            }
             // A robot on a link says how the link does (the simulated arm
             // has none: its line stays as it was).
             let link = robot.arm().counters();
             if robot.clock() == ClockSource::Robot || link.any_fault() {
                 let _ = write!(
                     detail,
-                    " robot={} lost={} reord={} dup={} bad={} foreign={} timeouts={}",
+                    " robot={} lost={} reord={} dup={} bad={} foreign={} late={}",
                     robot.arm().mode(),
                     link.lost,
                     link.reordered,
@@ -435,7 +442,8 @@ fn run_with<B: RobotBackend>(
     {
         tracing::warn!("robot backend: {e}");
     }
-    let last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
+    let mut last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
+    last.link = link_stats(&robot, &stats);
     stats_pub.send(&last);
     hist_pub.send(stats.latency_histogram());
     // Samples live in the publisher's memory: give the launcher (which reads
