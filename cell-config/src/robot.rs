@@ -27,6 +27,18 @@ impl Backend {
             Backend::Egm => "egm",
         }
     }
+
+    /// Whether the backend measures joint torques (`JointState.tau`). The
+    /// base EGM schema carries none, so over `egm` robot-io publishes zeros
+    /// and the classifier, which decides on torques, says "no torque input"
+    /// and decides nothing (notes §38). robot-io's
+    /// `RobotBackend::measures_torque` says the same of each backend.
+    pub fn measures_torque(self) -> bool {
+        match self {
+            Backend::Sim => true,
+            Backend::Egm => false,
+        }
+    }
 }
 
 /// The robot.
@@ -701,6 +713,9 @@ mod tests {
             "[robot]\nbackend = \"egm\"\n[robot.egm]\nport = 6510",
         ));
         assert_eq!(egm.robot.backend, Backend::Egm);
+        // The base EGM schema has no torques; the simulator has its model.
+        assert!(!Backend::Egm.measures_torque());
+        assert!(Backend::Sim.measures_torque());
         assert_eq!(
             egm.robot.egm,
             Some(EgmConfig {

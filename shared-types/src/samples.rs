@@ -276,6 +276,11 @@ impl JointCommand {
     }
 }
 
+/// How the classifier's status detail begins when the robot backend
+/// measures no joint torques (ABB EGM): it then publishes no
+/// [`SnapDetection`]; the console shows the detail instead of a decision.
+pub const NO_TORQUE_INPUT: &str = "no torque input";
+
 /// A snap-fit decision, published by the classifier (off the 250 Hz path).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]

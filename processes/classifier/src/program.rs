@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::classify::Classifier;
 use crate::detector::Detector;
 use runtime::clock::monotonic_ns;
 use runtime::config::Role;
@@ -37,7 +38,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                 |f| f.to_string_lossy().into_owned(),
             )
         });
-    let mut detector = Detector::from_config(
+    let detector = Detector::from_config(
         &cfg.classifier,
         cfg.robot.joints as usize,
         cfg.cell.rate_hz,
@@ -49,8 +50,17 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         Some(m) => format!("{} generation={generation} model={m}", detector.describe()),
         None => detector.describe(),
     };
-    tracing::info!("{describe}");
-    // Every state matters to a window: buffer a few cycles.
+    let mut classifier = Classifier::new(detector, cfg.robot.backend, describe);
+    // Said once: without torque input no state is decided (notes §38).
+    if classifier.decides() {
+        tracing::info!("{}", classifier.start_line());
+    } else {
+        tracing::warn!("{}", classifier.start_line());
+    }
+    ctx.set_detail(&classifier.detail());
+    // Every state matters to a window: buffer a few cycles. Without torque
+    // input the states are still taken (and counted as processed, which a
+    // swap's readiness counts), so robot-io's publisher is read.
     let states = ctx
         .subscriber_from_with_buffer(JOINT_STATE, Source::Role(Role::RobotIo), 16)?
         .count_gaps(|s| s.seq);
@@ -60,7 +70,10 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
         if wake == Wake::Input {
             let mut n = 0;
             states.for_each(|s| {
-                let mut d = detector.step(s);
+                n += 1;
+                let Some(mut d) = classifier.on_state(s) else {
+                    return;
+                };
                 d.stamp_ns = monotonic_ns();
                 if d.decision == 1 {
                     tracing::info!(
@@ -70,15 +83,10 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     );
                 }
                 detections.send(&d);
-                n += 1;
             });
             ctx.processed(n as u64);
         } else {
-            ctx.set_detail(&format!(
-                "{describe} detections={} rejected={}",
-                detector.detections(),
-                detector.rejected()
-            ));
+            ctx.set_detail(&classifier.detail());
         }
         Flow::Continue
     })

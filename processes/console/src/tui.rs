@@ -13,7 +13,7 @@ use ratatui::style::{Modifier, Style};
 use ratatui::text::Line;
 use ratatui::widgets::{Block, Borders, Paragraph, Row, Table};
 use shared_types::services::{CELL_STATUS, CYCLE_STATS, SNAP_DETECTION};
-use shared_types::{CellStatus, CycleStats, SnapDetection};
+use shared_types::{CellStatus, CycleStats, NO_TORQUE_INPUT, SnapDetection};
 
 use crate::{CellView, Console};
 
@@ -234,8 +234,17 @@ impl View {
             .as_ref()
             .map(|s| crate::DemoView::from(&s.demo))
             .filter(|d| d.state != "none");
-        let snap_line = match &self.snap {
-            Some(d) => format!(
+        // A classifier without torque input (a robot over EGM) publishes
+        // no decisions: its status says why, and the box says it instead.
+        let no_torque = self.status.as_ref().and_then(|s| {
+            s.processes()
+                .iter()
+                .find(|p| p.detail.as_str().starts_with(NO_TORQUE_INPUT))
+                .map(|p| format!("{}: {}", p.name.as_str(), p.detail.as_str()))
+        });
+        let snap_line = match (&self.snap, no_torque) {
+            (_, Some(line)) => line,
+            (Some(d), None) => format!(
                 "{} generation {} · p(snap) {:.3} · {} · {} snaps decided (since the console started: {})",
                 d.detector.as_str(),
                 d.model_generation,
@@ -244,7 +253,7 @@ impl View {
                 d.detections,
                 self.snaps
             ),
-            None => "no decision yet".into(),
+            (None, None) => "no decision yet".into(),
         };
         // The lead-through line shares the detector's box once there is one.
         let snap_line = match demo {
@@ -423,6 +432,45 @@ mod tests {
             text.contains("demo d1: recording, 412 rows, mark at row 200"),
             "{text}"
         );
+    }
+
+    #[test]
+    fn a_classifier_without_torque_input_is_shown_instead_of_a_decision() {
+        let mut v = View::new("egm");
+        let mut s = CellStatus {
+            mode: CellMode::Running.code(),
+            n_processes: 1,
+            ..CellStatus::default()
+        };
+        let detail =
+            "no torque input (backend egm): no decisions; states=2500 detector=torque-rate";
+        s.processes[0] = ProcessStatus {
+            name: FixedStr::new("classifier"),
+            pid: 4343,
+            detail: FixedStr::new(detail),
+            ..s.processes[0]
+        };
+        v.status = Some(s);
+        let text = screen(&v);
+        assert!(
+            text.contains(&format!("classifier: {detail}")),
+            "the detector's box says it: {text}"
+        );
+        assert!(!text.contains("no decision yet"), "{text}");
+        // With torques, the box shows the newest decision as before.
+        s.processes[0].detail = FixedStr::new("detector=torque-rate detections=0 rejected=0");
+        v.status = Some(s);
+        v.snap = Some(SnapDetection {
+            probability: 0.5,
+            detector: FixedStr::new("torque-rate"),
+            ..SnapDetection::default()
+        });
+        let text = screen(&v);
+        assert!(
+            text.contains("torque-rate generation 0 · p(snap) 0.500 · no snap"),
+            "{text}"
+        );
+        assert!(!text.contains(NO_TORQUE_INPUT), "{text}");
     }
 
     #[test]

@@ -368,6 +368,14 @@ pub trait RobotBackend {
     /// Joint torques (Nm; zero where the backend has none).
     fn tau(&self) -> &Joints;
 
+    /// Whether [`RobotBackend::tau`] is measured; `false`: the zeros stand
+    /// for "none" (EGM's base schema has no torques). The config says the
+    /// same per backend (`Backend::measures_torque`), which is what the
+    /// classifier reads (notes §38).
+    fn measures_torque(&self) -> bool {
+        true
+    }
+
     /// The arm's time (s): of the simulator's steps, or the robot's clock.
     fn time(&self) -> f64;
 

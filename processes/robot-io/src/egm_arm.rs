@@ -132,6 +132,10 @@ impl RobotBackend for EgmArm {
         ClockSource::Robot
     }
 
+    fn measures_torque(&self) -> bool {
+        false
+    }
+
     fn on_configure(&mut self) -> Result<(), BackendError> {
         let ep = Endpoint::bind(self.cfg).map_err(|e| {
             BackendError(format!(

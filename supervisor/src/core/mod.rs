@@ -148,6 +148,9 @@ pub struct Core {
     max_velocity: [f64; shared_types::MAX_JOINTS],
     /// The config runs a task sequence (a restarted generator resumes it).
     task_sequence: bool,
+    /// The robot backend, when it measures no joint torques: the classifier
+    /// decides nothing, and a model swap is refused (notes §38).
+    no_torque: Option<runtime::config::Backend>,
     launcher_pid: u32,
     procs: Vec<Proc>,
     phase: Phase,
@@ -210,6 +213,7 @@ impl Core {
                 cfg.robot.joints,
             ),
             task_sequence: cfg.dmp.mode == runtime::config::DmpMode::Tasks,
+            no_torque: (!cfg.robot.backend.measures_torque()).then_some(cfg.robot.backend),
             launcher_pid,
             procs,
             phase: Phase::Idle,

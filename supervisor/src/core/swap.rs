@@ -8,8 +8,11 @@
 //! reaped apart from the restart policy. A successor that dies, or is not
 //! ready within `ready_timeout_ms`, is given up and the old instance runs
 //! on. One swap at a time, only while the cell runs (or is in safe stop)
-//! and the process runs; a swap under way at the shutdown is given up.
+//! and the process runs; a swap under way at the shutdown is given up. A
+//! classifier over a backend without torques (EGM) is not swapped: no model
+//! would decide anything.
 
+use runtime::config::Role;
 use shared_types::{CellMode, FixedStr, SupervisedState, SwapOutcome, SwapStatus};
 
 use super::proc::{Retiring, Successor};
@@ -48,6 +51,18 @@ impl Core {
                     names.join(", the ")
                 ),
             });
+        }
+        // A model decides on torques; a backend without them leaves it
+        // nothing to decide on, and a swap that "took over" would say
+        // nothing true.
+        if let Some(backend) = self.no_torque
+            && p.cfg.role == Role::Classifier
+        {
+            return Err(format!(
+                "the {} has no torque input: robot.backend = \"{}\" measures no joint torques, so no model decides anything in this cell; no swap",
+                p.name,
+                backend.as_str()
+            ));
         }
         if !matches!(self.mode, CellMode::Running | CellMode::SafeStop) {
             return Err(format!("the cell is {}; swap while it runs", self.mode));

@@ -815,6 +815,33 @@ fn a_successor_that_cannot_be_spawned_fails_the_swap() {
 }
 
 #[test]
+fn a_classifier_without_torque_input_is_not_swapped() {
+    // Over EGM the robot measures no torques: no model decides anything.
+    let mut c = Cell::with_cfg(&[], |cfg| {
+        cfg.robot.backend = runtime::config::Backend::Egm;
+    });
+    c.start();
+    let old = c.pid("classifier");
+    let spawns = c.spawns.len();
+    let r = c.swap("classifier", "/m/v2.toml");
+    assert_eq!(
+        (r.ok, r.message.as_str()),
+        (
+            0,
+            "the classifier has no torque input: robot.backend = \"egm\" measures no joint torques, so no model decides anything in this cell; no swap"
+        )
+    );
+    assert_eq!(c.spawns.len(), spawns, "no successor started");
+    assert_eq!(c.pid("classifier"), old);
+    assert_eq!(c.state("classifier"), SupervisedState::Running);
+    assert_eq!(c.core.last_swap().generation, 0, "no swap began");
+    // The same cell on the simulated arm swaps as ever.
+    let mut c = Cell::new();
+    c.start();
+    assert_eq!(c.swap("classifier", "/m/v2.toml").ok, 1);
+}
+
+#[test]
 fn swaps_are_refused_where_they_cannot_work() {
     let mut c = Cell::new();
     c.on(Event::Start);
