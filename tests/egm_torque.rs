@@ -113,10 +113,11 @@ fn over_egm_the_classifier_says_no_torque_input_and_decides_nothing() {
     );
     assert_eq!((c.faults, c.restarts), (0, 0));
     assert!(c.detail.starts_with(NO_TORQUE_INPUT), "{}", c.detail);
-    // Said once in the log, not per state.
+    // Said once in the log, not per state (the swap's refusal is logged
+    // apart, in other words).
     let log = cell.stderr();
     let said = log
-        .matches("no torque input: robot.backend = \"egm\" measures no joint torques")
+        .matches("no torque input: robot.backend = \"egm\" measures no joint torques (JointState.tau is zero)")
         .count();
     assert_eq!(said, 1, "said {said} times:\n{log}");
 }
