@@ -143,6 +143,10 @@ impl RobotBackend for EgmArm {
         ClockSource::Robot
     }
 
+    fn measures_torque(&self) -> bool {
+        false
+    }
+
     fn on_configure(&mut self) -> Result<(), BackendError> {
         if self.ep.is_some() {
             // Configured again after an error: the socket stays bound (the
