@@ -217,3 +217,168 @@ fn a_short_soak_faults_the_classifier_and_measures_every_process() {
         }
     }
 }
+
+/// `snapcell bench` over EGM (issue 11): the bench starts the simulated
+/// controller beside the path itself; the report has the link's rows.
+#[test]
+fn a_bench_over_egm_measures_the_answer_of_every_robot_message() {
+    use snapcell_e2e::egm_robot::{egm_config, free_udp_port};
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let config = dir.path().join("egm.toml");
+    std::fs::write(&config, egm_config(port)).unwrap();
+    let json = dir.path().join("bench.json");
+    let t0 = std::time::Instant::now();
+    let (code, out, err) = snapcell(
+        &[
+            "bench",
+            "--config",
+            config.to_str().unwrap(),
+            "--duration",
+            "3s",
+            "--load",
+            "none",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+    println!("{out}");
+    assert!(
+        out.contains("over EGM: robot-io on UDP 127.0.0.1:"),
+        "{out}"
+    );
+    assert!(out.contains("EGM answer p99 < 0.5 ms: "), "{out}");
+    assert!(out.contains("EGM codec in one process"), "{out}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let egm = &r["egm"];
+    assert_eq!(egm["listen"], format!("127.0.0.1:{port}"));
+    assert_eq!(egm["robot"], "simulated");
+    let codec = &egm["in_process_codec_us"];
+    assert!(ordered(codec));
+    assert_eq!(codec["count"], 750, "3 s of cycles, paced");
+    let codec_p50 = codec["p50"].as_f64().unwrap();
+    assert!(
+        codec_p50 > 0.0 && codec_p50 < 200.0,
+        "{codec_p50} µs to decode and encode"
+    );
+
+    let run = &r["runs"][0];
+    let rep = &run["report"];
+    let cycles = rep["cycles"].as_u64().unwrap();
+    let running = rep["running_cycles"].as_u64().unwrap();
+    // 3 s of the robot's clock (robot-io counts a few more: its start and
+    // its braking before it exits)
+    assert!((700..=1000).contains(&running), "{running} running cycles");
+    let link = &rep["robot_link"];
+    let n = |k: &str| link[k].as_u64().unwrap();
+    // every robot message answered once, none lost, bad or foreign on loopback
+    assert!(n("received") >= 700 && n("received") <= cycles, "{link}");
+    let gap = n("answers").abs_diff(n("received"));
+    assert!(
+        gap <= n("read_timeouts") + n("received") / 50,
+        "answers {} vs received {} ({} read timeouts)",
+        n("answers"),
+        n("received"),
+        n("read_timeouts")
+    );
+    for k in ["lost", "malformed", "foreign", "reordered", "answer_errors"] {
+        assert_eq!(n(k), 0, "{k}: {link}");
+    }
+    assert_eq!(link["mode"], "ready");
+    let answer = &link["answer_latency_us"];
+    assert!(ordered(answer));
+    assert_eq!(answer["count"], link["answers"]);
+    let p50 = answer["p50"].as_f64().unwrap();
+    // an answer waits for the path (state → dmp → controller → command): at
+    // least the codec's cost, and within the cycle
+    assert!(p50 >= codec_p50 && p50 < 4000.0, "answer p50 {p50} µs");
+    let p99 = answer["p99"].as_f64().unwrap();
+    assert_eq!(egm["answer_p99_worst_us"].as_f64().unwrap(), p99);
+    assert_eq!(r["targets"]["egm_answer_p99_under_0_5_ms"], p99 < 500.0);
+
+    let robot = &run["egm_robot"];
+    assert_eq!(robot["source"], "simulated");
+    let sched = robot["scheduling"].as_str().unwrap();
+    assert!(sched.ends_with("CPUs 1"), "pinned beside the path: {sched}");
+    let said = robot["said"].as_str().unwrap();
+    assert!(
+        said.contains("comm timeouts 0") && said.ends_with("EGM running, motors on"),
+        "{said}"
+    );
+    assert!(
+        t0.elapsed() < std::time::Duration::from_secs(40),
+        "{:?}",
+        t0.elapsed()
+    );
+}
+
+/// Over EGM a taken port fails the bench at once with a message naming it.
+#[test]
+fn a_bench_over_egm_on_a_taken_port_says_so_at_once() {
+    use snapcell_e2e::egm_robot::egm_config;
+    let dir = tempfile::tempdir().unwrap();
+    let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let config = dir.path().join("egm.toml");
+    std::fs::write(&config, egm_config(port)).unwrap();
+    let t0 = std::time::Instant::now();
+    let (code, _, err) = snapcell(
+        &[
+            "bench",
+            "--config",
+            config.to_str().unwrap(),
+            "--duration",
+            "3s",
+        ],
+        None,
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains(&format!("cannot listen for EGM on UDP 127.0.0.1:{port}"))
+            && err.contains("Address already in use"),
+        "{err}"
+    );
+    assert!(t0.elapsed() < std::time::Duration::from_secs(2));
+    let (code, _, err) = snapcell(&["bench", "--robot", "robbie"], None);
+    assert_eq!(code, 2);
+    assert!(err.contains("--robot: unknown robot 'robbie'"), "{err}");
+}
+
+/// Over EGM with `--robot external` and no controller sending, the bench
+/// fails with a message saying what did not come, not a hang.
+#[test]
+fn a_bench_over_egm_without_a_robot_says_no_robot_message_came() {
+    use snapcell_e2e::egm_robot::{egm_config, free_udp_port};
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_udp_port();
+    let config = dir.path().join("egm.toml");
+    std::fs::write(&config, egm_config(port)).unwrap();
+    let t0 = std::time::Instant::now();
+    let (code, _, err) = snapcell(
+        &[
+            "bench",
+            "--config",
+            config.to_str().unwrap(),
+            "--duration",
+            "1s",
+            "--robot",
+            "external",
+        ],
+        None,
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains(&format!(
+            "no EgmRobot datagram arrived on UDP 127.0.0.1:{port}"
+        )) && err.contains("the external controller"),
+        "{err}"
+    );
+    assert!(
+        t0.elapsed() < std::time::Duration::from_secs(30),
+        "{:?}",
+        t0.elapsed()
+    );
+}

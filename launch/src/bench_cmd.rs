@@ -17,6 +17,10 @@ pub fn run(a: BenchArgs) -> ExitCode {
         Ok(l) => l,
         Err(e) => return crate::usage(&e),
     };
+    let robot = match tools::egm_bench::RobotSource::parse(&a.robot) {
+        Ok(r) => r,
+        Err(e) => return crate::usage(&format!("--robot: {e}")),
+    };
     let source = Source::from_arg(a.config);
     let config = match source.load() {
         Ok(c) => c,
@@ -29,6 +33,8 @@ pub fn run(a: BenchArgs) -> ExitCode {
         loads,
         busy_poll: a.busy_poll,
         pin: a.pin,
+        robot,
+        egm_robot_exe: None,
     };
     let report = match bench::run(&opts) {
         Ok(r) => r,

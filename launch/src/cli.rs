@@ -220,6 +220,11 @@ pub struct BenchArgs {
     /// Pin the path processes to the last CPU, the others to the rest.
     #[arg(long)]
     pub pin: bool,
+    /// For a config on the EGM backend: `simulated` (the bench starts
+    /// `snapcell egm-robot` beside the path for each run) or `external`
+    /// (a real controller, or one you run: the bench starts none).
+    #[arg(long, default_value = "simulated")]
+    pub robot: String,
     /// Write the report here.
     #[arg(long)]
     pub json: Option<PathBuf>,

@@ -763,6 +763,19 @@ impl Supervisor {
     /// As [`Supervisor::supervise`], calling `hook` after every tick (the
     /// benchmark's load generators use it).
     pub fn supervise_with(&mut self, duration: Option<Duration>, mut hook: impl FnMut(&Self)) {
+        self.supervise_while(duration, |sup| {
+            hook(sup);
+            None
+        });
+    }
+
+    /// As [`Supervisor::supervise_with`], and a stop when `hook` gives a
+    /// reason (the benchmark's checks that its robot answers use it).
+    pub fn supervise_while(
+        &mut self,
+        duration: Option<Duration>,
+        mut hook: impl FnMut(&Self) -> Option<String>,
+    ) {
         let until = duration.map(|d| Instant::now() + d);
         loop {
             // Sleep a tick, or exactly to the end of the run if that is sooner.
@@ -771,7 +784,9 @@ impl Supervisor {
             });
             std::thread::sleep(nap);
             self.tick();
-            hook(self);
+            if let Some(why) = hook(self) {
+                self.dispatch(Event::StopRequested(why));
+            }
             if signals::stop_requested() {
                 self.dispatch(Event::StopRequested("signal".into()));
             }
@@ -846,6 +861,12 @@ impl Supervisor {
     /// The supervision core (its state, for tools and tests).
     pub fn core(&self) -> &Core {
         &self.core
+    }
+
+    /// The cycle statistics robot-io published last (during a run: at most
+    /// 50 cycles old).
+    pub fn cycle_stats(&self) -> Option<&CycleStats> {
+        self.last_stats.as_ref()
     }
 
     /// The state→command latency histogram robot-io published last:

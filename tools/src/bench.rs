@@ -1,7 +1,9 @@
 //! `snapcell bench`: the latency of the 250 Hz path on this machine,
 //! honestly measured, against two baselines measured in the same run: the
 //! raw iceoryx2 hop with the same wake-up, and the same three cores called
-//! in one process.
+//! in one process. For a config on the EGM backend, also the robot link's
+//! answer latency per load, against the EGM codec in one process
+//! ([`crate::egm_bench`]).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -17,8 +19,9 @@ use runtime::stats::Histogram;
 use serde::{Deserialize, Serialize};
 use shared_types::CellMode;
 
+use crate::egm_bench::{self, RobotSource, SimController};
 use crate::raw_hop;
-use supervisor::report::{PercentilesUs, RunReport};
+use supervisor::report::{PercentilesUs, RobotLinkReport, RunReport};
 use supervisor::{Supervisor, UpOptions};
 
 /// A load put on the machine while the path is measured.
@@ -86,6 +89,11 @@ pub struct BenchOptions {
     pub busy_poll: bool,
     /// Pin the path processes to the last CPU and the rest to the others.
     pub pin: bool,
+    /// For an EGM config: who plays the robot (ignored for the simulated arm).
+    pub robot: RobotSource,
+    /// The executable whose `egm-robot` subcommand is the simulated
+    /// controller; `None`: this one (`std::env::current_exe()`).
+    pub egm_robot_exe: Option<PathBuf>,
 }
 
 /// One load's run.
@@ -99,6 +107,41 @@ pub struct LoadRun {
     pub p99_change_percent: Option<f64>,
     /// End-to-end latency histogram: (bucket start µs, count).
     pub histogram_us: Vec<(f64, u64)>,
+    /// For an EGM config: the robot of the run (the link's figures are the
+    /// report's `robot_link`).
+    #[serde(default)]
+    pub egm_robot: Option<EgmRobotRun>,
+}
+
+/// The robot of one run over EGM.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EgmRobotRun {
+    /// Who played it.
+    pub source: RobotSource,
+    /// The scheduling the OS gave the simulated controller (empty: external).
+    pub scheduling: String,
+    /// The simulated controller's own counts at its end (empty: external).
+    pub said: String,
+    /// Whether the report's `robot_link` is robot-io's final statistics
+    /// (`false`: the last ones it published during the run, at most 50
+    /// cycles before its end, because the final ones carried no link).
+    pub link_final: bool,
+}
+
+/// The bench over EGM: the link, the codec in one process, the target.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EgmBench {
+    /// Where robot-io listened.
+    pub listen: String,
+    /// Who played the robot.
+    pub robot: RobotSource,
+    /// The EGM codec in one process, paced like the cell: decode, judge
+    /// and map an `EgmRobot`, encode the `EgmSensor` answer.
+    pub in_process_codec_us: PercentilesUs,
+    /// The target for the answer latency's p99 under every load (µs).
+    pub answer_p99_target_us: f64,
+    /// The largest answer p99 of the runs (µs).
+    pub answer_p99_worst_us: f64,
 }
 
 /// The cost the runtime adds, as ratios.
@@ -125,6 +168,9 @@ pub struct Targets {
     pub loads_p99_change_under_20_percent: Option<bool>,
     /// No run missed a deadline.
     pub zero_misses: bool,
+    /// Over EGM: the answer latency's p99 under 0.5 ms in every run.
+    #[serde(default)]
+    pub egm_answer_p99_under_0_5_ms: Option<bool>,
 }
 
 /// The machine the numbers come from.
@@ -169,6 +215,9 @@ pub struct BenchReport {
     pub ratios: Ratios,
     /// Targets.
     pub targets: Targets,
+    /// Over EGM (`robot.backend = "egm"`): the link's part.
+    #[serde(default)]
+    pub egm: Option<EgmBench>,
 }
 
 /// CPUs online (not limited by this thread's affinity, which the baseline changes).
@@ -281,8 +330,40 @@ fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, St
     let mut cfg = opts.config.clone();
     let dir = tempfile::tempdir().map_err(|e| format!("temp dir: {e}"))?;
     configure(&mut cfg, opts, load, dir.path());
+    // Over EGM the robot is the clock: its port must be free, and the
+    // simulated controller runs before the cell starts, so that its
+    // messages are there from robot-io's first cycle on.
+    let link = egm_bench::Link::of(&cfg)?;
+    let mut robot: Option<SimController> = None;
+    if let Some(l) = &link {
+        l.check_port_free()?;
+        if opts.robot == RobotSource::Simulated {
+            let (cpus, prio) = egm_bench::controller_scheduling(&cfg);
+            robot = Some(SimController::start(
+                opts.egm_robot_exe.as_deref(),
+                l,
+                opts.duration,
+                &cpus,
+                prio,
+                dir.path(),
+            )?);
+        }
+    }
+    let robot_scheduling = robot
+        .as_ref()
+        .map(SimController::scheduling)
+        .unwrap_or_default();
     let instance = format!("bench-{}-{index}", std::process::id());
-    let mut sup = start_cell(cfg, &opts.config_name, &instance, opts.duration)?;
+    let mut sup = match start_cell(cfg, &opts.config_name, &instance, opts.duration) {
+        Ok(s) => s,
+        Err(e) => {
+            let why = robot
+                .as_mut()
+                .and_then(|r| r.check_alive().err())
+                .map_or_else(String::new, |d| format!("; {d}"));
+            return Err(format!("{e}{why}"));
+        }
+    };
     let stop = Arc::new(AtomicBool::new(false));
     let spinners: Vec<_> = if load == Load::Cpu {
         (0..machine().cpus)
@@ -302,27 +383,44 @@ fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, St
     };
     let t0 = Instant::now();
     let mut stopped: Option<i32> = None;
-    sup.supervise_with(Some(opts.duration), |sup| {
-        if load != Load::ClassifierStall {
-            return;
-        }
-        // 2 s of every 3 s stopped, starting 0.5 s into the run.
-        let phase = t0.elapsed().as_secs_f64() % 3.0;
-        let want_stopped = (0.5..2.5).contains(&phase);
-        let classifier = sup.core().with_role(Role::Classifier).and_then(|p| p.pid);
-        match (want_stopped, stopped, classifier) {
-            (true, None, Some(pid)) => {
-                // SAFETY: plain syscall on a child of this process.
-                unsafe { libc::kill(pid, libc::SIGSTOP) };
-                stopped = Some(pid);
+    let mut link_seen: Option<shared_types::RobotLink> = None;
+    let mut failure: Option<String> = None;
+    sup.supervise_while(Some(opts.duration), |sup| {
+        if load == Load::ClassifierStall {
+            // 2 s of every 3 s stopped, starting 0.5 s into the run.
+            let phase = t0.elapsed().as_secs_f64() % 3.0;
+            let want_stopped = (0.5..2.5).contains(&phase);
+            let classifier = sup.core().with_role(Role::Classifier).and_then(|p| p.pid);
+            match (want_stopped, stopped, classifier) {
+                (true, None, Some(pid)) => {
+                    // SAFETY: plain syscall on a child of this process.
+                    unsafe { libc::kill(pid, libc::SIGSTOP) };
+                    stopped = Some(pid);
+                }
+                (false, Some(pid), _) => {
+                    // SAFETY: as above.
+                    unsafe { libc::kill(pid, libc::SIGCONT) };
+                    stopped = None;
+                }
+                _ => {}
             }
-            (false, Some(pid), _) => {
-                // SAFETY: as above.
-                unsafe { libc::kill(pid, libc::SIGCONT) };
-                stopped = None;
-            }
-            _ => {}
         }
+        let l = link.as_ref()?;
+        if let Some(s) = sup.cycle_stats()
+            && (s.link.robot_clocked != 0 || s.link.received > 0)
+        {
+            link_seen = Some(s.link);
+        }
+        let why = robot
+            .as_mut()
+            .and_then(|r| r.check_alive().err())
+            .or_else(|| {
+                (t0.elapsed() >= egm_bench::FIRST_MESSAGE_WITHIN
+                    && link_seen.is_none_or(|k| k.received == 0))
+                .then(|| no_robot_message(l, opts.robot, egm_bench::FIRST_MESSAGE_WITHIN))
+            });
+        failure = failure.take().or(why.clone());
+        why
     });
     if let Some(pid) = stopped {
         // SAFETY: as above.
@@ -333,7 +431,57 @@ fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, St
         let _ = s.join();
     }
     sup.shutdown();
-    let report = sup.report();
+    let mut report = sup.report();
+    let said = robot.map(SimController::stop).unwrap_or_default();
+    if let Some(f) = failure {
+        return Err(format!("load '{}': {f}", load.name()));
+    }
+    let egm_robot = if let Some(l) = &link {
+        let link_final = report.robot_link.is_some();
+        if !link_final {
+            report.robot_link = link_seen.as_ref().and_then(RobotLinkReport::from_link);
+        }
+        match &report.robot_link {
+            None => {
+                return Err(format!(
+                    "load '{}': {}",
+                    load.name(),
+                    no_robot_message(l, opts.robot, opts.duration)
+                ));
+            }
+            Some(k) if k.received == 0 => {
+                return Err(format!(
+                    "load '{}': {}",
+                    load.name(),
+                    no_robot_message(l, opts.robot, opts.duration)
+                ));
+            }
+            Some(k) if report.running_cycles == 0 => {
+                return Err(format!(
+                    "load '{}': over EGM the cell never ran its path ({} EgmRobot datagrams \
+                     received, the robot's mode at the end '{}': motors off or EGM not \
+                     running on the controller?){}",
+                    load.name(),
+                    k.received,
+                    k.mode,
+                    if said.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; {said}")
+                    }
+                ));
+            }
+            Some(_) => {}
+        }
+        Some(EgmRobotRun {
+            source: opts.robot,
+            scheduling: robot_scheduling,
+            said,
+            link_final,
+        })
+    } else {
+        None
+    };
     let histogram_us = sup
         .latency_histogram()
         .map(|h| {
@@ -354,7 +502,24 @@ fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, St
         report,
         p99_change_percent: None,
         histogram_us,
+        egm_robot,
     })
+}
+
+fn no_robot_message(l: &egm_bench::Link, robot: RobotSource, within: Duration) -> String {
+    let who = match robot {
+        RobotSource::Simulated => {
+            "the simulated controller (`snapcell egm-robot`) the bench started"
+        }
+        RobotSource::External => {
+            "the external controller (is its EGM motion running, and its UDP device sending to this PC's address and robot.egm.port?)"
+        }
+    };
+    format!(
+        "no EgmRobot datagram arrived on UDP {} within {:.1} s of the cell's start from {who}",
+        l.listen,
+        within.as_secs_f64()
+    )
 }
 
 /// Runs the benchmark.
@@ -364,6 +529,11 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         .map_or(0, |d| d.as_secs());
     let cfg = &opts.config;
     let cycle_us = cfg.period_ns() as f64 / 1e3;
+    // A taken EGM port fails the bench at once, not after the baselines.
+    let link = egm_bench::Link::of(cfg)?;
+    if let Some(l) = &link {
+        l.check_port_free()?;
+    }
     // Baselines first, on a quiet machine, with the scheduling the path
     // processes ask for (robot-io's), which the pong process inherits.
     let samples = ((opts.duration.as_secs_f64() * 250.0) as usize).clamp(200, 2500);
@@ -384,6 +554,18 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
     restore_normal_scheduling();
     let raw = raw?;
     let inproc: PercentilesUs = in_process(cfg, samples.min(1000))?.percentiles().into();
+    let codec: Option<PercentilesUs> = match &link {
+        Some(_) => Some(
+            egm_bench::in_process_codec(
+                cfg.robot.joints as usize,
+                samples.min(1000),
+                cfg.period_ns(),
+            )?
+            .percentiles()
+            .into(),
+        ),
+        None => None,
+    };
     let mut runs = Vec::new();
     for (i, load) in opts.loads.iter().enumerate() {
         tracing::info!("bench: load '{}' for {:?}", load.name(), opts.duration);
@@ -428,6 +610,30 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
             },
         ),
         zero_misses: runs.iter().all(|r| r.report.misses == 0),
+        egm_answer_p99_under_0_5_ms: None,
+    };
+    let mut targets = targets;
+    let egm = match (&link, codec) {
+        (Some(l), Some(codec)) => {
+            let worst = runs
+                .iter()
+                .filter_map(|r| r.report.robot_link.as_ref())
+                .map(|k| k.answer_latency_us.p99)
+                .fold(0.0, f64::max);
+            targets.egm_answer_p99_under_0_5_ms = Some(
+                runs.iter()
+                    .all(|r| r.report.robot_link.as_ref().is_some_and(|k| k.answers > 0))
+                    && worst < egm_bench::ANSWER_P99_TARGET_US,
+            );
+            Some(EgmBench {
+                listen: l.listen.to_string(),
+                robot: opts.robot,
+                in_process_codec_us: codec,
+                answer_p99_target_us: egm_bench::ANSWER_P99_TARGET_US,
+                answer_p99_worst_us: worst,
+            })
+        }
+        _ => None,
     };
     Ok(BenchReport {
         baseline_scheduling: grant.summary(),
@@ -444,6 +650,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         in_process_us: inproc,
         ratios,
         targets,
+        egm,
     })
 }
 
@@ -590,6 +797,9 @@ pub fn summary(r: &BenchReport) -> String {
     }
     let t = &r.targets;
     let mark = |ok: bool| if ok { "met" } else { "NOT met" };
+    if let Some(e) = &r.egm {
+        out.push_str(&egm_summary(r, e, mark));
+    }
     out.push_str(&format!(
         "per hop over the raw hop: {:.2}x / {:.2}x / {:.2}x (target < 1.5x: {})\n",
         r.ratios.hop_p50_over_raw[0],
@@ -621,6 +831,64 @@ pub fn summary(r: &BenchReport) -> String {
         } else {
             format!("SOME: {unexcused} the cell's, {excused} excused by host stalls the canary saw")
         }
+    ));
+    out
+}
+
+/// The EGM part of the summary: per load, the link's counters and the
+/// answer latency, the target, and the codec in one process.
+fn egm_summary(r: &BenchReport, e: &EgmBench, mark: impl Fn(bool) -> &'static str) -> String {
+    let robot = match e.robot {
+        RobotSource::Simulated => {
+            let sched = r
+                .runs
+                .iter()
+                .find_map(|run| run.egm_robot.as_ref().map(|g| g.scheduling.clone()))
+                .unwrap_or_default();
+            format!("the simulated controller `snapcell egm-robot` ({sched})")
+        }
+        RobotSource::External => "an external controller".to_string(),
+    };
+    let mut out = format!(
+        "over EGM: robot-io on UDP {} answering {robot}; answer = an EgmRobot's arrival (kernel stamp) -> its EgmSensor's send\n",
+        e.listen
+    );
+    out.push_str("load             received answers   lost reord  dup  bad late cycles silences  answer p50   p99  p99.9    max (µs)\n");
+    for run in &r.runs {
+        let Some(k) = &run.report.robot_link else {
+            out.push_str(&format!("{:<16} (no link statistics)\n", run.load.name()));
+            continue;
+        };
+        let a = &k.answer_latency_us;
+        out.push_str(&format!(
+            "{:<16} {:>8} {:>7} {:>6} {:>5} {:>4} {:>4} {:>11} {:>8} {:>11.0} {:>5.0} {:>6.0} {:>6.0}\n",
+            run.load.name(),
+            k.received,
+            k.answers,
+            k.lost,
+            k.reordered,
+            k.duplicated,
+            k.malformed,
+            k.read_timeouts,
+            k.silences,
+            a.p50,
+            a.p99,
+            a.p999,
+            a.max
+        ));
+    }
+    if let Some(ok) = r.targets.egm_answer_p99_under_0_5_ms {
+        out.push_str(&format!(
+            "EGM answer p99 < {:.1} ms: {} (worst p99 {:.0} µs)\n",
+            e.answer_p99_target_us / 1e3,
+            mark(ok),
+            e.answer_p99_worst_us
+        ));
+    }
+    out.push_str(&format!(
+        "EGM codec in one process (decode+judge+map an EgmRobot, encode the EgmSensor): p50 {:.1} µs p99 {:.1} µs; \
+         the three cores in one process above run the simulated arm (RobotCore::from_config), not the EGM link\n",
+        e.in_process_codec_us.p50, e.in_process_codec_us.p99
     ));
     out
 }
