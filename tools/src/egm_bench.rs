@@ -389,6 +389,39 @@ mod tests {
     }
 
     #[test]
+    fn a_controller_that_exits_is_seen_with_what_it_said() {
+        let dir = tempfile::tempdir().unwrap();
+        let l = Link {
+            listen: (Ipv4Addr::LOCALHOST, 9).into(),
+            sensor: (Ipv4Addr::LOCALHOST, 9).into(),
+            controller_bind: (Ipv4Addr::LOCALHOST, 0).into(),
+            start_deg: vec![0.0; 7],
+        };
+        // /bin/sh in place of snapcell: it finds no script named
+        // "egm-robot", says so and exits
+        let sh = Path::new("/bin/sh");
+        let mut c =
+            SimController::start(Some(sh), &l, Duration::from_secs(1), &[], None, dir.path())
+                .unwrap();
+        let t0 = Instant::now();
+        let e = loop {
+            match c.check_alive() {
+                Ok(()) if t0.elapsed() < Duration::from_secs(5) => {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                Ok(()) => panic!("still running"),
+                Err(e) => break e,
+            }
+        };
+        assert!(
+            e.contains("exited early")
+                && e.contains("exit status: 2")
+                && e.contains("cannot open egm-robot"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn the_codec_costs_microseconds() {
         let h = in_process_codec(7, 50, 100_000).unwrap();
         let p = h.percentiles();
