@@ -33,6 +33,16 @@
 //!
 //! Whenever the EGM motion (re)starts, the target is the arm's position
 //! until a new answer arrives: never a jump to an old target.
+//!
+//! **Held** (a `hold` fault: a co-worker holds the arm): the servo does not
+//! step, the arm stands whatever the target; motors stay on, EGM runs,
+//! messages go out and answers set the target as usual (`planned` is the
+//! target it would follow). After the window it follows the newest target
+//! again through the same servo (from where it stood, speed-capped).
+//!
+//! **The motion's start** is the first used answer with a non-zero speed
+//! reference (controller time of that answer's arrival): `motion+` fault
+//! windows count from it ([`Window::contains_after`](crate::faults::Window::contains_after)).
 
 use motion::rng::Rng;
 use prost::Message;
@@ -219,6 +229,8 @@ pub struct ControllerCounters {
     pub motors_off: u64,
     /// Cycles skipped after a long stall of the caller.
     pub skipped_cycles: u64,
+    /// Cycles the arm was held (hold).
+    pub held_cycles: u64,
 }
 
 /// A datagram to send now.
@@ -249,6 +261,11 @@ pub struct Status {
     pub q_deg: Deg,
     /// The newest answer's target (degrees).
     pub target_deg: Deg,
+    /// The arm is held now (hold).
+    pub held: bool,
+    /// When the motion started (ns of controller time; see the module
+    /// documentation), None before.
+    pub motion_start_ns: Option<u64>,
     /// Counters.
     pub counters: ControllerCounters,
 }
@@ -280,6 +297,8 @@ pub struct Controller {
     rapid: RapidCtrlExecStateType,
     stop_reason: StopReason,
     last_answer_ns: u64,
+    arm_held: bool,
+    motion_start_ns: Option<u64>,
     rng: Rng,
     fault_rng: Rng,
     restart_fired: Vec<bool>,
@@ -311,6 +330,8 @@ impl Controller {
             rapid: RapidCtrlExecStateType::RapidRunning,
             stop_reason: StopReason::None,
             last_answer_ns: 0,
+            arm_held: false,
+            motion_start_ns: None,
             rng: Rng::new(cfg.seed),
             fault_rng: Rng::new(cfg.seed ^ 0x5EED_FA17),
             restart_fired: vec![false; cfg.faults.faults.len()],
@@ -340,6 +361,8 @@ impl Controller {
             stop_reason: self.stop_reason,
             q_deg: self.q,
             target_deg: self.target,
+            held: self.arm_held,
+            motion_start_ns: self.motion_start_ns,
             counters: self.counters,
         }
     }
@@ -374,7 +397,7 @@ impl Controller {
     fn active(&mut self, t_ns: u64, k: u64, pred: impl Fn(&FaultKind) -> bool) -> Option<Fault> {
         let mut hit = None;
         for f in &self.cfg.faults.faults {
-            if pred(&f.kind) && f.window.contains(t_ns, k) {
+            if pred(&f.kind) && f.window.contains_after(t_ns, k, self.motion_start_ns) {
                 let p = f.probability;
                 if p >= 1.0 || self.fault_rng.uniform() < p {
                     hit = Some(*f);
@@ -445,6 +468,9 @@ impl Controller {
                 (true, false) => se[i - nr],
             };
         }
+        if self.motion_start_ns.is_none() && self.speed[..n].iter().any(|v| *v != 0.0) {
+            self.motion_start_ns = Some(now_ns);
+        }
     }
 
     /// Runs every cycle due by `now_ns` and appends the datagrams due to
@@ -478,7 +504,10 @@ impl Controller {
         // restart events (once, at their window's first cycle)
         for i in 0..self.cfg.faults.faults.len() {
             let f = self.cfg.faults.faults[i];
-            if f.kind == FaultKind::Restart && f.window.contains(t, k) && !self.restart_fired[i] {
+            if f.kind == FaultKind::Restart
+                && f.window.contains_after(t, k, self.motion_start_ns)
+                && !self.restart_fired[i]
+            {
                 self.restart_fired[i] = true;
                 self.restart_egm(t);
             }
@@ -519,7 +548,10 @@ impl Controller {
             self.line[slot] = (self.q, [0.0; MAX_JOINTS]);
         }
         let (r, v) = self.line[(slot + MAX_DELAY_CYCLES + 1 - d) % (MAX_DELAY_CYCLES + 1)];
-        if running {
+        self.arm_held = running && self.active(t, k, |k| *k == FaultKind::Hold).is_some();
+        if self.arm_held {
+            self.counters.held_cycles += 1;
+        } else if running {
             let alpha = self.cfg.servo.alpha();
             let lag = self.cfg.servo.lag_s;
             let cap = self.cfg.servo.max_speed_deg_s * CYCLE_NS as f64 * 1e-9;
@@ -861,6 +893,82 @@ mod tests {
         c.control(404 * MS, Control::Motors(true));
         c.tick(404 * MS, &mut out);
         assert_eq!(c.status().mci, MciStateType::MciRunning);
+    }
+
+    #[test]
+    fn hold_keeps_the_arm_still_from_the_motion_start_and_then_it_follows_again() {
+        // The motion starts with the first answer with a speed reference:
+        // answers at rest (speed 0) until 100 ms, then a ramp at 10 deg/s.
+        let (mut c, mut enc) = setup("hold@motion+200ms..300ms", 1);
+        let mut out = Vec::new();
+        let mut states = Vec::new();
+        for k in 0..200u64 {
+            let t = k * 4 * MS;
+            c.tick(t, &mut out);
+            states.push(c.status());
+            let now = t + MS;
+            let (q, v): (f64, f64) = if now < 100 * MS {
+                (0.0, 0.0)
+            } else {
+                ((now - 100 * MS) as f64 * 1e-9 * 10.0, 10.0)
+            };
+            let mut qr = [0.0; MAX_JOINTS];
+            let mut vr = [0.0; MAX_JOINTS];
+            qr[0] = q.to_radians();
+            vr[0] = v.to_radians();
+            let b = enc
+                .encode((now / MS) as u32, &qr, Some(&vr))
+                .unwrap()
+                .to_vec();
+            c.receive(now, &b);
+        }
+        let at = |ms: u64| states[(ms / 4) as usize];
+        // the first answer with speed arrived at 101 ms (answer to cycle 25)
+        assert_eq!(c.status().motion_start_ns, Some(101 * MS));
+        assert!(at(100).motion_start_ns.is_none());
+        // held from 301 ms on: the first cycle at or after 301 ms is 304 ms
+        assert!(!at(300).held && at(300).q_deg[0] > at(296).q_deg[0]);
+        for ms in (304..400).step_by(4) {
+            let s = at(ms);
+            assert!(s.held, "{ms} ms");
+            assert_eq!(s.q_deg[0], at(300).q_deg[0], "{ms} ms: the arm stands");
+            assert!(s.motors_on && s.mci == MciStateType::MciRunning);
+        }
+        assert!(
+            at(396).target_deg[0] > at(304).target_deg[0] + 0.8,
+            "the answers go on"
+        );
+        // released at 404 ms: it moves again, and catches up with the ramp
+        let after = at(404);
+        assert!(!after.held && after.q_deg[0] > at(400).q_deg[0]);
+        let late = at(796);
+        assert!(
+            (late.q_deg[0] - late.target_deg[0]).abs() < 0.2,
+            "{} vs {}",
+            late.q_deg[0],
+            late.target_deg[0]
+        );
+        assert_eq!(late.counters.held_cycles, 25);
+        let r = decode(out.last().unwrap());
+        assert_eq!(r.mci_state.unwrap().state, MciStateType::MciRunning as i32);
+    }
+
+    #[test]
+    fn hold_in_controller_time_holds_without_any_motion() {
+        let (mut c, mut enc) = setup("hold@0s..1s", 1);
+        let mut out = Vec::new();
+        let mut target = [0.0; MAX_JOINTS];
+        target[0] = 10.0;
+        for k in 0..300u64 {
+            c.tick(k * 4 * MS, &mut out);
+            if k == 249 {
+                assert_eq!(c.status().q_deg[0], 0.0, "held for 1 s");
+            }
+            answer(&mut c, k * 4 * MS + MS, &mut enc, &target);
+        }
+        assert!(c.status().q_deg[0] > 9.0, "{}", c.status().q_deg[0]);
+        assert_eq!(c.status().counters.held_cycles, 250);
+        assert_eq!(c.status().motion_start_ns, None, "position answers alone");
     }
 
     fn seqnos(faults: &str, until_ms: u64) -> (Vec<(u32, bool)>, Controller) {

@@ -6,8 +6,15 @@
 //! ITEM   := KIND [ '=' VALUE ] [ '~' PROBABILITY ] '@' WINDOW
 //! WINDOW := TIME | TIME '..' TIME | TIME '+' DURATION      (controller time since start)
 //!         | '#' N | '#' N '..' ['#'] M | '#' N '+' COUNT     (EgmRobot message number, from 0)
+//!         | 'motion+' TIME ['..' TIME | '+' DURATION]         (time since the motion started)
 //! TIME, DURATION := a number with a unit: us, ms, s (none: s)
 //! ```
+//!
+//! The motion starts with the first answer the controller uses that has a
+//! non-zero speed reference (the cell's path commanding motion; robot-io's
+//! holds send speed 0): `hold@motion+2s..3s` is the arm held from 2 s to
+//! 3 s into the motion, whenever the cell started it. Before the motion
+//! started, such a window contains nothing.
 //!
 //! Windows are half-open: `2s..3s` is 2 s ≤ t < 3 s, `#100..#110` the
 //! messages 100 to 109; a single `TIME` or `#N` is one cycle (4 ms) or one
@@ -25,8 +32,9 @@
 //! | `motors-off` | | motors off (EGM and RAPID stop; both run again when the motors come on) |
 //! | `deaf` | | ignores the PC's answers (as if they were lost on the way: the EGM timeout follows) |
 //! | `restart` | | at the window's start: restarts a stopped or failed EGM motion (the operator restarts the program) |
+//! | `hold` | | the arm is held (a co-worker holds it, Paper II's "stop"): it does not move whatever the target, motors stay on, EGM runs, messages and answers go on as usual; after the window it follows the newest target again |
 //!
-//! Example: `drop@#500+3, dup@2s, reorder@#800..#804, corrupt@#900, delay=10ms@3s+20ms, motors-off@4s..5s, foreign@#1000`.
+//! Example: `drop@#500+3, dup@2s, reorder@#800..#804, corrupt@#900, delay=10ms@3s+20ms, motors-off@4s..5s, foreign@#1000, hold@motion+2s..3s`.
 
 use serde::Deserialize;
 
@@ -53,6 +61,8 @@ pub enum FaultKind {
     Deaf,
     /// A stopped or failed EGM motion restarts at the window's start.
     Restart,
+    /// The arm is held: the servo does not move it (motors on, EGM running).
+    Hold,
 }
 
 impl FaultKind {
@@ -68,6 +78,7 @@ impl FaultKind {
             Self::MotorsOff => "motors-off",
             Self::Deaf => "deaf",
             Self::Restart => "restart",
+            Self::Hold => "hold",
         }
     }
 }
@@ -89,14 +100,32 @@ pub enum Window {
         /// One past the last.
         until: u64,
     },
+    /// `from_ns` ≤ t − t_motion < `until_ns`, t_motion the controller time
+    /// the motion started (see the module documentation).
+    Motion {
+        /// Start (ns after the motion started).
+        from_ns: u64,
+        /// End (ns).
+        until_ns: u64,
+    },
 }
 
 impl Window {
-    /// Whether cycle `k` at time `t_ns` is inside.
+    /// Whether cycle `k` at time `t_ns` is inside, before any motion started.
     pub fn contains(&self, t_ns: u64, k: u64) -> bool {
+        self.contains_after(t_ns, k, None)
+    }
+
+    /// Whether cycle `k` at time `t_ns` is inside, the motion having started
+    /// at controller time `motion_ns` (None: not yet; a
+    /// [`Window::Motion`] then contains nothing).
+    pub fn contains_after(&self, t_ns: u64, k: u64, motion_ns: Option<u64>) -> bool {
         match *self {
             Self::Time { from_ns, until_ns } => (from_ns..until_ns).contains(&t_ns),
             Self::Count { from, until } => (from..until).contains(&k),
+            Self::Motion { from_ns, until_ns } => motion_ns
+                .and_then(|m| t_ns.checked_sub(m))
+                .is_some_and(|dt| (from_ns..until_ns).contains(&dt)),
         }
     }
 }
@@ -198,6 +227,14 @@ fn parse_window(s: &str) -> Result<Window, String> {
         }
         return Ok(Window::Count { from, until });
     }
+    if let Some(rest) = s.strip_prefix("motion+") {
+        return match parse_window(rest)? {
+            Window::Time { from_ns, until_ns } => Ok(Window::Motion { from_ns, until_ns }),
+            _ => Err(format!(
+                "window '{s}': after 'motion+' comes a time (motion+2s..3s), not a message number"
+            )),
+        };
+    }
     let (from_ns, until_ns) = if let Some((a, b)) = s.split_once("..") {
         (parse_duration_ns(a)?, parse_duration_ns(b)?)
     } else if let Some((a, d)) = s.split_once('+') {
@@ -246,6 +283,7 @@ fn parse_item(item: &str) -> Result<Fault, String> {
         "motors-off" => none(FaultKind::MotorsOff)?,
         "deaf" => none(FaultKind::Deaf)?,
         "restart" => none(FaultKind::Restart)?,
+        "hold" => none(FaultKind::Hold)?,
         "delay" => {
             let v = value.ok_or("'delay' needs a time: delay=10ms@...")?;
             let ns = parse_duration_ns(v)?;
@@ -267,7 +305,7 @@ fn parse_item(item: &str) -> Result<Fault, String> {
         }
         other => {
             return Err(format!(
-                "unknown kind '{other}' (drop, delay, duplicate, reorder, corrupt, foreign, motors-off, deaf, restart)"
+                "unknown kind '{other}' (drop, delay, duplicate, reorder, corrupt, foreign, motors-off, deaf, restart, hold)"
             ));
         }
     };
@@ -387,6 +425,53 @@ mod tests {
     }
 
     #[test]
+    fn hold_and_motion_windows_parse_and_count_from_the_motion_start() {
+        let s = FaultSchedule::parse("hold@motion+2s..3s, hold@motion+500ms, hold@motion+1s+250ms")
+            .unwrap();
+        let f = &s.faults;
+        assert_eq!(f[0].kind, FaultKind::Hold);
+        assert_eq!(
+            f[0].window,
+            Window::Motion {
+                from_ns: 2000 * MS,
+                until_ns: 3000 * MS
+            }
+        );
+        assert_eq!(
+            f[1].window,
+            Window::Motion {
+                from_ns: 500 * MS,
+                until_ns: 504 * MS
+            }
+        );
+        assert_eq!(
+            f[2].window,
+            Window::Motion {
+                from_ns: 1000 * MS,
+                until_ns: 1250 * MS
+            }
+        );
+        let w = f[0].window;
+        // before the motion started, and from 2 s to 3 s after it (at 5 s)
+        assert!(!w.contains(8000 * MS, 0));
+        assert!(!w.contains_after(8000 * MS, 0, None));
+        assert!(!w.contains_after(6996 * MS, 0, Some(5000 * MS)));
+        assert!(w.contains_after(7000 * MS, 0, Some(5000 * MS)));
+        assert!(w.contains_after(7996 * MS, 0, Some(5000 * MS)));
+        assert!(!w.contains_after(8000 * MS, 0, Some(5000 * MS)));
+        assert!(
+            !w.contains_after(1000 * MS, 0, Some(5000 * MS)),
+            "before the start"
+        );
+        // the other windows do not care about the motion
+        let t = Window::Time {
+            from_ns: 0,
+            until_ns: 4 * MS,
+        };
+        assert!(t.contains_after(0, 0, Some(9 * MS)));
+    }
+
+    #[test]
     fn bad_items_are_refused_naming_the_item_and_why() {
         let cases = [
             ("drop", "no window"),
@@ -400,6 +485,9 @@ mod tests {
             ("drop@#5..#5", "is empty"),
             ("drop@2parsecs", "unknown unit"),
             ("drop@#x", "not a message number"),
+            ("hold=1@2s", "takes no value"),
+            ("hold@motion+#5", "not a message number"),
+            ("hold@motion+3s..2s", "is empty"),
         ];
         for (spec, why) in cases {
             let e = FaultSchedule::parse(&format!("dup@1s, {spec}")).unwrap_err();

@@ -110,7 +110,7 @@ impl std::fmt::Display for Report {
             f,
             "egm-robot: {} cycles, sent {}, answers {} (malformed {}, bad {}, ignored {}, from elsewhere {}), \
              dropped {}, duplicated {}, reordered {}, delayed {}, corrupted {}, foreign {}, \
-             comm timeouts {}, motors off {}, skipped cycles {}, send errors {}; EGM {}, motors {}",
+             comm timeouts {}, motors off {}, held cycles {}, skipped cycles {}, send errors {}; EGM {}, motors {}",
             c.cycles,
             c.sent,
             c.answers,
@@ -126,6 +126,7 @@ impl std::fmt::Display for Report {
             c.foreign,
             c.comm_timeouts,
             c.motors_off,
+            c.held_cycles,
             c.skipped_cycles,
             self.send_errors,
             mci_name(s.mci),
@@ -227,6 +228,8 @@ impl SimRobot {
         let mut from_elsewhere = 0u64;
         let mut send_errors = 0u64;
         let mut last = (self.core.status().mci, self.core.status().motors_on);
+        let mut last_held = false;
+        let mut last_motion = None;
         loop {
             let deadline = start + self.core.next_deadline_ns();
             if self.stop.load(Ordering::Relaxed) || end.is_some_and(|e| deadline >= e) {
@@ -287,6 +290,27 @@ impl SimRobot {
                 );
             }
             last = (s.mci, s.motors_on);
+            if self.opts.verbose && s.motion_start_ns != last_motion {
+                if let Some(m) = s.motion_start_ns {
+                    eprintln!(
+                        "egm-robot: {:.3} s: the motion started (the first answer with a speed reference)",
+                        m as f64 * 1e-9
+                    );
+                }
+            }
+            last_motion = s.motion_start_ns;
+            if self.opts.verbose && s.held != last_held {
+                eprintln!(
+                    "egm-robot: {:.3} s: {}",
+                    s.t_ns as f64 * 1e-9,
+                    if s.held {
+                        "the arm is held (hold): it does not move"
+                    } else {
+                        "the arm is released: it follows again"
+                    }
+                );
+            }
+            last_held = s.held;
         }
         Ok(Report {
             status: self.core.status(),

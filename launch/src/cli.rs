@@ -251,7 +251,10 @@ pub struct EgmRobotArgs {
     pub joints: u8,
     /// Fault schedule, e.g. 'drop@#500+3, dup@2s, reorder@#800..#804,
     /// corrupt@#900, delay=10ms@3s+20ms, motors-off@4s..5s, foreign@#1000,
-    /// deaf@6s+1.5s, restart@8s' (the syntax: architecture note §35).
+    /// deaf@6s+1.5s, restart@8s, hold@motion+2s..3s' (hold: the arm is held
+    /// still, motors on and EGM running, as by a co-worker; a window
+    /// 'motion+T..T' counts from the motion's start, the first answer with
+    /// a speed reference; the syntax: architecture note §35).
     #[arg(long, default_value = "")]
     pub faults: String,
     /// A TOML file whose `faults` key (a spec or an array of specs) adds to --faults.
