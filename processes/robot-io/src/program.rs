@@ -435,7 +435,8 @@ fn run_with<B: RobotBackend>(
     {
         tracing::warn!("robot backend: {e}");
     }
-    let last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
+    let mut last = stats.snapshot(robot.gate().mode().code(), robot.gate().safe_stops());
+    last.link = link_stats(&robot, &stats);
     stats_pub.send(&last);
     hist_pub.send(stats.latency_histogram());
     // Samples live in the publisher's memory: give the launcher (which reads
