@@ -63,6 +63,21 @@ impl Robot {
         Self(child)
     }
 
+    /// Ends it as Ctrl-C does (SIGTERM: it prints its counters to stdout)
+    /// and returns what it printed (stdout, stderr).
+    pub fn stop(mut self) -> (String, String) {
+        // SAFETY: plain syscall.
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+        let t = std::time::Instant::now();
+        while t.elapsed() < std::time::Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        self.finish()
+    }
+
     /// Stops it and returns what it printed (stdout, stderr).
     pub fn finish(mut self) -> (String, String) {
         let _ = self.0.kill();
