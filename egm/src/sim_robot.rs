@@ -290,13 +290,14 @@ impl SimRobot {
                 );
             }
             last = (s.mci, s.motors_on);
-            if self.opts.verbose && s.motion_start_ns != last_motion {
-                if let Some(m) = s.motion_start_ns {
-                    eprintln!(
-                        "egm-robot: {:.3} s: the motion started (the first answer with a speed reference)",
-                        m as f64 * 1e-9
-                    );
-                }
+            if self.opts.verbose
+                && s.motion_start_ns != last_motion
+                && let Some(m) = s.motion_start_ns
+            {
+                eprintln!(
+                    "egm-robot: {:.3} s: the motion started (the first answer with a speed reference)",
+                    m as f64 * 1e-9
+                );
             }
             last_motion = s.motion_start_ns;
             if self.opts.verbose && s.held != last_held {
