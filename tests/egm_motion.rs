@@ -420,44 +420,16 @@ fn paper2_over_egm_the_phase_stops_while_the_controller_holds_the_arm() {
         );
         assert!(ph.done_s > b + 2.0, "{name}: done at {} s", ph.done_s);
     }
-    // The phase stops at the same moment: the controller's delay and lag
-    // (2 cycles + 20 ms, a trail of about 3 cycles) make the error grow a
-    // few cycles later, and the hold is counted from the motion's start,
-    // which is the cell's running start within a cycle: 0.1 s (25 cycles)
-    let (sa, ea) = (p.sim.stopped.unwrap().0, p.egm.stopped.unwrap().0);
-    assert!(
-        (ea - sa).abs() < 0.1,
-        "stopped from: sim {sa} s, EGM {ea} s"
-    );
-    // Both end at the goal: EGM's feedback is the servo's exact position
-    // (2e-3 rad as reach7); the sim's measurement carries paper2.toml's 1e-3
-    // slowly varying error and noise (3e-3)
-    assert!(
-        (p.final_egm - p.goal).abs() < 2e-3,
-        "EGM ended at {}, goal {}",
-        p.final_egm,
-        p.goal
-    );
-    assert!(
-        (p.final_sim - p.goal).abs() < 3e-3,
-        "sim ended at {}, goal {}",
-        p.final_sim,
-        p.goal
-    );
-}
-
-/// What the EGM run does not match yet: over EGM robot-io's reference is
-/// the integral of the cell's commands, and while the arm is held the
-/// 2-DOF feedback keeps accelerating it towards the DMP's reference, so the
-/// reference runs away from the held arm (about 1 rad in the 1 s hold);
-/// at the release the controller drives the arm after it at its speed cap
-/// (4.36 rad/s) and back, and the phase stays stopped 0.6 s longer than on
-/// the simulated arm (whose held velocity is 0: nothing winds up). The
-/// acceptance for a fix in robot-io's EGM backend (notes §37).
-#[test]
-#[ignore = "robot-io's EGM reference winds up while the arm is held (notes §37)"]
-fn paper2_over_egm_resumes_as_on_the_sim_backend() {
-    let p = paper2_runs();
+    // The same stop and the same end as on the simulated arm, within the
+    // controller's servo: its delay and lag (2 cycles + 20 ms, a trail of
+    // about 3 cycles) make the tracking error grow and shrink a few cycles
+    // later, and the hold is counted from the motion's start, which is
+    // the cell's running start within a cycle: 0.1 s (25 cycles) for the
+    // stop's start, end and length, 0.15 s for the end of the task (the
+    // phase's delay accumulated over the run). robot-io's reference stays
+    // within a following robot's trail of the held arm, so the release is
+    // no faster than the sim's (1.5 ×: the servo catches up the band of
+    // 0.01 rad the reference may lead by)
     let (sa, sb) = p.sim.stopped.unwrap();
     let (ea, eb) = p.egm.stopped.unwrap();
     assert!(
@@ -481,5 +453,20 @@ fn paper2_over_egm_resumes_as_on_the_sim_backend() {
         "after the release: sim {} rad/s, EGM {} rad/s",
         p.release_speed_sim,
         p.release_speed_egm
+    );
+    // Both end at the goal: EGM's feedback is the servo's exact position
+    // (2e-3 rad as reach7); the sim's measurement carries paper2.toml's 1e-3
+    // slowly varying error and noise (3e-3)
+    assert!(
+        (p.final_egm - p.goal).abs() < 2e-3,
+        "EGM ended at {}, goal {}",
+        p.final_egm,
+        p.goal
+    );
+    assert!(
+        (p.final_sim - p.goal).abs() < 3e-3,
+        "sim ended at {}, goal {}",
+        p.final_sim,
+        p.goal
     );
 }

@@ -30,6 +30,14 @@ use crate::backend::{
 /// Velocities are differences over gaps up to this (µs); longer gaps give 0.
 const MAX_GAP_US: u64 = 20_000;
 
+/// The longest trail of a following robot behind its reference, as time at
+/// the reference's speed (s): the simulated controller's is 12 ms (2 cycles'
+/// delay + a cycle), a real controller's a few tens of ms.
+const MAX_TRAIL_S: f64 = 0.05;
+
+/// Plus this much at any speed (rad or m).
+const TRAIL_BAND: f64 = 0.01;
+
 /// The EGM robot.
 pub struct EgmArm {
     cfg: EndpointConfig,
@@ -212,6 +220,19 @@ impl RobotBackend for EgmArm {
         if cmd.stand || !self.active || !self.mode.is_ready() {
             r.hold();
         } else {
+            // A robot that reports it follows but does not move where it
+            // is told (held by a co-worker, blocked): the reference stays
+            // within a following robot's trail of where the robot is, so
+            // that the cell's commands do not wind it up and the release
+            // is not a dash after it (notes §37).
+            for j in 0..self.limits.n {
+                let trail = r.q[j] - self.q[j];
+                let band = r.qd[j].abs() * MAX_TRAIL_S + TRAIL_BAND;
+                if trail.abs() > band {
+                    r.q[j] = self.q[j] + band.copysign(trail);
+                    r.qd[j] = self.qd[j];
+                }
+            }
             r.step(&cmd.qdd, cmd.dt);
         }
         match ep.answer(&r.q, Some(&r.qd)) {
