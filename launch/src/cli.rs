@@ -63,9 +63,17 @@ pub enum Cmd {
     /// --window, the paper's search chooses n_pre and n_post.
     Train(TrainArgs),
     /// Validate a config and print the start order (without CONFIG: the built-in default cell).
+    ///
+    /// With --host: report what this machine gives the config's 250 Hz path
+    /// (PREEMPT_RT, CPU isolation, IRQs, governor, RemoveIPC, limits,
+    /// capabilities, SMT, virtualisation), one OK / MISSING / UNKNOWN line
+    /// each; exit 1 when a required item is not OK (docs/tuning.md).
     Check {
         /// The cell config; without it, the built-in default cell.
         config: Option<PathBuf>,
+        /// Check the host instead of the config's files.
+        #[arg(long)]
+        host: bool,
     },
     /// The built-in configs.
     Config {

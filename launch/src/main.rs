@@ -8,6 +8,7 @@ mod config_cmd;
 mod dmp_cmd;
 mod egm_cmd;
 mod from_run;
+mod host_cmd;
 mod process_cmd;
 mod sim_cmd;
 mod train_cmd;
@@ -40,7 +41,11 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::Train(args) => train_cmd::run(args),
         Cmd::Dmp { cmd } => dmp_cmd::run(cmd),
         Cmd::EgmRobot(args) => egm_cmd::run(args),
-        Cmd::Check { config } => config_cmd::check(&Source::from_arg(config)),
+        Cmd::Check {
+            config,
+            host: false,
+        } => config_cmd::check(&Source::from_arg(config)),
+        Cmd::Check { config, host: true } => host_cmd::run(&Source::from_arg(config)),
         Cmd::Config {
             what: ConfigCmd::Default,
         } => config_cmd::print_default(),
