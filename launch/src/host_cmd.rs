@@ -354,12 +354,13 @@ fn remove_ipc(confs: &[(String, String)]) -> Option<(String, String)> {
             let line = line.trim();
             if line.starts_with('[') {
                 in_login = line == "[Login]";
-            } else if in_login && !line.starts_with('#') && !line.starts_with(';') {
-                if let Some((k, v)) = line.split_once('=') {
-                    if k.trim() == "RemoveIPC" {
-                        last = Some((v.trim().to_string(), path.clone()));
-                    }
-                }
+            } else if in_login
+                && !line.starts_with('#')
+                && !line.starts_with(';')
+                && let Some((k, v)) = line.split_once('=')
+                && k.trim() == "RemoveIPC"
+            {
+                last = Some((v.trim().to_string(), path.clone()));
             }
         }
     }
