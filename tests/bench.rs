@@ -277,7 +277,10 @@ fn a_bench_over_egm_measures_the_answer_of_every_robot_message() {
     // every robot message answered once, none lost, bad or foreign on loopback
     // (a message that queued behind another while robot-io was late is
     // received but superseded: received may pass the cycles a little)
-    assert!(n("received") >= 700 && n("answers") <= n("received"), "{link}");
+    assert!(
+        n("received") >= 700 && n("answers") <= n("received"),
+        "{link}"
+    );
     assert!(n("answers") <= cycles, "{link}");
     let gap = n("answers").abs_diff(n("received"));
     assert!(
