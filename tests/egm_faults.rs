@@ -82,9 +82,14 @@ fn each_link_fault_has_its_outcome_in_a_running_cell() {
     assert_eq!(link.malformed, 1, "{link:?}");
     assert_eq!(link.foreign, 1, "{link:?}");
     assert_eq!(link.silences, 1, "{link:?}");
-    // Every applied message answered once, none twice.
+    // Every applied message answered once, none twice (but those a newer
+    // one superseded in the same read, after a stall of the host).
     let applied = link.received - link.reordered - link.duplicated - link.malformed - link.foreign;
-    assert_eq!(link.answers + link.answer_errors, applied, "{link:?}");
+    assert_eq!(
+        link.answers + link.answer_errors + link.superseded,
+        applied,
+        "{link:?}"
+    );
 
     // Never applied out of order: the robot's clock in the published
     // states only goes forward, and so do their numbers.

@@ -408,6 +408,9 @@ pub struct RobotLink {
     pub malformed: u64,
     /// Datagrams from an address other than the robot's (not decoded).
     pub foreign: u64,
+    /// Applied messages that a newer one, read in the same cycle,
+    /// superseded (they queued while robot-io was late): never answered.
+    pub superseded: u64,
     /// Cycles whose robot message did not come by its due time plus grace.
     pub read_timeouts: u64,
     /// Silences longer than the configured timeout (each a safe stop).

@@ -67,6 +67,10 @@ pub struct RobotLinkReport {
     pub malformed: u64,
     /// Datagrams from another address than the robot's.
     pub foreign: u64,
+    /// Applied messages a newer one of the same read superseded (queued
+    /// while robot-io was late; not answered).
+    #[serde(default)]
+    pub superseded: u64,
     /// Cycles whose robot message did not come in time (late or lost: the
     /// link's, not the path's misses).
     pub read_timeouts: u64,
@@ -101,6 +105,7 @@ impl RobotLinkReport {
             duplicated: l.duplicated,
             malformed: l.malformed,
             foreign: l.foreign,
+            superseded: l.superseded,
             read_timeouts: l.read_timeouts,
             silences: l.silences,
             silence_detected_after_max_ms: l.silence_detected_after_max_ns as f64 / 1e6,

@@ -35,6 +35,8 @@ impl Robot {
         // SAFETY: only async-signal-safe calls between fork and exec.
         unsafe {
             cmd.pre_exec(|| {
+                // Ends with the test, even one killed before its Drop runs.
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
                 let mut set: libc::cpu_set_t = std::mem::zeroed();
                 libc::CPU_SET(1, &mut set);
                 libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
@@ -54,6 +56,11 @@ impl Robot {
                 start_deg,
                 "--duration",
                 "60s",
+                // Counted from the controller's start, which is before
+                // the cell's first answer when a test starts it first (a
+                // loaded machine takes seconds to bring a cell up).
+                "--comm-timeout",
+                "10s",
             ])
             .args(extra)
             .stdout(Stdio::piped())

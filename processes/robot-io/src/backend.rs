@@ -126,6 +126,8 @@ pub struct BackendCounters {
     pub malformed: u64,
     /// Datagrams from an unexpected sender: dropped.
     pub foreign: u64,
+    /// Taken states that a newer one read in the same cycle superseded.
+    pub superseded: u64,
     /// Silences longer than the backend's timeout (each a fault).
     pub silences: u64,
     /// The longest silence when it was declared a fault (ns since the

@@ -58,6 +58,8 @@ pub struct EgmArm {
     silent: bool,
     /// Silences declared a fault.
     silences: u64,
+    /// Applied messages superseded by a newer one of the same read.
+    superseded: u64,
     /// A state came since the backend was activated: silence before the
     /// first one is a robot not started yet (not following), not a fault.
     connected: bool,
@@ -121,6 +123,7 @@ impl EgmArm {
             silence_detected_after_max_ns: 0,
             silent: false,
             silences: 0,
+            superseded: 0,
             connected: false,
             unanswered: false,
         })
@@ -176,7 +179,8 @@ impl RobotBackend for EgmArm {
         if let Some(ep) = self.ep.as_mut() {
             ep.restart(runtime::clock::monotonic_ns());
         }
-        self.connected = false;
+        // (`connected` stays: the socket is kept across a recovery, and a
+        // robot that falls silent again right after one is a fault again.)
         self.active = true;
         Ok(())
     }
@@ -208,6 +212,7 @@ impl RobotBackend for EgmArm {
                 self.mode = backend_mode(f.status.mode);
                 self.silent = false;
                 self.connected = true;
+                self.superseded += u64::from(r.superseded);
                 self.unanswered = true;
                 // The reference starts where the robot is: on the first
                 // message, after a silence, and whenever the robot does not
@@ -293,6 +298,7 @@ impl RobotBackend for EgmArm {
         let (answers, _) = self.ep.as_ref().map(|e| e.answers()).unwrap_or_default();
         BackendCounters {
             silences: self.silences,
+            superseded: self.superseded,
             silence_detected_after_max_ns: self.silence_detected_after_max_ns,
             answers,
             answer_errors: self.answer_errors,

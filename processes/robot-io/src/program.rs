@@ -744,6 +744,7 @@ fn link_stats<B: RobotBackend>(robot: &RobotCore<B>, stats: &CycleStatsCollector
         duplicated: c.duplicated,
         malformed: c.malformed,
         foreign: c.foreign,
+        superseded: c.superseded,
         read_timeouts: stats.read_timeouts(),
         silences: c.silences,
         silence_detected_after_max_ns: c.silence_detected_after_max_ns,
