@@ -321,6 +321,98 @@ impl SnapDetection {
     }
 }
 
+/// What the simulated snap-fit part under the tool did (robot-io's
+/// simulated arm only; a real backend has no ground truth): one sample per
+/// event, as it happens. Tests and automatic labels read it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.SnapTruth.v1")]
+pub struct SnapTruth {
+    /// Which part (0 = the first of the run; the next one is placed when
+    /// the tool has left the last one).
+    pub part: u32,
+    /// What happened: [`SnapTruth::CONTACT`], [`SnapTruth::SNAP`],
+    /// [`SnapTruth::RELEASED`].
+    pub event: u32,
+    /// The `seq` of the joint state of the event's sample. For a snap: the
+    /// sample at which the part gives way (the transient's peak, the
+    /// centre of the paper's positive window), which may lie a few states
+    /// after this sample is published.
+    pub state_seq: u64,
+    /// Arm time of that sample (s).
+    pub sim_time: f64,
+    /// Contact force at the event (N).
+    pub force: f64,
+    /// The part's snap threshold (N); infinite for a part that never snaps
+    /// (a touch, a hard negative).
+    pub snap_force: f64,
+    /// When published (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+}
+
+impl SnapTruth {
+    /// The tool touched the part.
+    pub const CONTACT: u32 = 1;
+    /// The part gave way (`state_seq` is the peak sample).
+    pub const SNAP: u32 = 2;
+    /// The tool left the part; the next part is placed.
+    pub const RELEASED: u32 = 3;
+}
+
+/// How a press step of the task sequence ended, published by dmp when it
+/// ends (one sample per press).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.PressResult.v1")]
+pub struct PressResult {
+    /// Press steps run since dmp started (0 = the first), counted over
+    /// repetitions of the task list.
+    pub index: u32,
+    /// How it ended: [`PressResult::SNAP`], [`PressResult::TIMEOUT`],
+    /// [`PressResult::GUARD`], [`PressResult::ABORTED`].
+    pub outcome: u32,
+    /// The `seq` of the state the press started at.
+    pub start_seq: u64,
+    /// The `seq` of the state whose reference first stopped the press.
+    pub stop_seq: u64,
+    /// Arm time of the stop (s).
+    pub stop_time: f64,
+    /// For a snap: the `state_seq` of the detection that ended the press.
+    pub detection_seq: u64,
+    /// For a snap: the detection's model generation (0 otherwise).
+    pub generation: u32,
+    /// The task step's index in the task list.
+    pub step: u32,
+    /// For a guard: the joint whose torque change tripped it (else 0).
+    pub guard_joint: u32,
+    /// For a guard: that joint's torque change from the press's start (Nm).
+    pub guard_torque: f64,
+    /// When published (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+}
+
+impl PressResult {
+    /// A snap detection ended the press.
+    pub const SNAP: u32 = 1;
+    /// The press ran out of time.
+    pub const TIMEOUT: u32 = 2;
+    /// A joint's torque changed by more than the guard since the press began.
+    pub const GUARD: u32 = 3;
+    /// The press was cut short (safe stop, a new command).
+    pub const ABORTED: u32 = 4;
+
+    /// The outcome's name: `snap`, `timeout`, `guard`, `aborted`.
+    pub fn outcome_name(&self) -> &'static str {
+        match self.outcome {
+            Self::SNAP => "snap",
+            Self::TIMEOUT => "timeout",
+            Self::GUARD => "guard",
+            Self::ABORTED => "aborted",
+            _ => "unknown",
+        }
+    }
+}
+
 /// Percentiles of a duration distribution, in nanoseconds.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]

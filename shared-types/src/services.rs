@@ -144,6 +144,12 @@ pub const JOINT_COMMAND: Topic<JointCommand> = Topic::new("joint_command", Qos::
 /// Snap-fit decisions (off the path).
 pub const SNAP_DETECTION: Topic<SnapDetection> =
     Topic::new("snap_detection", Qos::latest().with_publishers(8));
+/// The simulated part's ground truth (robot-io's sim arm; rare events).
+pub const SNAP_TRUTH: Topic<SnapTruth> =
+    Topic::new("snap_truth", Qos::stream(64).with_notify(false));
+/// How each press step ended (dmp; rare events).
+pub const PRESS_RESULT: Topic<PressResult> =
+    Topic::new("press_result", Qos::stream(64).with_notify(false));
 /// robot-io's cycle statistics, a few times a second (history 1 for late joiners).
 pub const CYCLE_STATS: Topic<CycleStats> =
     Topic::new("cycle_stats", Qos::latest().with_notify(false));
