@@ -33,7 +33,7 @@ mod testing;
 pub use cell::{CellSection, validate_instance};
 pub use classifier::{ClassifierSection, DetectorKind};
 pub use controller::{ControlLaw, ControllerSection};
-pub use dmp::{DmpMode, DmpSection, TaskConfig};
+pub use dmp::{DmpMode, DmpSection, TaskAction, TaskConfig, TaskKind};
 pub use error::{ConfigError, Invalid};
 pub use library::LibrarySection;
 pub use logger::LoggerSection;
@@ -110,7 +110,9 @@ impl CellConfig {
             }
         };
         for t in &mut self.dmp.tasks {
-            t.file = abs(&t.file);
+            if let Some(f) = &t.file {
+                t.file = Some(abs(f));
+            }
         }
         if let Some(d) = &self.logger.directory {
             self.logger.directory = Some(abs(d));

@@ -307,8 +307,8 @@ fn read_mcap(path: &Path, from: Option<f64>, to: Option<f64>) -> Result<Run, Bad
         seen.sort_unstable();
         seen.dedup();
         for p in seen {
-            if let Some(t) = cfg.dmp.tasks.get(p as usize) {
-                ran.push(t.file.clone());
+            if let Some(f) = cfg.dmp.tasks.get(p as usize).and_then(|t| t.file.clone()) {
+                ran.push(f);
             }
         }
     }

@@ -9,12 +9,7 @@ use tools::sim;
 use crate::cli::SimArgs;
 
 /// What a simulation runs: the cell, its primitives, the cycles and a title.
-type Setup = (
-    CellConfig,
-    Vec<dmp_process::sequencer::Primitive>,
-    usize,
-    String,
-);
+type Setup = (CellConfig, Vec<dmp_process::sequencer::Step>, usize, String);
 
 /// Runs the scenario or config of `a`, prints its summary and writes the
 /// files asked for.
@@ -97,7 +92,7 @@ fn setup(a: &SimArgs) -> Result<Setup, ExitCode> {
         (None, Some(path)) => CellConfig::load(path)
             .map_err(|e| e.to_string())
             .and_then(|cfg| {
-                let prims = dmp_process::load_primitives(&cfg)?;
+                let prims = dmp_process::load_steps(&cfg)?;
                 Ok((
                     cfg,
                     prims,

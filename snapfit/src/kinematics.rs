@@ -122,14 +122,18 @@ impl Arm {
     /// squares q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ v.
     pub fn joint_velocity(&self, q: &Vector, v: &Vector3<f64>) -> Vector {
         let (o, z, tool) = self.frames(q);
-        let cols: Vec<Vector3<f64>> = (0..self.n).map(|k| z[k].cross(&(tool - o[k]))).collect();
+        // Allocation-free: dmp's press step calls this on the 250 Hz path.
+        let mut cols = [Vector3::zeros(); MAX_CH];
+        for (k, c) in cols.iter_mut().enumerate().take(self.n) {
+            *c = z[k].cross(&(tool - o[k]));
+        }
         let mut jjt = Matrix3::from_diagonal_element(1e-6);
-        for c in &cols {
+        for c in &cols[..self.n] {
             jjt += c * c.transpose();
         }
         let y = jjt.try_inverse().expect("damped, hence invertible") * v;
         let mut qd = [0.0; MAX_CH];
-        for (k, c) in cols.iter().enumerate() {
+        for (k, c) in cols[..self.n].iter().enumerate() {
             qd[k] = c.dot(&y);
         }
         qd

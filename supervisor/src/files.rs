@@ -14,7 +14,7 @@ pub fn check(cfg: &CellConfig, file: &str) -> Result<(), ConfigError> {
         message,
     };
     if cfg.dmp.mode == runtime::config::DmpMode::Tasks {
-        dmp_process::load_primitives(cfg).map_err(|m| bad("dmp.tasks", m))?;
+        dmp_process::load_steps(cfg).map_err(|m| bad("dmp.tasks", m))?;
     }
     if cfg.classifier.detector == runtime::config::DetectorKind::Rnn
         && let Some(model) = &cfg.classifier.model

@@ -251,7 +251,7 @@ fn machine() -> Machine {
 /// from a state to its command (robot-io core → dmp core → controller core).
 pub fn in_process(cfg: &CellConfig, cycles: usize) -> Result<Histogram, String> {
     let prims = if cfg.dmp.mode == runtime::config::DmpMode::Tasks {
-        dmp_process::load_primitives(cfg)?
+        dmp_process::load_steps(cfg)?
     } else {
         Vec::new()
     };

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use controller::Tracker;
 use dmp_process::generator::{Generator, Mode};
-use dmp_process::sequencer::Primitive;
+use dmp_process::sequencer::{Primitive, Step};
 use motion::paper2::{self, PerturbationKind, Row};
 use robot_io::core::RobotCore;
 use runtime::config::{CellConfig, ControlLaw};
@@ -48,15 +48,15 @@ pub struct SimRun {
 
 /// The generator the config asks for, with `primitives` for mode `tasks`
 /// ([`Mode::from_config`], as the live dmp starts).
-pub fn generator(cfg: &CellConfig, primitives: Vec<Primitive>) -> Generator {
-    Generator::new(Mode::from_config(cfg, primitives))
+pub fn generator(cfg: &CellConfig, steps: Vec<Step>) -> Generator {
+    Generator::new(Mode::from_config(cfg, steps))
 }
 
 /// Runs `steps` cycles of the cell `cfg` (with the task `primitives`, for
 /// mode `tasks`) and records `joint`.
 pub fn run(
     cfg: &CellConfig,
-    primitives: Vec<Primitive>,
+    primitives: Vec<Step>,
     steps: usize,
     joint: usize,
 ) -> Result<SimRun, String> {
@@ -65,9 +65,14 @@ pub fn run(
         return Err(format!("joint {joint} does not exist ({n} joints)"));
     }
     let dt = cfg.dt();
-    let first = primitives.first().map(|p| p.dmp.clone());
+    let first = primitives
+        .iter()
+        .find_map(Step::primitive)
+        .map(|p| p.dmp.clone());
     let goal = primitives
-        .last()
+        .iter()
+        .rev()
+        .find_map(Step::primitive)
         .map(|p| p.dmp.goal()[joint])
         .or_else(|| cfg.robot.initial_position.get(joint).copied())
         .unwrap_or(0.0);
@@ -183,11 +188,11 @@ pub fn paper2_config(
 }
 
 /// The paper's primitive, fitted from its demonstration.
-pub fn paper2_primitives() -> Vec<Primitive> {
-    vec![Primitive {
+pub fn paper2_primitives() -> Vec<Step> {
+    vec![Step::Dmp(Primitive {
         name: "paper2".into(),
         dmp: paper2::paper_dmp(),
-    }]
+    })]
 }
 
 /// The built-in Paper II scenario (tasks are supplied in memory).
@@ -320,7 +325,7 @@ mod tests {
         cfg.dmp.tasks.push(elsewhere);
         cfg.resolve_paths(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios"));
         cfg.robot.torque_noise = 0.0;
-        let prims = dmp_process::load_primitives(&cfg).unwrap();
+        let prims = dmp_process::load_steps(&cfg).unwrap();
         let run = run(&cfg, prims, 3000, 0).unwrap();
         assert!(run.summary.done, "both primitives finished");
         assert!(

@@ -6,7 +6,7 @@ use shared_types::{JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus
 use motion::coupled::CouplingParams;
 use runtime::config::{CellConfig, DmpMode, RobotSection};
 
-use crate::sequencer::{Primitive, Sequencer};
+use crate::sequencer::{Sequencer, Step};
 
 /// What the generator produces.
 #[derive(Debug, Clone)]
@@ -26,27 +26,27 @@ pub enum Mode {
 
 impl Mode {
     /// The mode `[dmp]` asks for: the `sine` jog, the task sequence of
-    /// `primitives` for mode `tasks` (see [`Mode::sequence`]), or hold (also
-    /// for mode `tasks` without primitives). The live process, the
-    /// simulator and the bench all start from this.
-    pub fn from_config(cfg: &CellConfig, primitives: Vec<Primitive>) -> Self {
+    /// `steps` for mode `tasks` (see [`sequencer`]), or hold (also for mode
+    /// `tasks` without steps). The live process, the simulator and the
+    /// bench all start from this.
+    pub fn from_config(cfg: &CellConfig, steps: Vec<Step>) -> Self {
         match cfg.dmp.mode {
             DmpMode::Sine => Mode::Sine {
                 amplitude: RobotSection::per_joint(&cfg.dmp.sine_amplitude, cfg.robot.joints),
                 period: cfg.dmp.sine_period_s,
             },
-            DmpMode::Tasks if !primitives.is_empty() => {
-                Mode::Tasks(Box::new(sequencer(cfg, primitives)))
-            }
+            DmpMode::Tasks if !steps.is_empty() => Mode::Tasks(Box::new(sequencer(cfg, steps))),
             DmpMode::Tasks | DmpMode::Hold => Mode::Hold,
         }
     }
 }
 
-/// The sequence of `primitives` (at least one) with the config's coupling
-/// ([`CouplingParams::from_config`]) at the config's rate.
-pub fn sequencer(cfg: &CellConfig, primitives: Vec<Primitive>) -> Sequencer {
-    Sequencer::new(primitives, CouplingParams::from_config(&cfg.dmp), cfg.dt())
+/// The sequence of `steps` (at least one) with the config's coupling
+/// ([`CouplingParams::from_config`]) at the config's rate, repeated when
+/// `dmp.repeat`.
+pub fn sequencer(cfg: &CellConfig, steps: Vec<Step>) -> Sequencer {
+    Sequencer::new(steps, CouplingParams::from_config(&cfg.dmp), cfg.dt())
+        .with_repeat(cfg.dmp.repeat)
 }
 
 /// The generator state.
@@ -87,7 +87,13 @@ impl Generator {
     ) {
         match &mut self.mode {
             Mode::Tasks(s) => s.enqueue(primitive),
-            _ => self.mode = Mode::Tasks(Box::new(Sequencer::new(vec![primitive], coupling, dt))),
+            _ => {
+                self.mode = Mode::Tasks(Box::new(Sequencer::new(
+                    vec![primitive.into()],
+                    coupling,
+                    dt,
+                )))
+            }
         }
     }
 
@@ -102,6 +108,22 @@ impl Generator {
     /// Whether a task sequence ran to its end.
     pub fn is_done(&self) -> bool {
         matches!(&self.mode, Mode::Tasks(s) if s.is_done())
+    }
+
+    /// A snap decision of the classifier, for a running press
+    /// ([`Sequencer::observe_detection`]).
+    pub fn observe_detection(&mut self, d: &shared_types::SnapDetection) {
+        if let Mode::Tasks(s) = &mut self.mode {
+            s.observe_detection(d);
+        }
+    }
+
+    /// How the last press ended, once ([`Sequencer::take_press_result`]).
+    pub fn take_press_result(&mut self) -> Option<shared_types::PressResult> {
+        match &mut self.mode {
+            Mode::Tasks(s) => s.take_press_result(),
+            _ => None,
+        }
     }
 
     /// Faults (rejected states) so far.

@@ -7,30 +7,71 @@
 //! [`MotionReference`]: shared_types::MotionReference
 
 pub mod generator;
+pub mod press;
 pub mod program;
 pub mod resume;
 pub mod sequencer;
 
-use sequencer::Primitive;
+use press::{Action, PressSpec, RetractSpec};
+use runtime::config::TaskKind;
+use sequencer::{Primitive, Step};
 
-/// Loads the DMP files of the task sequence (validated: a bad file stops
-/// the process with a message naming the file and the field).
-pub fn load_primitives(cfg: &runtime::CellConfig) -> Result<Vec<Primitive>, String> {
+/// Loads the steps of the task sequence: the DMP files of its `dmp` steps
+/// (validated: a bad file stops the process with a message naming the
+/// file and the field) and the parameters of its presses and retracts.
+pub fn load_steps(cfg: &runtime::CellConfig) -> Result<Vec<Step>, String> {
     let n = cfg.robot.joints as usize;
-    cfg.dmp
-        .tasks
+    let tasks = &cfg.dmp.tasks;
+    let action = |i: usize, key: &str, a: &Option<String>| -> Result<Action, String> {
+        match a.as_deref() {
+            None | Some("next") => Ok(Action::Next),
+            Some("stop") => Ok(Action::Stop),
+            Some(name) => tasks
+                .iter()
+                .position(|t| t.name == name)
+                .map(Action::Goto)
+                .ok_or_else(|| format!("dmp.tasks[{i}].{key}: no step is named '{name}'")),
+        }
+    };
+    tasks
         .iter()
         .enumerate()
         .map(|(i, t)| {
-            let mut dmp = motion::file::load_expecting(&t.file, n)
-                .map_err(|e| format!("dmp.tasks[{i}] ('{}'): {e}", t.name))?;
-            if let Some(g) = &t.goal {
-                dmp.set_goal(g)
-                    .map_err(|e| format!("dmp.tasks[{i}].goal: {e}"))?;
-            }
-            Ok(Primitive {
-                name: t.name.clone(),
-                dmp,
+            Ok(match t.kind {
+                TaskKind::Dmp => {
+                    let file = t.file.as_ref().ok_or_else(|| {
+                        format!("dmp.tasks[{i}].file: a dmp step needs a DMP file")
+                    })?;
+                    let mut dmp = motion::file::load_expecting(file, n)
+                        .map_err(|e| format!("dmp.tasks[{i}] ('{}'): {e}", t.name))?;
+                    if let Some(g) = &t.goal {
+                        dmp.set_goal(g)
+                            .map_err(|e| format!("dmp.tasks[{i}].goal: {e}"))?;
+                    }
+                    Step::Dmp(Primitive {
+                        name: t.name.clone(),
+                        dmp,
+                    })
+                }
+                TaskKind::Press => Step::Press {
+                    name: t.name.clone(),
+                    spec: PressSpec {
+                        direction: t.press_direction(),
+                        speed: t.speed_m_s(),
+                        timeout_s: t.timeout(),
+                        guard_nm: t.guard(),
+                        blank_s: t.blank(),
+                        on_snap: action(i, "on_snap", &t.on_snap)?,
+                        on_timeout: action(i, "on_timeout", &t.on_timeout)?,
+                        on_guard: action(i, "on_guard", &t.on_guard)?,
+                    },
+                },
+                TaskKind::Retract => Step::Retract {
+                    name: t.name.clone(),
+                    spec: RetractSpec {
+                        speed: t.speed_m_s(),
+                    },
+                },
             })
         })
         .collect()

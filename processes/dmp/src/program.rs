@@ -8,10 +8,13 @@ use crate::sequencer::Primitive;
 use motion::coupled::CouplingParams;
 use runtime::clock::monotonic_ns;
 use runtime::config::Role;
+use runtime::config::TaskKind;
 use runtime::trust::Source;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
 use shared_types::CommandKind;
-use shared_types::services::{CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE};
+use shared_types::services::{
+    CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE, PRESS_RESULT, SNAP_DETECTION,
+};
 
 /// The process's entry point (its own executable, or `snapcell` started by
 /// the launcher for this role).
@@ -38,14 +41,32 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     let references = ctx.publisher(MOTION_REFERENCE)?;
     let commands = ctx.subscriber_from(CELL_COMMAND, Source::Launcher)?;
     let cell = ctx.config().clone();
+    // A press step ends on a snap: only then does dmp read the classifier's
+    // decisions (every one: a buffer of 16 never loses a positive between
+    // two states) and publish how each press ended.
+    let presses = cell.dmp.tasks.iter().any(|t| t.kind == TaskKind::Press);
+    let detections = if presses {
+        Some(ctx.subscriber_from_with_buffer(SNAP_DETECTION, Source::Role(Role::Classifier), 16)?)
+    } else {
+        None
+    };
+    let press_results = if presses {
+        Some(ctx.publisher(PRESS_RESULT)?)
+    } else {
+        None
+    };
     let (to_loader, from_loader) = spawn_loader(cell.robot.joints as usize);
     let coupling = CouplingParams::from_config(&cell.dmp);
+    let mut press_log = None;
     ctx.ready();
     ctx.run(&[&states], |ctx, wake| {
         if wake == Wake::Input
             && let Some(state) = states.latest()
         {
             let rx = monotonic_ns();
+            if let Some(d) = &detections {
+                d.for_each(|d| generator.observe_detection(d));
+            }
             let faults = generator.faults();
             let mut reference = generator.step(&state);
             reference.trace.state_tx_ns = state.stamp_ns;
@@ -56,6 +77,14 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             // A new subscriber (a restarted logger, say) is connected now,
             // after the answer went out, not inside the next state's send.
             references.update_connections();
+            if let Some(mut r) = generator.take_press_result() {
+                r.stamp_ns = monotonic_ns();
+                if let Some(p) = &press_results {
+                    p.send(&r);
+                }
+                // Logged off the cycle, at the next tick (formatting allocates).
+                press_log = Some(r);
+            }
             // After the answer, rate-limited (see the controller).
             if generator.faults() > faults {
                 ctx.fault();
@@ -69,6 +98,15 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             }
         }
         if wake == Wake::Tick {
+            if let Some(r) = press_log.take() {
+                tracing::info!(
+                    "press {} ended: {} at state {} (started at state {})",
+                    r.index + 1,
+                    r.outcome_name(),
+                    r.stop_seq,
+                    r.start_seq
+                );
+            }
             commands.for_each(|c| {
                 if c.command_kind() == Some(CommandKind::DmpRun) {
                     let _ = to_loader.send(c.text.as_str().to_string());

@@ -12,7 +12,7 @@
 use runtime::config::DmpMode;
 
 use crate::generator::Mode;
-use crate::sequencer::Primitive;
+use crate::sequencer::{Primitive, Step};
 
 /// Where a task sequence stood when its dmp died: the launcher's
 /// hand-over (`handover = ["motion"]` in the dmp's config section).
@@ -31,7 +31,7 @@ pub fn initial_mode(
     resume: Option<&Resume>,
 ) -> Result<(Mode, Option<String>), String> {
     let tasks = if cfg.dmp.mode == DmpMode::Tasks {
-        crate::load_primitives(cfg)?
+        crate::load_steps(cfg)?
     } else {
         Vec::new()
     };
@@ -41,10 +41,10 @@ pub fn initial_mode(
         let n = cfg.robot.joints as usize;
         for path in &r.queued {
             match motion::file::load_expecting(path, n) {
-                Ok(dmp) => primitives.push(Primitive {
+                Ok(dmp) => primitives.push(Step::Dmp(Primitive {
                     name: crate::dmp_name(path),
                     dmp,
-                }),
+                })),
                 Err(e) => {
                     warning = Some(format!(
                         "resuming: {e}; the primitives queued from it on are dropped"
@@ -131,7 +131,7 @@ mod tests {
         );
         // Without primitives (none loaded) a task sequence holds.
         assert!(matches!(Mode::from_config(&tasks, Vec::new()), Mode::Hold));
-        let prims = crate::load_primitives(&tasks).unwrap();
+        let prims = crate::load_steps(&tasks).unwrap();
         match Mode::from_config(&tasks, prims) {
             Mode::Tasks(seq) => assert_eq!(seq.len(), 1),
             other => panic!("{other:?}"),

@@ -170,7 +170,7 @@ pub struct Core {
     queued: Vec<String>,
     queue_done: u32,
     /// The DMP files of the config's task sequence (absolute).
-    task_files: Vec<String>,
+    task_files: Vec<Option<String>>,
     /// The file of the newest primitive that ran (a `demo start`'s
     /// correction names its library entry as the corrected DMP's parent).
     ran_file: Option<String>,
@@ -234,7 +234,7 @@ impl Core {
                 .dmp
                 .tasks
                 .iter()
-                .map(|t| t.file.display().to_string())
+                .map(|t| t.file.as_ref().map(|f| f.display().to_string()))
                 .collect(),
             ran_file: None,
             last_swap: SwapStatus::default(),
@@ -296,7 +296,9 @@ impl Core {
                         self.queue_done += 1;
                     }
                     let file = if primitive < self.tasks {
-                        self.task_files.get(primitive as usize)
+                        self.task_files
+                            .get(primitive as usize)
+                            .and_then(Option::as_ref)
                     } else {
                         (primitive - self.tasks)
                             .checked_sub(self.queue_done)
