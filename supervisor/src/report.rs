@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use shared_types::{CycleStats, Percentiles};
+use shared_types::{CycleStats, Percentiles, PressResult, SnapTruth};
 
 use crate::misses::MissJudgement;
 
@@ -272,6 +272,11 @@ pub struct RunReport {
     /// the simulated arm.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot_link: Option<RobotLinkReport>,
+    /// Every press step of the task sequence, in order (none without
+    /// press steps): how it ended and, on the simulated arm, against the
+    /// part's true snap.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub presses: Vec<PressReport>,
     /// Processes in start order.
     pub processes: Vec<ProcessReport>,
     /// Total CPU of the cell's processes, share of one core (%).
@@ -378,4 +383,163 @@ pub fn steal_ms_now() -> f64 {
     // SAFETY: plain sysconf query.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
     steal * 1000.0 / hz
+}
+
+/// One press step of a run (`presses` in the report; scripts rely on it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PressReport {
+    /// Press steps before it in the run.
+    pub index: u32,
+    /// `snap`, `timeout`, `guard`, `aborted` (the arm stopped following),
+    /// or `false_alarm`: it ended on a detection more than n_pre samples
+    /// before the part's true snap, or where the part did not snap at all
+    /// (outside every positive window; simulated arm only).
+    pub outcome: String,
+    /// The task step's index in the task list.
+    pub step: u32,
+    /// Arm time the press began (s).
+    pub start_s: f64,
+    /// Arm time of the state whose reference stopped the press (s).
+    pub stopped_s: f64,
+    /// Arm time of the part's true snap (the peak sample: the centre of the
+    /// paper's positive window) during the press or the steps after it up
+    /// to the next press; simulated arm only.
+    pub true_snap_s: Option<f64>,
+    /// Arm time of the state the ending detection was about (s).
+    pub detected_s: Option<f64>,
+    /// Detection − true snap (samples; slightly negative inside the
+    /// positive window).
+    pub delay_samples: Option<i64>,
+    /// The press's stop − true snap (samples): the detection latency end to
+    /// end, classifier, its topic and dmp's next cycle included.
+    pub stop_delay_samples: Option<i64>,
+    /// The model generation whose detection ended the press.
+    pub generation: Option<u32>,
+    /// For a guard: the joint and its torque change (Nm).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guard: Option<(u32, f64)>,
+}
+
+/// The presses of a run from dmp's [`PressResult`]s and the simulated
+/// part's [`SnapTruth`] events (`dt`: the cycle; `n_pre`: the detector's
+/// samples before the peak that still count as its snap, 0 for a detector
+/// without a window). A press is matched with the first true snap from its
+/// start to the next press's start.
+pub fn presses(
+    results: &[PressResult],
+    truths: &[SnapTruth],
+    dt: f64,
+    n_pre: usize,
+) -> Vec<PressReport> {
+    let snaps: Vec<&SnapTruth> = truths
+        .iter()
+        .filter(|t| t.event == SnapTruth::SNAP)
+        .collect();
+    let simulated = !truths.is_empty();
+    results
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let time = |seq: u64| r.stop_time - (r.stop_seq as f64 - seq as f64) * dt;
+            let until = results.get(i + 1).map_or(u64::MAX, |n| n.start_seq);
+            let truth = snaps
+                .iter()
+                .find(|t| (r.start_seq..until).contains(&t.state_seq));
+            let snap = r.outcome == PressResult::SNAP;
+            let detection = snap.then_some(r.detection_seq);
+            let delay = |seq: u64| truth.map(|t| seq as i64 - t.state_seq as i64);
+            let early = match (detection, truth) {
+                (Some(d), Some(t)) => d + (n_pre as u64) < t.state_seq,
+                (Some(_), None) => simulated,
+                _ => false,
+            };
+            PressReport {
+                index: i as u32,
+                outcome: if early {
+                    "false_alarm".into()
+                } else {
+                    r.outcome_name().into()
+                },
+                step: r.step,
+                start_s: time(r.start_seq),
+                stopped_s: r.stop_time,
+                true_snap_s: truth.map(|t| t.sim_time),
+                detected_s: detection.map(time),
+                delay_samples: detection.and_then(delay),
+                stop_delay_samples: if snap { delay(r.stop_seq) } else { None },
+                generation: snap.then_some(r.generation),
+                guard: (r.outcome == PressResult::GUARD).then_some((r.guard_joint, r.guard_torque)),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(outcome: u32, start: u64, stop: u64, detection: u64) -> PressResult {
+        PressResult {
+            outcome,
+            start_seq: start,
+            stop_seq: stop,
+            stop_time: (stop - 1) as f64 * 0.004,
+            detection_seq: detection,
+            generation: 3,
+            ..PressResult::default()
+        }
+    }
+
+    fn snap(seq: u64) -> SnapTruth {
+        SnapTruth {
+            event: SnapTruth::SNAP,
+            state_seq: seq,
+            sim_time: (seq - 1) as f64 * 0.004,
+            ..SnapTruth::default()
+        }
+    }
+
+    #[test]
+    fn presses_are_matched_with_their_parts_true_snap() {
+        let contact = SnapTruth {
+            event: SnapTruth::CONTACT,
+            state_seq: 150,
+            ..SnapTruth::default()
+        };
+        let results = [
+            result(PressResult::SNAP, 100, 505, 504), // 4 after the snap at 500
+            result(PressResult::SNAP, 600, 700, 690), // 30 before the snap at 720: false alarm
+            result(PressResult::SNAP, 800, 900, 899), // no snap at all: false alarm
+            result(PressResult::GUARD, 1000, 1400, 0), // the snap at 1100 went undetected
+            result(PressResult::SNAP, 1500, 1603, 1598), // 2 before the peak: inside n_pre
+        ];
+        let truths = [contact, snap(500), snap(720), snap(1100), snap(1600)];
+        let p = presses(&results, &truths, 0.004, 5);
+        let outcomes: Vec<&str> = p.iter().map(|p| p.outcome.as_str()).collect();
+        assert_eq!(
+            outcomes,
+            ["snap", "false_alarm", "false_alarm", "guard", "snap"]
+        );
+        assert_eq!(p[0].delay_samples, Some(4));
+        assert_eq!(p[0].stop_delay_samples, Some(5));
+        assert!((p[0].true_snap_s.unwrap() - 499.0 * 0.004).abs() < 1e-12);
+        assert!((p[0].detected_s.unwrap() - 503.0 * 0.004).abs() < 1e-12);
+        assert!((p[0].start_s - 99.0 * 0.004).abs() < 1e-12);
+        assert_eq!(p[0].generation, Some(3));
+        assert_eq!(p[1].delay_samples, Some(-30));
+        assert_eq!(p[2].true_snap_s, None);
+        assert_eq!(p[3].true_snap_s, Some(1099.0 * 0.004));
+        assert_eq!((p[3].delay_samples, p[3].generation), (None, None));
+        assert_eq!(p[3].guard, Some((0, 0.0)));
+        assert_eq!(p[4].delay_samples, Some(-2));
+        assert_eq!(p[4].stop_delay_samples, Some(3));
+    }
+
+    #[test]
+    fn without_ground_truth_a_snap_is_a_snap() {
+        let p = presses(&[result(PressResult::SNAP, 1, 90, 88)], &[], 0.004, 5);
+        assert_eq!(p[0].outcome, "snap");
+        assert_eq!((p[0].true_snap_s, p[0].delay_samples), (None, None));
+        assert!(p[0].detected_s.is_some());
+    }
 }

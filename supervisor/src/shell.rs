@@ -17,11 +17,11 @@ use runtime::process::{CONFIG_ENV, EXIT_NOTE_FD_ENV};
 use runtime::signals;
 use shared_types::services::{
     CELL_COMMAND, CELL_STATUS, CYCLE_STATS, HEARTBEAT, JOINT_STATE, LATENCY_HISTOGRAM,
-    MOTION_REFERENCE, PATH_MISS,
+    MOTION_REFERENCE, PATH_MISS, PRESS_RESULT, SNAP_TRUTH,
 };
 use shared_types::{
     CellCommand, CellStatus, CommandResponse, CycleStats, FixedStr, Heartbeat, JointState,
-    LatencyHistogram, MAX_PROCESSES, MotionReference, PathMiss,
+    LatencyHistogram, MAX_PROCESSES, MotionReference, PathMiss, PressResult, SnapTruth,
 };
 
 use crate::canary::{Canary, CanaryPlan, LATE_BUCKETS_US, Stall};
@@ -115,6 +115,14 @@ pub struct Supervisor {
     references: Sub<MotionReference>,
     /// robot-io's lead-through state.
     demos: Sub<shared_types::DemoStatus>,
+    /// dmp's press results and the simulated part's truth (bounded by
+    /// [`KEEP`]).
+    press_results: Sub<PressResult>,
+    press_log: Vec<PressResult>,
+    truths: Sub<SnapTruth>,
+    truth_log: Vec<SnapTruth>,
+    /// The detector's n_pre (0 without a windowed model).
+    detector_n_pre: usize,
     status: Pub<CellStatus>,
     commands: Pub<CellCommand>,
     command_seq: u64,
@@ -240,6 +248,14 @@ impl Supervisor {
         // connection set-up inside a send.
         let references = node.subscriber(MOTION_REFERENCE)?;
         let demos = node.subscriber(shared_types::services::DEMO_STATUS)?;
+        let press_results = node.subscriber(PRESS_RESULT)?;
+        let truths = node.subscriber(SNAP_TRUTH)?;
+        let detector_n_pre = match (&cfg.classifier.detector, &cfg.classifier.model) {
+            (runtime::config::DetectorKind::Rnn, Some(m)) => {
+                snapfit::model::Model::load(m).map(|m| m.n_pre).unwrap_or(0)
+            }
+            _ => 0,
+        };
         let status = node.publisher(CELL_STATUS)?;
         let commands = node.publisher(CELL_COMMAND)?;
         let server = node.command_server()?;
@@ -264,6 +280,11 @@ impl Supervisor {
             histograms,
             references,
             demos,
+            press_results,
+            press_log: Vec::new(),
+            truths,
+            truth_log: Vec::new(),
+            detector_n_pre,
             status,
             commands,
             command_seq: 0,
@@ -455,6 +476,7 @@ impl Supervisor {
             self.last_histogram = Some(h);
         }
         self.take_misses_and_stalls(robot, &mut foreign);
+        self.take_presses(robot, dmp, &mut foreign);
         if let Some(d) = foreign.newest(&self.demos, robot) {
             self.dispatch(Event::Demo(Box::new(d)));
         }
@@ -667,6 +689,27 @@ impl Supervisor {
         }
     }
 
+    /// Moves dmp's press results and robot-io's snap truth into the run's
+    /// records (bounded by [`KEEP`]).
+    fn take_presses(&mut self, robot: Option<u32>, dmp: Option<u32>, foreign: &mut Foreign) {
+        let log = &mut self.press_log;
+        self.press_results.for_each_from(|from, r| {
+            if Some(from) != dmp {
+                foreign.saw(PRESS_RESULT.name, from);
+            } else if log.len() < KEEP {
+                log.push(*r);
+            }
+        });
+        let log = &mut self.truth_log;
+        self.truths.for_each_from(|from, t| {
+            if Some(from) != robot {
+                foreign.saw(SNAP_TRUTH.name, from);
+            } else if log.len() < KEEP {
+                log.push(*t);
+            }
+        });
+    }
+
     fn start_canary(&mut self) {
         let Some(plan) = CanaryPlan::for_config(&self.cfg) else {
             return;
@@ -822,6 +865,8 @@ impl Supervisor {
             self.last_stats = Some(s);
         }
         self.take_misses_and_stalls(robot, &mut foreign);
+        let dmp = self.role_pid(Role::Dmp);
+        self.take_presses(robot, dmp, &mut foreign);
         if let Some(d) = foreign.newest(&self.demos, robot) {
             self.dispatch(Event::Demo(Box::new(d)));
         }
@@ -934,6 +979,12 @@ impl Supervisor {
             });
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();
+        r.presses = crate::report::presses(
+            &self.press_log,
+            &self.truth_log,
+            self.cfg.dt(),
+            self.detector_n_pre,
+        );
         r
     }
 }
