@@ -1,0 +1,223 @@
+//! Paper III's assembly task live (issue 9): the multi-process cell presses
+//! part after part on the simulated arm (`config/scenarios/press.toml`),
+//! each press ending on the shipped model's snap detection; a hot swap in
+//! the middle of a press, and a classifier killed or stopped during one.
+
+use std::time::{Duration, Instant};
+
+use runtime::config::CellConfig;
+use shared_types::PressResult;
+use shared_types::services::PRESS_RESULT;
+use snapcell_e2e::*;
+use supervisor::report::{PressReport, RunReport};
+
+const SCENARIO: &str = "config/scenarios/press.toml";
+/// The classifier's restart policy in the scenario.
+const CLASSIFIER_RESTART: &str = "restart = \"on-failure\" # classifier";
+
+/// The shipped model's window.
+fn window() -> (i64, i64) {
+    let cfg = CellConfig::load(&repo_file(SCENARIO)).unwrap();
+    let m = snapfit::model::Model::load(cfg.classifier.model.as_ref().unwrap()).unwrap();
+    (m.n_pre as i64, m.n_post as i64)
+}
+
+/// How long the cell needs for `n` presses and the next step after the
+/// last: the in-process run of the same scenario and seed (the same cores)
+/// tells, plus a margin for starting.
+fn duration_for(n: usize) -> String {
+    let cfg = CellConfig::load(&repo_file(SCENARIO)).unwrap();
+    let sim = tools::press_sim::run(&cfg, 250 * 400).unwrap();
+    assert!(sim.presses.len() > n, "the simulator pressed {}", sim.presses.len());
+    let end = sim.presses[n].start_s + 0.5;
+    format!("{}s", end.ceil() as u64 + 2)
+}
+
+/// Checks that press `p` ended on its part's snap: detected inside the
+/// positive window, stopped at most n_post + 1 samples after the true snap.
+fn assert_on_snap(p: &PressReport, (n_pre, n_post): (i64, i64)) {
+    assert_eq!(p.outcome, "snap", "press {}: {p:?}", p.index);
+    let delay = p.delay_samples.expect("a true snap in the press");
+    assert!(
+        (-n_pre..=n_post).contains(&delay),
+        "press {}: detected {delay} samples from the true snap: {p:?}",
+        p.index
+    );
+    let stop = p.stop_delay_samples.unwrap();
+    assert!(
+        stop <= n_post + 1 && stop > delay,
+        "press {}: stopped {stop} samples after the true snap: {p:?}",
+        p.index
+    );
+}
+
+/// The task went on after each press: the next press began after it
+/// stopped (the retract ran in between).
+fn assert_went_on(presses: &[PressReport]) {
+    for w in presses.windows(2) {
+        assert!(
+            w[1].start_s > w[0].stopped_s + 0.1,
+            "press {} began {} s after press {} stopped",
+            w[1].index,
+            w[1].start_s - w[0].stopped_s,
+            w[0].index
+        );
+    }
+}
+
+/// The scenario's text with `edits` applied and its model named by an
+/// absolute path (the cell runs from a temporary folder).
+fn scenario_with(edits: &[(&str, &str)]) -> String {
+    let mut text = std::fs::read_to_string(repo_file(SCENARIO)).unwrap();
+    let model = repo_file("config/models/snapfit.toml");
+    text = text.replace("\"../models/snapfit.toml\"", &format!("\"{}\"", model.display()));
+    for (old, new) in edits {
+        assert!(text.contains(old), "'{old}' not in {SCENARIO}");
+        text = text.replacen(old, new, 1);
+    }
+    text
+}
+
+fn run_scenario(
+    tag: &str,
+    config: &str,
+    duration: &str,
+    during: impl FnOnce(&Cell, &PressWatch),
+) -> (Cell, RunReport) {
+    let inst = unique_instance(tag);
+    let watch = PressWatch::new(&inst);
+    let mut cell = Cell::start(&inst, config, Some(duration));
+    cell.wait_running(Duration::from_secs(20));
+    during(&cell, &watch);
+    let status = cell.wait_exit(Duration::from_secs(600));
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    let r = cell.report();
+    (cell, r)
+}
+
+#[test]
+fn fifty_live_presses_stop_on_their_snaps() {
+    let window = window();
+    let (cell, r) = run_scenario("press50", &scenario_with(&[]), &duration_for(50), |_, _| {});
+    cell.assert_no_misses(&r);
+    assert_eq!(r.safe_stops, 0);
+    assert!(r.presses.len() >= 50, "{} presses", r.presses.len());
+    for p in &r.presses[..50] {
+        assert_on_snap(p, window);
+        assert_eq!(p.generation, Some(0));
+        assert!(p.true_snap_s.is_some());
+    }
+    assert!(
+        !r.presses.iter().any(|p| p.outcome == "false_alarm"),
+        "{:?}",
+        r.presses
+    );
+    assert_went_on(&r.presses);
+    let delays: Vec<i64> = r.presses[..50]
+        .iter()
+        .map(|p| p.stop_delay_samples.unwrap())
+        .collect();
+    println!(
+        "50 presses: stop delay (samples) min {} max {}; {:?}",
+        delays.iter().min().unwrap(),
+        delays.iter().max().unwrap(),
+        delays
+    );
+}
+
+/// dmp's press results of a cell, subscribed before the cell starts (a
+/// subscriber joining later would cost dmp a connection set-up).
+struct PressWatch {
+    _node: runtime::CellNode,
+    sub: runtime::ipc::Sub<PressResult>,
+}
+
+impl PressWatch {
+    fn new(instance: &str) -> Self {
+        let node = runtime::CellNode::new(instance, &format!("press-watch-{}", std::process::id()))
+            .expect("watch node");
+        let sub = node.subscriber_with_buffer(PRESS_RESULT, 64).expect("subscriber");
+        Self { _node: node, sub }
+    }
+
+    /// Waits until the next press has been going for `into`: the end of a
+    /// press, then the retract (well under 0.6 s), then `into`.
+    fn inside_the_next_press(&self, into: Duration) {
+        let t = Instant::now();
+        loop {
+            if self.sub.for_each(|_| {}) > 0 {
+                std::thread::sleep(Duration::from_millis(600) + into);
+                return;
+            }
+            assert!(t.elapsed() < Duration::from_secs(30), "no press ended in 30 s");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+#[test]
+fn a_hot_swap_in_the_middle_of_a_press_still_ends_it_on_the_snap() {
+    let window = window();
+    let model = repo_file("config/models/snapfit.toml");
+    let (cell, r) = run_scenario("pressswap", &scenario_with(&[]), &duration_for(6), |cell, watch| {
+        watch.inside_the_next_press(Duration::from_millis(300));
+        let (code, stdout, stderr) = snapcell(
+            &["swap", "--instance", &cell.instance, model.to_str().unwrap()],
+            None,
+        );
+        assert_eq!(code, 0, "snapcell swap: {stdout}{stderr}");
+        assert!(stdout.contains("(generation 1)"), "{stdout}");
+    });
+    cell.assert_no_misses(&r);
+    let generations: Vec<Option<u32>> = r.presses.iter().map(|p| p.generation).collect();
+    assert!(
+        generations.contains(&Some(0)) && generations.contains(&Some(1)),
+        "{generations:?}"
+    );
+    for p in &r.presses {
+        assert_on_snap(p, window);
+    }
+    // Once generation 1 decided, no press took generation 0's word.
+    let first1 = generations.iter().position(|g| *g == Some(1)).unwrap();
+    assert!(generations[first1..].iter().all(|g| *g == Some(1)));
+    assert_went_on(&r.presses);
+}
+
+#[test]
+fn a_classifier_killed_or_stopped_during_a_press_costs_the_path_nothing() {
+    // The classifier does not come back during the run (a restarted one
+    // would detect the next snap): the presses after the fault have no
+    // detector at all and must end by their guard or timeout.
+    let config = scenario_with(&[(CLASSIFIER_RESTART, "restart = \"never\"")]);
+    for (tag, sig) in [("presskill", libc::SIGKILL), ("pressstop", libc::SIGSTOP)] {
+        let (cell, r) = run_scenario(tag, &config, "25s", |cell, watch| {
+            watch.inside_the_next_press(Duration::from_millis(100));
+            signal(cell.pid_of("classifier"), sig);
+        });
+        cell.assert_no_misses(&r);
+        assert_eq!(r.safe_stops, 0, "{tag}");
+        let classifier = r.processes.iter().find(|p| p.name == "classifier").unwrap();
+        assert_ne!(classifier.state, "running", "{tag}: {classifier:?}");
+        let blind: Vec<&PressReport> = r
+            .presses
+            .iter()
+            .filter(|p| p.outcome == "timeout" || p.outcome == "guard")
+            .collect();
+        assert!(
+            blind.len() >= 2,
+            "{tag}: presses ended without their detector: {:?}",
+            r.presses
+        );
+        assert!(
+            !r.presses
+                .iter()
+                .any(|p| p.outcome == "false_alarm" || p.outcome == "aborted"),
+            "{tag}: {:?}",
+            r.presses
+        );
+        // Every press was followed by the next step: none pressed forever.
+        assert_went_on(&r.presses);
+        let first_blind = blind[0].index as usize;
+        assert!(r.presses[..first_blind].iter().all(|p| p.outcome == "snap"));
+    }
+}
