@@ -119,12 +119,17 @@ impl Arm {
     }
 
     /// Joint velocities that move the tool at `v` (m/s): damped least
-    /// squares q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ v.
+    /// squares q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ v. Allocation-free (a 250 Hz path
+    /// may call it).
     pub fn joint_velocity(&self, q: &Vector, v: &Vector3<f64>) -> Vector {
         let (o, z, tool) = self.frames(q);
-        let cols: Vec<Vector3<f64>> = (0..self.n).map(|k| z[k].cross(&(tool - o[k]))).collect();
+        let mut cols = [Vector3::zeros(); MAX_CH];
+        for (k, c) in cols.iter_mut().enumerate().take(self.n) {
+            *c = z[k].cross(&(tool - o[k]));
+        }
+        let cols = &cols[..self.n];
         let mut jjt = Matrix3::from_diagonal_element(1e-6);
-        for c in &cols {
+        for c in cols {
             jjt += c * c.transpose();
         }
         let y = jjt.try_inverse().expect("damped, hence invertible") * v;

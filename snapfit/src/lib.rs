@@ -12,6 +12,7 @@ pub mod detector;
 pub mod kinematics;
 pub mod metrics;
 pub mod model;
+pub mod physics;
 pub mod rnn;
 pub mod search;
 pub mod synth;

@@ -18,10 +18,16 @@ use motion::rng::Rng;
 
 use crate::dataset::Episode;
 use crate::kinematics::Arm;
-use crate::rnn::{MAX_CH, Vector};
+use crate::physics::{
+    Bump, COULOMB, Contact, FrictionParams, NOISE, Part, PartEvent, PartParams, PartRanges,
+    STICK_SLIP_RATE, STRIBECK, Sensor, TOUCH_FORCE_SHARE, VISCOUS,
+};
+use crate::rnn::Vector;
 
-/// Sample time (s), 250 Hz.
-pub const DT: f64 = 0.004;
+pub use crate::physics::DT;
+
+/// How far below the start of a press the contact begins (m).
+pub const GAP: (f64, f64) = (0.0015, 0.003);
 
 /// What to simulate.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,44 +67,29 @@ pub fn dataset(cfg: &SynthConfig) -> Vec<Episode> {
         .collect()
 }
 
-/// One press, fully parameterised.
+/// One press, fully parameterised: a kinematic arm moving the tool down
+/// onto a [`Part`], its torques measured by a [`Sensor`]
+/// ([`crate::physics`], the physics the live arm uses too).
 #[derive(Debug, Clone)]
 pub struct Press {
     arm: Arm,
     q: Vector,
     speed: f64,
     rng: Rng,
-    /// Contact starts this far below the start (m).
-    gap: f64,
-    /// Contact stiffness (N/m).
-    stiffness: f64,
-    /// Force at which the part snaps (N); infinite for a touch.
-    snap_force: f64,
-    /// Share of the force lost at the snap.
-    drop_share: f64,
-    /// Samples the drop takes.
-    drop_samples: usize,
-    /// Ringing after the snap: frequency (Hz) and decay time (s).
-    ring_hz: f64,
-    ring_tau: f64,
-    /// Direction of the contact force (mostly up, a little sideways).
-    dir: Vector3<f64>,
-    /// Friction per joint: Coulomb, Stribeck bump, viscous.
-    coulomb: Vector,
-    stribeck: Vector,
-    viscous: Vector,
+    part: PartParams,
+    friction: FrictionParams,
     noise: f64,
     /// Hard negatives.
-    bump: Option<(f64, usize, Vector3<f64>)>, // start (s), samples, peak force (a hand: slow)
+    bump: Option<Bump>,
     speed_change: Option<(f64, f64)>, // time (s), factor
-    touch_force: f64,                 // a touch stops the press here
-    stick_slip_rate: f64,             // events per second
 }
 
 impl Press {
     /// A press drawn at random from `seed`; `snaps` chooses a snapping press
     /// or a touch that does not snap.
     pub fn random(cfg: &SynthConfig, seed: u64, snaps: bool) -> Self {
+        // The order of the draws is the data set's: keep it.
+        let r = PartRanges::default();
         let mut rng = Rng::new(seed);
         let n = cfg.joints;
         let nominal: Vector = [0.0, 0.6, 0.0, -1.3, 0.0, 1.2, 0.0];
@@ -110,50 +101,51 @@ impl Press {
             }
         });
         let side = rng.range(0.0, std::f64::consts::TAU);
-        let tilt = rng.range(0.0, 0.15);
-        let dir = Vector3::new(tilt * side.cos(), tilt * side.sin(), 1.0).normalize();
-        let snap_force = rng.range(2.5, 4.5);
-        let bump = (rng.uniform() < 0.4).then(|| {
-            let a = rng.range(0.0, std::f64::consts::TAU);
-            // A hand or a cable bumps the tool from the side.
-            let e = rng.range(-0.3, 0.3);
-            let d = Vector3::new(
-                a.cos() * (1.0 - e * e).sqrt(),
-                a.sin() * (1.0 - e * e).sqrt(),
-                e,
-            );
-            (
-                rng.range(0.3, 1.5),
-                rng.range(15.0, 40.0) as usize,
-                d * rng.range(0.5, 2.0),
-            )
-        });
+        let tilt = rng.range(r.tilt.0, r.tilt.1);
+        let dir = PartRanges::direction(side, tilt);
+        let snap_force = rng.range(r.snap_force.0, r.snap_force.1);
+        // A hand or a cable bumps the tool from the side.
+        let bump = (rng.uniform() < r.bump_share).then(|| Bump::random(&mut rng, &r));
         let speed_change =
             (rng.uniform() < 0.3).then(|| (rng.range(0.5, 1.5), rng.range(0.5, 2.0)));
-        let noise = rng.range(0.01, 0.03);
-        let coulomb = std::array::from_fn(|_| rng.range(0.3, 1.2));
-        let stribeck = std::array::from_fn(|_| rng.range(0.05, 0.3));
-        let viscous = std::array::from_fn(|_| rng.range(0.5, 2.0));
+        let noise = rng.range(NOISE.0, NOISE.1);
+        let coulomb = std::array::from_fn(|_| rng.range(COULOMB.0, COULOMB.1));
+        let stribeck = std::array::from_fn(|_| rng.range(STRIBECK.0, STRIBECK.1));
+        let viscous = std::array::from_fn(|_| rng.range(VISCOUS.0, VISCOUS.1));
+        let gap = rng.range(GAP.0, GAP.1);
+        let stiffness = rng.range(r.stiffness.0, r.stiffness.1);
+        let drop_share = rng.range(r.drop_share.0, r.drop_share.1);
+        let drop_samples = rng.range(r.drop_samples.0, r.drop_samples.1) as usize;
+        let ring_hz = rng.range(r.ring_hz.0, r.ring_hz.1);
+        let ring_tau = rng.range(r.ring_tau.0, r.ring_tau.1);
+        let touch_force = snap_force * rng.range(TOUCH_FORCE_SHARE.0, TOUCH_FORCE_SHARE.1);
+        let stick_slip_rate = rng.range(STICK_SLIP_RATE.0, STICK_SLIP_RATE.1);
         Self {
             arm: Arm::iiwa_like(n),
             q,
             speed: cfg.speed,
-            gap: rng.range(0.0015, 0.003),
-            stiffness: rng.range(2000.0, 5000.0),
-            snap_force: if snaps { snap_force } else { f64::INFINITY },
-            drop_share: rng.range(0.55, 0.75),
-            drop_samples: rng.range(5.0, 9.0) as usize,
-            ring_hz: rng.range(25.0, 50.0),
-            ring_tau: rng.range(0.01, 0.03),
-            dir,
-            coulomb,
-            stribeck,
-            viscous,
+            part: PartParams {
+                gap,
+                stiffness,
+                snap_force: if snaps { snap_force } else { f64::INFINITY },
+                drop_share,
+                drop_samples,
+                ring_hz,
+                ring_tau,
+                dir,
+                touch_force,
+                clearance: 0.001,
+                dt: DT,
+            },
+            friction: FrictionParams {
+                coulomb,
+                stribeck,
+                viscous,
+                stick_slip_rate,
+            },
             noise,
             bump,
             speed_change,
-            touch_force: snap_force * rng.range(0.4, 0.9),
-            stick_slip_rate: rng.range(0.2, 1.0),
             rng,
         }
     }
@@ -165,20 +157,21 @@ impl Press {
         let n = self.arm.n;
         let mut tau_out = Vec::new();
         let mut depth_total = 0.0; // how far the tool went down (m)
-        let mut state = Contact::Approach;
-        let mut snap_peak = None;
-        let mut drift: Vector = [0.0; MAX_CH];
-        let mut stick: Vector = [0.0; MAX_CH]; // stick-slip build-up per joint
-        let mut stick_rate: Vector = [0.0; MAX_CH];
+        let mut part = Part::new(self.part);
+        let mut snap = None;
         let mut k = 0usize;
         let mut speed_now = self.speed;
-        let mut retract_from = 0.0;
         // Friction direction per joint, held at rest; the press was already
         // moving when the recording starts.
         let qd0 = self
             .arm
             .joint_velocity(&self.q, &Vector3::new(0.0, 0.0, -self.speed));
-        let mut sticking: Vector = qd0.map(|v| (v / 2e-4).tanh());
+        let mut sensor = Sensor::new(
+            n,
+            self.friction.clone(),
+            self.noise,
+            qd0.map(|v| (v / 2e-4).tanh()),
+        );
         loop {
             let t = k as f64 * DT;
             if let Some((ts, f)) = self.speed_change
@@ -187,7 +180,7 @@ impl Press {
                 speed_now *= f;
             }
             // Press speed (down), with the stop at the end.
-            let v_down = match state {
+            let v_down = match part.state() {
                 Contact::Seated { since } if k > since + 75 => {
                     speed_now * (1.0 - (k - since - 75) as f64 / 25.0).max(0.0)
                 }
@@ -196,86 +189,28 @@ impl Press {
                 _ => speed_now,
             };
             depth_total += v_down * DT;
-            let penetration = (depth_total - self.gap).max(0.0);
-            let force = match state {
-                Contact::Approach | Contact::Loading | Contact::Held { .. } => {
-                    self.stiffness * penetration
-                }
-                Contact::Dropping { at, from } => {
-                    let s = ((k - at) as f64 / self.drop_samples as f64).min(1.0);
-                    let ease = 0.5 - 0.5 * (std::f64::consts::PI * s).cos();
-                    from * (1.0 - self.drop_share * ease) + self.ring(k, at)
-                }
-                Contact::Seated { since } => {
-                    let since_snap = since - self.drop_samples;
-                    let base = self.snap_force * (1.0 - self.drop_share);
-                    base + 3.0 * self.stiffness * (depth_total - retract_from)
-                        + self.ring(k, since_snap)
-                }
-            };
-            // State changes.
-            state = match state {
-                Contact::Approach if penetration > 0.0 => Contact::Loading,
-                Contact::Loading if force >= self.snap_force => {
-                    Contact::Dropping { at: k, from: force }
-                }
-                Contact::Loading if force >= self.touch_force && self.snap_force.is_infinite() => {
-                    Contact::Held { since: k }
-                }
-                Contact::Dropping { at, .. } if k >= at + self.drop_samples => {
-                    retract_from = depth_total;
-                    Contact::Seated { since: k }
-                }
-                s => s,
-            };
-            if let Contact::Dropping { at, .. } = state
-                && k == at
-            {
-                snap_peak = Some(at);
+            let s = part.step(depth_total);
+            if let Some(PartEvent::Snap { peak_in }) = s.event {
+                // The label: the transient's peak.
+                snap = Some(k + peak_in);
             }
-            let mut f = self.dir * force;
-            if let Some((ts, len, fb)) = self.bump {
-                let s = (t - ts) / (len as f64 * DT);
-                if (0.0..1.0).contains(&s) {
-                    f += fb * (std::f64::consts::PI * s).sin();
-                }
+            let mut f = self.part.dir * s.force;
+            if let Some(b) = &self.bump
+                && let Some(fb) = b.force_at(t, DT)
+            {
+                f += fb;
             }
             // Arm motion and torques.
             let qd = self
                 .arm
                 .joint_velocity(&self.q, &Vector3::new(0.0, 0.0, -v_down));
-            let g = self.arm.gravity_torque(&self.q);
-            let c = self.arm.contact_torque(&self.q, &f);
-            let mut tau = [0.0; MAX_CH];
-            for j in 0..n {
-                drift[j] = 0.999 * drift[j] + 0.002 * self.rng.normal();
-                // Friction follows the direction of motion while a joint
-                // moves; at rest it holds what it had (stiction).
-                if qd[j].abs() > 1e-4 {
-                    sticking[j] += 0.5 * ((qd[j] / 2e-4).tanh() - sticking[j]);
-                }
-                let sgn = sticking[j];
-                let stribeck = self.stribeck[j] * (-(qd[j] / 2e-3).powi(2)).exp();
-                let friction =
-                    (self.coulomb[j] * (1.0 + drift[j]) + stribeck) * sgn + self.viscous[j] * qd[j];
-                // Stick-slip: torque builds while a joint sticks, then slips.
-                if stick_rate[j] == 0.0 && self.rng.uniform() < self.stick_slip_rate * DT / n as f64
-                {
-                    stick_rate[j] = self.rng.range(0.1, 0.6) * sgn.signum(); // Nm/s
-                }
-                stick[j] += stick_rate[j] * DT;
-                if stick[j].abs() > 0.05 && self.rng.uniform() < 0.02 {
-                    stick[j] = 0.0;
-                    stick_rate[j] = 0.0;
-                }
-                tau[j] = g[j] + friction + stick[j] + c[j] + self.noise * self.rng.normal();
-            }
+            let tau = sensor.measure(&self.arm, &self.q, &qd, &f, DT, &mut self.rng);
             tau_out.push(tau);
             for j in 0..n {
                 self.q[j] += qd[j] * DT;
             }
             k += 1;
-            let done = match state {
+            let done = match part.state() {
                 Contact::Seated { since } => k > since + 100,
                 Contact::Held { since } => k > since + 150,
                 _ => false,
@@ -284,10 +219,6 @@ impl Press {
                 break;
             }
         }
-        // The peak: the sample of the largest noise-free change, found from
-        // the force profile (the drop ends at at + drop_samples; the ring can
-        // push a little beyond it).
-        let snap = snap_peak.map(|at| self.peak_index(at));
         Episode {
             n,
             tau: tau_out,
@@ -305,41 +236,6 @@ impl Press {
             .into(),
         }
     }
-
-    /// The ringing added to the force after the snap at sample `at`.
-    fn ring(&self, k: usize, at: usize) -> f64 {
-        let s = (k as f64 - (at + self.drop_samples) as f64) * DT;
-        if s < 0.0 {
-            return 0.0;
-        }
-        -0.25
-            * self.drop_share
-            * self.snap_force
-            * (-s / self.ring_tau).exp()
-            * (std::f64::consts::TAU * self.ring_hz * s).sin()
-    }
-
-    /// The sample (after a snap starting at `at`) where the force is
-    /// farthest below its value at the snap: the transient's peak.
-    fn peak_index(&self, at: usize) -> usize {
-        let drop = |k: usize| {
-            let s = ((k - at) as f64 / self.drop_samples as f64).min(1.0);
-            let ease = 0.5 - 0.5 * (std::f64::consts::PI * s).cos();
-            self.drop_share * ease * self.snap_force - self.ring(k, at)
-        };
-        (at..at + self.drop_samples + 10)
-            .max_by(|&a, &b| drop(a).total_cmp(&drop(b)))
-            .expect("a non-empty range")
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Contact {
-    Approach,
-    Loading,
-    Dropping { at: usize, from: f64 },
-    Seated { since: usize },
-    Held { since: usize },
 }
 
 #[cfg(test)]
