@@ -39,7 +39,7 @@ pub use library::LibrarySection;
 pub use logger::LoggerSection;
 pub use processes::{HandoverKind, ProcessConfig, RealtimeConfig, RestartPolicy, Role, SwapConfig};
 pub use robot::{
-    Backend, ConditionsConfig, DEFAULT_EGM_TIMEOUT_MS, EgmConfig, PerturbationConfig,
+    Backend, ConditionsConfig, DEFAULT_EGM_TIMEOUT_MS, EgmConfig, PartConfig, PerturbationConfig,
     PerturbationKind, RobotSection,
 };
 

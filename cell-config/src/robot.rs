@@ -92,11 +92,230 @@ pub struct RobotSection {
     /// arm; times are seconds since the cell started running.
     #[serde(default)]
     pub perturbations: Vec<PerturbationConfig>,
+    /// A simulated snap-fit part under the tool (`backend = "sim"` only):
+    /// with it, the simulated arm's joint torques come from the press
+    /// physics the synthetic training data uses (snapfit's `physics`), and
+    /// robot-io publishes the part's ground truth (`snap_truth`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub part: Option<PartConfig>,
     /// The longest lead-through demonstration robot-io records (s, 1..=600):
     /// its buffer is allocated for this many seconds when robot-io starts,
     /// and a recording that reaches it ends there, with a warning.
     #[serde(default = "default_demo_max_s")]
     pub demo_max_s: f64,
+}
+
+/// `[robot.part]`: snap-fit parts under the simulated arm's tool, one
+/// after another. Each range `[lo, hi]` is drawn from per part (seeded by
+/// `robot.seed`); the defaults are the synthetic training data's
+/// (snapfit's `physics::PartRanges`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PartConfig {
+    /// The nominal top of a part, `[x, y, z]` in the arm's base frame (m).
+    pub top: Vec<f64>,
+    /// The tool point touches a part only within this horizontal distance
+    /// of the top (m, > 0).
+    #[serde(default = "default_part_radius")]
+    pub radius: f64,
+    /// After contact, the tool this far above the part's top has left it
+    /// (m, > 0): the part is released and the next one placed.
+    #[serde(default = "default_part_clearance")]
+    pub clearance: f64,
+    /// Each part's top lies this far above the nominal top (m; negative:
+    /// below).
+    #[serde(default = "default_height_jitter")]
+    pub height_jitter: Vec<f64>,
+    /// Force at which a part snaps (N, > 0).
+    #[serde(default = "default_snap_force")]
+    pub snap_force: Vec<f64>,
+    /// Contact stiffness before the snap (N/m, > 0).
+    #[serde(default = "default_stiffness")]
+    pub stiffness: Vec<f64>,
+    /// Share of the force lost at the snap (0..1).
+    #[serde(default = "default_drop_share")]
+    pub drop_share: Vec<f64>,
+    /// Samples the drop takes (drawn in [lo, hi), truncated; >= 1).
+    #[serde(default = "default_drop_samples")]
+    pub drop_samples: Vec<f64>,
+    /// Ringing after the snap: frequency (Hz, > 0).
+    #[serde(default = "default_ring_hz")]
+    pub ring_hz: Vec<f64>,
+    /// Ringing after the snap: decay time (s, > 0).
+    #[serde(default = "default_ring_tau_s")]
+    pub ring_tau_s: Vec<f64>,
+    /// Sideways tilt of the contact force (its horizontal share, >= 0).
+    #[serde(default = "default_tilt")]
+    pub tilt: Vec<f64>,
+    /// Share of parts that never snap (touches, hard negatives; 0..=1).
+    #[serde(default = "default_touch_share")]
+    pub touch_share: f64,
+    /// Share of parts that come with a bump on the tool (0..=1).
+    #[serde(default = "default_bump_share")]
+    pub bump_share: f64,
+    /// A bump's start: seconds after the tool, moving down, came within
+    /// 3 mm of the part's top (>= 0).
+    #[serde(default = "default_bump_start_s")]
+    pub bump_start_s: Vec<f64>,
+    /// A bump's length (samples, truncated; >= 1).
+    #[serde(default = "default_bump_samples")]
+    pub bump_samples: Vec<f64>,
+    /// A bump's peak force (N, >= 0).
+    #[serde(default = "default_bump_force")]
+    pub bump_force: Vec<f64>,
+}
+
+fn default_part_radius() -> f64 {
+    0.02
+}
+fn default_part_clearance() -> f64 {
+    0.001
+}
+fn default_height_jitter() -> Vec<f64> {
+    vec![-0.00075, 0.00075]
+}
+fn default_snap_force() -> Vec<f64> {
+    vec![2.5, 4.5]
+}
+fn default_stiffness() -> Vec<f64> {
+    vec![2000.0, 5000.0]
+}
+fn default_drop_share() -> Vec<f64> {
+    vec![0.55, 0.75]
+}
+fn default_drop_samples() -> Vec<f64> {
+    vec![5.0, 9.0]
+}
+fn default_ring_hz() -> Vec<f64> {
+    vec![25.0, 50.0]
+}
+fn default_ring_tau_s() -> Vec<f64> {
+    vec![0.01, 0.03]
+}
+fn default_tilt() -> Vec<f64> {
+    vec![0.0, 0.15]
+}
+fn default_touch_share() -> f64 {
+    10.0 / 60.0
+}
+fn default_bump_share() -> f64 {
+    0.4
+}
+fn default_bump_start_s() -> Vec<f64> {
+    vec![0.3, 1.5]
+}
+fn default_bump_samples() -> Vec<f64> {
+    vec![15.0, 40.0]
+}
+fn default_bump_force() -> Vec<f64> {
+    vec![0.5, 2.0]
+}
+
+impl PartConfig {
+    /// A range's `(lo, hi)` (validated: two values).
+    pub fn range(values: &[f64]) -> (f64, f64) {
+        (
+            values.first().copied().unwrap_or(0.0),
+            values.get(1).copied().unwrap_or(0.0),
+        )
+    }
+
+    /// The ranges by key, with the lowest value each allows and whether
+    /// that bound is exclusive.
+    fn ranges(&self) -> [(&'static str, &[f64], f64, bool); 11] {
+        [
+            (
+                "height_jitter",
+                &self.height_jitter,
+                f64::NEG_INFINITY,
+                false,
+            ),
+            ("snap_force", &self.snap_force, 0.0, true),
+            ("stiffness", &self.stiffness, 0.0, true),
+            ("drop_share", &self.drop_share, 0.0, false),
+            ("drop_samples", &self.drop_samples, 1.0, false),
+            ("ring_hz", &self.ring_hz, 0.0, true),
+            ("ring_tau_s", &self.ring_tau_s, 0.0, true),
+            ("tilt", &self.tilt, 0.0, false),
+            ("bump_start_s", &self.bump_start_s, 0.0, false),
+            ("bump_samples", &self.bump_samples, 1.0, false),
+            ("bump_force", &self.bump_force, 0.0, false),
+        ]
+    }
+}
+
+/// The rules of `[robot.part]`.
+fn validate_part(r: &RobotSection) -> Result<(), Invalid> {
+    let Some(p) = &r.part else {
+        return Ok(());
+    };
+    if r.backend != Backend::Sim {
+        return bad(
+            "robot.part",
+            format!(
+                "a simulated part needs backend \"sim\" (backend \"{}\" presses real parts; remove [robot.part])",
+                r.backend.as_str()
+            ),
+        );
+    }
+    if !(r.joints == 6 || r.joints == 7) {
+        return bad(
+            "robot.part",
+            format!(
+                "needs an arm of 6 or 7 joints (the part is placed for the iiwa-like kinematics), robot.joints = {}",
+                r.joints
+            ),
+        );
+    }
+    if p.top.len() != 3 {
+        return bad(
+            "robot.part.top",
+            format!("needs 3 values [x, y, z] (m), has {}", p.top.len()),
+        );
+    }
+    check_finite(&p.top, "robot.part.top", None)?;
+    for (key, v) in [
+        ("robot.part.radius", p.radius),
+        ("robot.part.clearance", p.clearance),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return bad(key, format!("{v} m must be a finite value > 0"));
+        }
+    }
+    for (key, v) in [
+        ("robot.part.touch_share", p.touch_share),
+        ("robot.part.bump_share", p.bump_share),
+    ] {
+        if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+            return bad(key, format!("{v} is outside [0, 1]"));
+        }
+    }
+    for (name, values, min, exclusive) in p.ranges() {
+        let key = format!("robot.part.{name}");
+        if values.len() != 2 {
+            return bad(
+                key,
+                format!("needs 2 values [lo, hi], has {}", values.len()),
+            );
+        }
+        check_finite(values, &key, None)?;
+        let (lo, hi) = PartConfig::range(values);
+        if lo > hi {
+            return bad(key, format!("[{lo}, {hi}]: lo must not exceed hi"));
+        }
+        if (exclusive && lo <= min) || lo < min {
+            let op = if exclusive { ">" } else { ">=" };
+            return bad(format!("{key}[0]"), format!("{lo} must be {op} {min}"));
+        }
+    }
+    let (_, hi) = PartConfig::range(&p.drop_share);
+    if hi >= 1.0 {
+        return bad(
+            "robot.part.drop_share[1]",
+            format!("{hi} must be below 1 (a share of the force)"),
+        );
+    }
+    Ok(())
 }
 
 /// `[robot.egm]`: where robot-io meets the robot's EGM messages.
@@ -340,6 +559,7 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
     }
     validate_position_limits(r)?;
     validate_egm(r)?;
+    validate_part(r)?;
     for (key, values) in [
         ("robot.max_velocity", &r.max_velocity),
         ("robot.max_acceleration", &r.max_acceleration),
@@ -684,6 +904,152 @@ mod tests {
                 "joint 2 does not exist",
             ),
         ]);
+    }
+
+    /// The base with a 7-joint arm and a part (`extra` merged into `[robot.part]`).
+    fn part(extra: &str) -> String {
+        let top = if extra.contains("top =") {
+            ""
+        } else {
+            "top = [0.5, 0.0, 0.2]\n"
+        };
+        with(&format!("[robot]\njoints = 7\n[robot.part]\n{top}{extra}"))
+    }
+
+    #[test]
+    fn every_part_rule_names_its_key() {
+        assert_rules(&[
+            (
+                with(
+                    "[robot]\njoints = 7\nbackend = \"egm\"\n[robot.egm]\nport = 6510\n[robot.part]\ntop = [0.5, 0.0, 0.2]",
+                ),
+                "robot.part",
+                "a simulated part needs backend \"sim\"",
+            ),
+            (
+                with("[robot.part]\ntop = [0.5, 0.0, 0.2]"),
+                "robot.part",
+                "needs an arm of 6 or 7 joints",
+            ),
+            (part("top = [0.5, 0.0]"), "robot.part.top", "needs 3 values"),
+            (
+                part("top = [0.5, nan, 0.2]"),
+                "robot.part.top[1]",
+                "not finite",
+            ),
+            (part("radius = 0.0"), "robot.part.radius", "> 0"),
+            (part("clearance = -0.001"), "robot.part.clearance", "> 0"),
+            (
+                part("touch_share = 1.5"),
+                "robot.part.touch_share",
+                "outside [0, 1]",
+            ),
+            (
+                part("bump_share = -0.1"),
+                "robot.part.bump_share",
+                "outside [0, 1]",
+            ),
+            (
+                part("bump_share = nan"),
+                "robot.part.bump_share",
+                "outside [0, 1]",
+            ),
+            (
+                part("stiffness = [-2000.0, 5000.0]"),
+                "robot.part.stiffness[0]",
+                "-2000 must be > 0",
+            ),
+            (
+                part("stiffness = [5000.0, 2000.0]"),
+                "robot.part.stiffness",
+                "lo must not exceed hi",
+            ),
+            (
+                part("stiffness = [2000.0]"),
+                "robot.part.stiffness",
+                "needs 2 values [lo, hi], has 1",
+            ),
+            (
+                part("snap_force = [nan, 4.5]"),
+                "robot.part.snap_force[0]",
+                "not finite",
+            ),
+            (
+                part("snap_force = [0.0, 4.5]"),
+                "robot.part.snap_force[0]",
+                "must be > 0",
+            ),
+            (
+                part("drop_share = [0.5, 1.0]"),
+                "robot.part.drop_share[1]",
+                "below 1",
+            ),
+            (
+                part("drop_share = [-0.1, 0.5]"),
+                "robot.part.drop_share[0]",
+                ">= 0",
+            ),
+            (
+                part("drop_samples = [0.0, 9.0]"),
+                "robot.part.drop_samples[0]",
+                ">= 1",
+            ),
+            (
+                part("ring_hz = [0.0, 50.0]"),
+                "robot.part.ring_hz[0]",
+                "> 0",
+            ),
+            (
+                part("ring_tau_s = [0.03, 0.01]"),
+                "robot.part.ring_tau_s",
+                "lo must not exceed hi",
+            ),
+            (part("tilt = [-0.1, 0.1]"), "robot.part.tilt[0]", ">= 0"),
+            (
+                part("height_jitter = [0.001, inf]"),
+                "robot.part.height_jitter[1]",
+                "not finite",
+            ),
+            (
+                part("bump_start_s = [-1.0, 1.0]"),
+                "robot.part.bump_start_s[0]",
+                ">= 0",
+            ),
+            (
+                part("bump_samples = [0.5, 40.0]"),
+                "robot.part.bump_samples[0]",
+                ">= 1",
+            ),
+            (
+                part("bump_force = [2.0, 0.5]"),
+                "robot.part.bump_force",
+                "lo must not exceed hi",
+            ),
+            (
+                part("speed = 1.0"),
+                "robot.part.speed",
+                "unknown field `speed`",
+            ),
+        ]);
+    }
+
+    #[test]
+    fn a_part_takes_the_synthetic_datas_defaults_and_round_trips() {
+        let c = accepted(&part(""));
+        let p = c.robot.part.clone().expect("a part");
+        assert_eq!(p.snap_force, [2.5, 4.5]);
+        assert_eq!(p.stiffness, [2000.0, 5000.0]);
+        assert_eq!(p.radius, 0.02);
+        assert!((p.touch_share - 1.0 / 6.0).abs() < 1e-12);
+        let again = crate::CellConfig::parse(&c.to_toml(), "again.toml").unwrap();
+        assert_eq!(again.robot, c.robot);
+        // A fixed value is a range of one.
+        let c = accepted(&part("stiffness = [3000.0, 3000.0]\ntouch_share = 0.0"));
+        assert_eq!(
+            PartConfig::range(&c.robot.part.unwrap().stiffness),
+            (3000.0, 3000.0)
+        );
+        assert!(accepted(crate::testing::BASE).robot.part.is_none());
     }
 
     #[test]
