@@ -82,7 +82,13 @@ pub struct Sensor {
     sticking: Vector,
     stick: Vector,
     stick_rate: Vector,
+    reversing: [bool; MAX_CH],
 }
+
+/// The presliding displacement of a joint's friction (rad): reversing, the
+/// friction turns over a few times this (a harmonic drive's presliding
+/// regime is about 1e-4..1e-3 rad).
+pub const PRESLIDING: f64 = 2e-4;
 
 impl Sensor {
     /// A sensor on `n` joints with `friction`, noise σ `noise` (Nm), and
@@ -96,6 +102,7 @@ impl Sensor {
             sticking,
             stick: [0.0; MAX_CH],
             stick_rate: [0.0; MAX_CH],
+            reversing: [false; MAX_CH],
         }
     }
 
@@ -126,7 +133,24 @@ impl Sensor {
         for j in 0..n {
             self.drift[j] = 0.999 * self.drift[j] + 0.002 * rng.normal();
             if qd[j].abs() > 1e-4 {
-                self.sticking[j] += 0.5 * ((qd[j] / 2e-4).tanh() - self.sticking[j]);
+                let target = (qd[j] / 2e-4).tanh();
+                // A reversal (or a breakaway from no direction) goes
+                // through presliding: the friction turns over the
+                // displacement, not within a few samples (Dahl). A motion
+                // that keeps its direction, as every synthetic press does,
+                // never gets here.
+                if !self.reversing[j] && self.sticking[j] * target <= 0.0 {
+                    self.reversing[j] = true;
+                }
+                if self.reversing[j] {
+                    let share = (qd[j].abs() * dt / PRESLIDING).min(1.0);
+                    self.sticking[j] += share * (target - self.sticking[j]);
+                    if (target - self.sticking[j]).abs() < 0.1 {
+                        self.reversing[j] = false;
+                    }
+                } else {
+                    self.sticking[j] += 0.5 * (target - self.sticking[j]);
+                }
             }
             let sgn = self.sticking[j];
             let stribeck = p.stribeck[j] * (-(qd[j] / 2e-3).powi(2)).exp();
@@ -499,6 +523,8 @@ pub struct StationConfig {
     pub clearance: f64,
     /// The draws of each part.
     pub ranges: PartRanges,
+    /// Sample time (s).
+    pub dt: f64,
 }
 
 /// The tool this close above a part's top (m), inside the radius and
@@ -547,11 +573,13 @@ pub struct Station {
     bump: Option<Bump>,
     armed_at: Option<usize>,
     last_z: Option<f64>,
+    clear: bool,
 }
 
 impl Station {
-    /// The first part placed; every draw from `seed`, samples of `dt`.
-    pub fn new(cfg: StationConfig, seed: u64, dt: f64) -> Self {
+    /// The first part placed; every draw from `seed`.
+    pub fn new(cfg: StationConfig, seed: u64) -> Self {
+        let dt = cfg.dt;
         let mut rng = Rng::new(seed);
         let (p, bump) = cfg.ranges.draw(&mut rng, dt, cfg.clearance);
         Self {
@@ -563,6 +591,7 @@ impl Station {
             bump,
             armed_at: None,
             last_z: None,
+            clear: false,
         }
     }
 
@@ -594,7 +623,16 @@ impl Station {
         let c = &self.cfg;
         let (dx, dy) = (tool.x - c.top.x, tool.y - c.top.y);
         let inside = dx * dx + dy * dy <= c.radius * c.radius;
-        let depth = if inside { c.top.z - tool.z } else { BESIDE };
+        let mut depth = if inside { c.top.z - tool.z } else { BESIDE };
+        // A part is placed as the tool clears the last one: it can be
+        // touched only once the tool has been above its top.
+        if !self.clear {
+            if depth <= self.part.params().gap {
+                self.clear = true;
+            } else {
+                depth = BESIDE;
+            }
+        }
         let k = self.part.samples();
         // The bump clock starts when the tool, moving down, comes near.
         let down = self
@@ -627,6 +665,7 @@ impl Station {
             self.bump = bump;
             self.index += 1;
             self.armed_at = None;
+            self.clear = false;
         }
         StationSample { force, event }
     }
@@ -722,17 +761,20 @@ mod tests {
                 bump_share: 0.5,
                 ..PartRanges::default()
             },
+            dt: DT,
         };
-        Station::new(cfg, seed, DT)
+        Station::new(cfg, seed)
     }
 
     /// Presses `parts` parts: the tool down from 3 mm above the top at 1.5
-    /// mm/s until 1.5 mm after the snap (or 5 mm into a touch), then up to
-    /// 4 mm above: per part its parameters and its events.
+    /// mm/s until 1.5 mm after the snap (or 5 mm below the top), then up
+    /// until released: per part its parameters and its events.
     fn run(st: &mut Station, parts: usize) -> Vec<(PartParams, Vec<PartEvent>)> {
         let mut out = Vec::new();
-        let mut z = 0.203;
+        let mut z;
         for _ in 0..parts {
+            // From the press height, 3 mm above the nominal top.
+            z = 0.203;
             let p = *st.part().params();
             let index = st.index();
             let mut events = Vec::new();
@@ -828,6 +870,21 @@ mod tests {
         let expected = armed + (b.start / DT) as usize;
         let first = first.expect("the bump came before the contact");
         assert!(first.abs_diff(expected) <= 3, "{first} vs {expected}");
+        // A part placed while the tool is still below its top (its top
+        // higher than the last one's) is touched only from above.
+        let mut st = station(3);
+        for k in 0..300 {
+            let s = st.step(&Vector3::new(0.5, 0.0, 0.199 + k as f64 * 1e-6));
+            assert_eq!(s.event, None, "sample {k}");
+        }
+        let mut s = st.step(&Vector3::new(0.5, 0.0, 0.21));
+        for k in 0..20_000 {
+            s = st.step(&Vector3::new(0.5, 0.0, 0.21 - k as f64 * 1e-6));
+            if s.event.is_some() {
+                break;
+            }
+        }
+        assert_eq!(s.event.map(|e| e.event), Some(PartEvent::Contact));
         // Beside the part: no contact however low.
         let mut st = station(3);
         for k in 0..1000 {

@@ -1,7 +1,10 @@
 //! The built-in simulated arm: per joint a double integrator following the
 //! commanded acceleration ([`motion::plant::Plant`], with Paper II's
 //! measurement delay and noise and human-like perturbations as options),
-//! within velocity and acceleration limits, with a simple joint-torque model.
+//! within velocity and acceleration limits, with a simple joint-torque model
+//! or, with a snap-fit part under the tool ([`ArmParams::part`]), the press
+//! physics of the synthetic training data ([`snapfit::physics`]: gravity,
+//! friction with stick-slip, Jᵀ·F of the part's contact force, noise).
 //!
 //! What the cell sees ([`SimArm::q`], [`SimArm::qd`]) is the plant's
 //! measurement; limits and the safe-stop brake act on the true state, as a
@@ -15,9 +18,14 @@
 
 use motion::plant::{Conditions, Perturbation, Plant, PlantError, PositionLimits};
 use motion::rng::Rng;
-use shared_types::{Joints, MAX_JOINTS};
+use shared_types::{Joints, MAX_JOINTS, SnapTruth};
+use snapfit::kinematics::Arm;
+use snapfit::physics::{FrictionParams, PartEvent, Sensor, Station, StationConfig};
 
-use crate::backend::{BackendMode, ClockSource, Command, JointLimits, Read, RobotBackend};
+use crate::backend::{
+    BackendMode, ClockSource, Command, JointLimits, Read, RobotBackend, TruthEvent,
+};
+use crate::truth::FixedQueue;
 
 /// Limits and model parameters of the simulated arm.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,9 +50,57 @@ pub struct ArmParams {
     pub seed: u64,
     /// Measurement conditions.
     pub conditions: Conditions,
+    /// Snap-fit parts under the tool (6 or 7 joints): the torques then
+    /// come from the press physics, `inertia` adds M·q̈, `viscous_friction`
+    /// is not used (the physics draws its friction from `seed`), and
+    /// `torque_noise` is the sensor's σ.
+    pub part: Option<StationConfig>,
+}
+
+/// Salt of the press physics' friction draws (from the arm's seed).
+const FRICTION_SALT: u64 = 0x6672_6963_7469_6f6e;
+/// Salt of the parts' draws.
+const PART_SALT: u64 = 0x7061_7274_7321;
+
+/// The press physics of an arm with parts under its tool.
+#[derive(Debug, Clone)]
+struct Press {
+    kin: Arm,
+    station: Station,
+    sensor: Sensor,
+    truth: FixedQueue<TruthEvent, 8>,
 }
 
 pub use crate::backend::LimitBreach;
+
+/// Why a simulated arm cannot be built.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ArmError {
+    /// The plant's configuration.
+    Plant(PlantError),
+    /// A snap-fit part under an arm of this many joints (the part is
+    /// placed for the 6- or 7-joint iiwa-like kinematics).
+    PartJoints(usize),
+}
+
+impl std::fmt::Display for ArmError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ArmError::Plant(e) => write!(f, "{e}"),
+            ArmError::PartJoints(n) => {
+                write!(f, "a snap-fit part needs an arm of 6 or 7 joints, not {n}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for ArmError {}
+
+impl From<PlantError> for ArmError {
+    fn from(e: PlantError) -> Self {
+        ArmError::Plant(e)
+    }
+}
 
 /// The simulated arm's state.
 #[derive(Debug, Clone)]
@@ -54,11 +110,12 @@ pub struct SimArm {
     plant: Plant,
     tau: Joints,
     rng: Rng,
+    press: Option<Box<Press>>,
 }
 
 impl SimArm {
     /// An arm at rest at `q0`.
-    pub fn new(params: ArmParams, q0: Joints) -> Result<Self, PlantError> {
+    pub fn new(params: ArmParams, q0: Joints) -> Result<Self, ArmError> {
         let mut plant = Plant::new(params.n, params.conditions, params.seed)?;
         plant.set_position_limits(PositionLimits {
             min: params.position_min,
@@ -76,13 +133,48 @@ impl SimArm {
             position_min: params.position_min,
             position_max: params.position_max,
         };
+        let press = match &params.part {
+            Some(station) => {
+                if !(params.n == 6 || params.n == 7) {
+                    return Err(ArmError::PartJoints(params.n));
+                }
+                let friction = FrictionParams::random(&mut Rng::new(params.seed ^ FRICTION_SALT));
+                Some(Box::new(Press {
+                    kin: Arm::iiwa_like(params.n),
+                    station: Station::new(station.clone(), params.seed ^ PART_SALT),
+                    sensor: Sensor::new(params.n, friction, params.torque_noise, [0.0; MAX_JOINTS]),
+                    truth: FixedQueue::default(),
+                }))
+            }
+            None => None,
+        };
+        // With the press physics the arm holds itself against gravity from
+        // the first state on (the simple model starts at rest at zero).
+        let tau = match &press {
+            Some(p) => p.kin.gravity_torque(&q0),
+            None => [0.0; MAX_JOINTS],
+        };
         Ok(Self {
             params,
             limits,
             plant,
-            tau: [0.0; MAX_JOINTS],
+            tau,
             rng,
+            press,
         })
+    }
+
+    /// The parts under the tool, if the arm has them.
+    pub fn station(&self) -> Option<&Station> {
+        self.press.as_ref().map(|p| &p.station)
+    }
+
+    /// The tool point of the arm's true position (m, base frame), if it
+    /// has parts under its tool (the iiwa-like kinematics).
+    pub fn tool_position(&self) -> Option<nalgebra::Vector3<f64>> {
+        self.press
+            .as_ref()
+            .map(|p| p.kin.tool_position(self.true_q()))
     }
 
     /// Adds a perturbation (times in seconds of arm time, see [`SimArm::time`]).
@@ -173,6 +265,36 @@ impl SimArm {
         self.plant.step(accel, dt);
         let p = &self.params;
         let qd = self.plant.true_state().yd;
+        if let Some(press) = self.press.as_mut() {
+            // The press physics on the true state: a stiff position-
+            // controlled arm, whose motion the contact does not change.
+            let q = self.plant.true_state().y;
+            let t = self.plant.true_state().t;
+            let tool = press.kin.tool_position(&q);
+            let s = press.station.step(&tool);
+            let tau = press
+                .sensor
+                .measure(&press.kin, &q, &qd, &s.force, dt, &mut self.rng);
+            for j in 0..p.n {
+                self.tau[j] = tau[j] + p.inertia[j] * accel[j];
+            }
+            if let Some(e) = s.event {
+                let (event, ahead) = match e.event {
+                    PartEvent::Contact => (SnapTruth::CONTACT, 0),
+                    PartEvent::Snap { peak_in } => (SnapTruth::SNAP, peak_in),
+                    PartEvent::Released => (SnapTruth::RELEASED, 0),
+                };
+                press.truth.push(TruthEvent {
+                    part: e.part,
+                    event,
+                    ahead: ahead as u32,
+                    sim_time: t + ahead as f64 * dt,
+                    force: e.force,
+                    snap_force: e.snap_force,
+                });
+            }
+            return;
+        }
         for j in 0..p.n {
             let noise = if p.torque_noise > 0.0 {
                 p.torque_noise * self.rng.normal()
@@ -247,6 +369,10 @@ impl RobotBackend for SimArm {
         self.add_perturbation(p);
         true
     }
+
+    fn take_truth(&mut self) -> Option<TruthEvent> {
+        self.press.as_mut().and_then(|p| p.truth.pop())
+    }
 }
 
 /// Ideal, noise-free arm parameters with the same limits on every joint (tests).
@@ -263,6 +389,7 @@ pub(crate) fn uniform_params(n: usize, vmax: f64, amax: f64, inertia: f64, seed:
         torque_noise: 0.0,
         seed,
         conditions: Conditions::ideal(),
+        part: None,
     }
 }
 

@@ -162,6 +162,26 @@ pub struct Command {
     pub stand: bool,
 }
 
+/// A simulated part's event (`shared_types::SnapTruth` without the
+/// state's `seq`, which robot-io adds: the backend knows samples, not
+/// states).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TruthEvent {
+    /// Which part (0 = the first).
+    pub part: u32,
+    /// `SnapTruth::CONTACT`, `SNAP` or `RELEASED`.
+    pub event: u32,
+    /// Samples from the write that brought it to the event's sample (a
+    /// snap's peak lies a few samples ahead; 0 otherwise).
+    pub ahead: u32,
+    /// Arm time of the event's sample (s).
+    pub sim_time: f64,
+    /// Contact force then (N).
+    pub force: f64,
+    /// The part's snap threshold (N; infinite for a touch).
+    pub snap_force: f64,
+}
+
 /// A backend's error (a failed lifecycle transition).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BackendError(pub String);
@@ -392,6 +412,13 @@ pub trait RobotBackend {
     /// Whether every joint is at rest (|[`RobotBackend::true_qd`]| below `eps`).
     fn at_rest(&self, eps: f64) -> bool {
         self.limits().at_rest(self.true_qd(), eps)
+    }
+
+    /// What the simulated snap-fit part under the tool did, oldest first:
+    /// the events of the samples written so far (each taken once). A real
+    /// robot's backend has no ground truth (`None`).
+    fn take_truth(&mut self) -> Option<TruthEvent> {
+        None
     }
 
     /// A simulated co-worker's perturbation (times in arm time, see

@@ -2,14 +2,16 @@
 //! process and the in-process simulator both run.
 
 use motion::plant::{ALL_JOINTS, Conditions, Knot, Perturbation};
-use runtime::config::{CellConfig, PerturbationConfig, PerturbationKind, RobotSection};
-use shared_types::{CellMode, JointCommand, JointState, Joints, MAX_JOINTS};
+use runtime::config::{CellConfig, PartConfig, PerturbationConfig, PerturbationKind, RobotSection};
+use shared_types::{CellMode, JointCommand, JointState, Joints, MAX_JOINTS, SnapTruth};
+use snapfit::physics::{PartRanges, StationConfig};
 
 use crate::arm::{ArmParams, SimArm};
 use crate::backend::{
     ClockSource, Command, Hardware, Lifecycle, LimitBreach, Read, RobotBackend, TransitionError,
 };
 use crate::gate::{Gate, Outcome, REST_EPS};
+use crate::truth::FixedQueue;
 
 /// Cycles a stopping robot-io brakes beyond what its limits need before it
 /// exits anyway (see [`RobotCore::cycles_to_rest`]).
@@ -27,6 +29,8 @@ pub struct RobotCore<B = SimArm> {
     measurement_margin: f64,
     /// The arm is the hand's (lead-through): commands are judged, not applied.
     lead: bool,
+    /// The simulated part's events, with their states' `seq`, to publish.
+    truth: FixedQueue<SnapTruth, 16>,
 }
 
 /// How far beyond a position limit a *measured* position may lie before
@@ -154,6 +158,32 @@ pub fn perturbation(p: &PerturbationConfig, n: u32) -> Perturbation {
     }
 }
 
+/// The parts of a (validated) `[robot.part]` for a cell of sample time `dt`.
+pub fn station_config(p: &PartConfig, dt: f64) -> StationConfig {
+    let r = PartConfig::range;
+    StationConfig {
+        top: nalgebra::Vector3::new(p.top[0], p.top[1], p.top[2]),
+        radius: p.radius,
+        clearance: p.clearance,
+        ranges: PartRanges {
+            height_jitter: r(&p.height_jitter),
+            snap_force: r(&p.snap_force),
+            stiffness: r(&p.stiffness),
+            drop_share: r(&p.drop_share),
+            drop_samples: r(&p.drop_samples),
+            ring_hz: r(&p.ring_hz),
+            ring_tau: r(&p.ring_tau_s),
+            tilt: r(&p.tilt),
+            touch_share: p.touch_share,
+            bump_share: p.bump_share,
+            bump_start: r(&p.bump_start_s),
+            bump_samples: r(&p.bump_samples),
+            bump_force: r(&p.bump_force),
+        },
+        dt,
+    }
+}
+
 impl RobotCore<SimArm> {
     /// The simulated arm of a (validated) cell config, configured and active.
     pub fn from_config(cfg: &CellConfig) -> Result<Self, String> {
@@ -178,6 +208,7 @@ impl RobotCore<SimArm> {
                 slow_error_tau: c.slow_error_tau_s,
                 velocity_noise: c.velocity_noise,
             },
+            part: r.part.as_ref().map(|p| station_config(p, cfg.dt())),
         };
         let mut q0 = [0.0; MAX_JOINTS];
         for (q, v) in q0.iter_mut().zip(&r.initial_position) {
@@ -211,7 +242,20 @@ impl<B: RobotBackend> RobotCore<B> {
             seq: 0,
             measurement_margin,
             lead: false,
+            truth: FixedQueue::default(),
         })
+    }
+
+    /// The simulated part's next event to publish (oldest first), its
+    /// `state_seq` the state that carries its sample (`stamp_ns` is the
+    /// caller's). Only a simulated arm with a part has any.
+    pub fn take_truth(&mut self) -> Option<SnapTruth> {
+        self.truth.pop()
+    }
+
+    /// Events lost because nobody took them (the queue holds 16).
+    pub fn truth_dropped(&self) -> u64 {
+        self.truth.dropped()
     }
 
     /// The arm (its backend).
@@ -467,6 +511,18 @@ impl<B: RobotBackend> RobotCore<B> {
             stand,
         };
         self.hw.write(&cmd);
+        // The sample just written is published with the next state.
+        while let Some(e) = self.hw.backend_mut().take_truth() {
+            self.truth.push(SnapTruth {
+                part: e.part,
+                event: e.event,
+                state_seq: self.seq + 1 + u64::from(e.ahead),
+                sim_time: e.sim_time,
+                force: e.force,
+                snap_force: e.snap_force,
+                stamp_ns: 0,
+            });
+        }
     }
 }
 

@@ -8,7 +8,8 @@
 //! ([`gate`]), the launcher's status as robot-io goes by it
 //! ([`status_watch`]), the cycle statistics ([`cycle_stats`]), and
 //! lead-through, the arm led by a hand while a demonstration is recorded
-//! ([`lead`], its worker thread [`demo_worker`]). The
+//! ([`lead`], its worker thread [`demo_worker`]), and the simulated
+//! snap-fit part's ground truth on its way out ([`truth`]). The
 //! binary wires them to the 4 ms clock and the shared-memory ports.
 
 pub mod arm;
@@ -22,3 +23,4 @@ pub mod lead;
 pub mod pace;
 pub mod program;
 pub mod status_watch;
+pub mod truth;

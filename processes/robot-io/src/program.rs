@@ -22,7 +22,7 @@ use runtime::trust::Source;
 use runtime::{ProcessContext, ProcessError, signals};
 use shared_types::services::{
     CELL_COMMAND, CYCLE_STATS, DEMO_STATUS, JOINT_COMMAND, JOINT_STATE, LATENCY_HISTOGRAM,
-    PATH_MISS,
+    PATH_MISS, SNAP_TRUTH,
 };
 use shared_types::{
     CellMode, CommandKind, DemoStatus, JointCommand, PathMiss, ProcessState, RobotLink,
@@ -83,6 +83,12 @@ fn run_with<B: RobotBackend>(
     let peers = std::rc::Rc::clone(ctx.peers());
     let cell_commands = ctx.subscriber_from(CELL_COMMAND, Source::Launcher)?;
     let demo_pub = ctx.node().publisher(DEMO_STATUS)?;
+    // The simulated part's ground truth (only a simulated arm with a part
+    // has one; a real robot's parts are real).
+    let truth_pub = match cfg.robot.part {
+        Some(_) if cfg.robot.backend == Backend::Sim => Some(ctx.publisher(SNAP_TRUTH)?),
+        _ => None,
+    };
 
     // Lead-through: every buffer allocated here, once (robot.demo_max_s).
     let max_rows = (cfg.robot.demo_max_s * f64::from(cfg.cell.rate_hz)).ceil() as usize;
@@ -344,6 +350,26 @@ fn run_with<B: RobotBackend>(
             .fold(0.0f64, |m, a| m.max(a.abs()));
         stats.on_applied(max_abs);
         ctx.processed(1);
+
+        // The part's events of the sample just written, after the command
+        // is applied (off the critical timing).
+        while let Some(mut t) = robot.take_truth() {
+            if let Some(p) = &truth_pub {
+                t.stamp_ns = monotonic_ns();
+                p.send(&t);
+                tracing::debug!(
+                    "part {}: {} at state {} (force {:.2} N)",
+                    t.part,
+                    match t.event {
+                        shared_types::SnapTruth::CONTACT => "contact",
+                        shared_types::SnapTruth::SNAP => "snap",
+                        _ => "released",
+                    },
+                    t.state_seq,
+                    t.force
+                );
+            }
+        }
 
         // Run-time perturbations and demo commands, taken after this
         // cycle's command.
