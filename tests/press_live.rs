@@ -13,7 +13,7 @@ use supervisor::report::{PressReport, RunReport};
 
 const SCENARIO: &str = "config/scenarios/press.toml";
 /// The classifier's restart policy in the scenario.
-const CLASSIFIER_RESTART: &str = "restart = \"on-failure\" # classifier";
+const CLASSIFIER_RESTART: &str = "handover = [\"model\"]\nswap = { ready_after_processed = 61 }   # the longest window a model may have\nrestart = \"on-failure\"";
 
 /// The shipped model's window.
 fn window() -> (i64, i64) {
@@ -28,7 +28,11 @@ fn window() -> (i64, i64) {
 fn duration_for(n: usize) -> String {
     let cfg = CellConfig::load(&repo_file(SCENARIO)).unwrap();
     let sim = tools::press_sim::run(&cfg, 250 * 400).unwrap();
-    assert!(sim.presses.len() > n, "the simulator pressed {}", sim.presses.len());
+    assert!(
+        sim.presses.len() > n,
+        "the simulator pressed {}",
+        sim.presses.len()
+    );
     let end = sim.presses[n].start_s + 0.5;
     format!("{}s", end.ceil() as u64 + 2)
 }
@@ -70,7 +74,10 @@ fn assert_went_on(presses: &[PressReport]) {
 fn scenario_with(edits: &[(&str, &str)]) -> String {
     let mut text = std::fs::read_to_string(repo_file(SCENARIO)).unwrap();
     let model = repo_file("config/models/snapfit.toml");
-    text = text.replace("\"../models/snapfit.toml\"", &format!("\"{}\"", model.display()));
+    text = text.replace(
+        "\"../models/snapfit.toml\"",
+        &format!("\"{}\"", model.display()),
+    );
     for (old, new) in edits {
         assert!(text.contains(old), "'{old}' not in {SCENARIO}");
         text = text.replacen(old, new, 1);
@@ -98,30 +105,39 @@ fn run_scenario(
 #[test]
 fn fifty_live_presses_stop_on_their_snaps() {
     let window = window();
-    let (cell, r) = run_scenario("press50", &scenario_with(&[]), &duration_for(50), |_, _| {});
+    let (cell, r) = run_scenario("press50", &scenario_with(&[]), &duration_for(60), |_, _| {});
     cell.assert_no_misses(&r);
     assert_eq!(r.safe_stops, 0);
-    assert!(r.presses.len() >= 50, "{} presses", r.presses.len());
-    for p in &r.presses[..50] {
-        assert_on_snap(p, window);
-        assert_eq!(p.generation, Some(0));
-        assert!(p.true_snap_s.is_some());
-    }
+    // A part that snaps stops its press on the snap; one that never snaps
+    // (a touch, a hard negative) ends by the guard, never as a detection.
+    let (snapped, touched): (Vec<&PressReport>, Vec<&PressReport>) =
+        r.presses.iter().partition(|p| p.true_snap_s.is_some());
     assert!(
-        !r.presses.iter().any(|p| p.outcome == "false_alarm"),
-        "{:?}",
+        snapped.len() >= 50,
+        "{} presses snapped: {:?}",
+        snapped.len(),
         r.presses
     );
+    for p in &snapped {
+        assert_on_snap(p, window);
+        assert_eq!(p.generation, Some(0));
+    }
+    for p in &touched {
+        assert!(p.outcome == "guard" || p.outcome == "timeout", "{p:?}");
+    }
     assert_went_on(&r.presses);
-    let delays: Vec<i64> = r.presses[..50]
+    let mut delays: Vec<i64> = snapped
         .iter()
         .map(|p| p.stop_delay_samples.unwrap())
         .collect();
+    delays.sort_unstable();
     println!(
-        "50 presses: stop delay (samples) min {} max {}; {:?}",
-        delays.iter().min().unwrap(),
-        delays.iter().max().unwrap(),
-        delays
+        "{} presses, {} snapped: stop delay (samples from the true snap) p50 {} max {}, {} touches",
+        r.presses.len(),
+        snapped.len(),
+        delays[delays.len() / 2],
+        delays[delays.len() - 1],
+        touched.len()
     );
 }
 
@@ -134,9 +150,12 @@ struct PressWatch {
 
 impl PressWatch {
     fn new(instance: &str) -> Self {
-        let node = runtime::CellNode::new(instance, &format!("press-watch-{}", std::process::id()))
-            .expect("watch node");
-        let sub = node.subscriber_with_buffer(PRESS_RESULT, 64).expect("subscriber");
+        let node =
+            runtime::CellNode::new(instance, &format!("recorder-press-{}", std::process::id()))
+                .expect("watch node");
+        let sub = node
+            .subscriber_with_buffer(PRESS_RESULT, 64)
+            .expect("subscriber");
         Self { _node: node, sub }
     }
 
@@ -149,7 +168,10 @@ impl PressWatch {
                 std::thread::sleep(Duration::from_millis(600) + into);
                 return;
             }
-            assert!(t.elapsed() < Duration::from_secs(30), "no press ended in 30 s");
+            assert!(
+                t.elapsed() < Duration::from_secs(30),
+                "no press ended in 30 s"
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
     }
@@ -159,23 +181,42 @@ impl PressWatch {
 fn a_hot_swap_in_the_middle_of_a_press_still_ends_it_on_the_snap() {
     let window = window();
     let model = repo_file("config/models/snapfit.toml");
-    let (cell, r) = run_scenario("pressswap", &scenario_with(&[]), &duration_for(6), |cell, watch| {
-        watch.inside_the_next_press(Duration::from_millis(300));
-        let (code, stdout, stderr) = snapcell(
-            &["swap", "--instance", &cell.instance, model.to_str().unwrap()],
-            None,
-        );
-        assert_eq!(code, 0, "snapcell swap: {stdout}{stderr}");
-        assert!(stdout.contains("(generation 1)"), "{stdout}");
-    });
+    let (cell, r) = run_scenario(
+        "pressswap",
+        &scenario_with(&[]),
+        &duration_for(6),
+        |cell, watch| {
+            watch.inside_the_next_press(Duration::from_millis(300));
+            let (code, stdout, stderr) = snapcell(
+                &[
+                    "swap",
+                    "--instance",
+                    &cell.instance,
+                    model.to_str().unwrap(),
+                ],
+                None,
+            );
+            assert_eq!(code, 0, "snapcell swap: {stdout}{stderr}");
+            assert!(stdout.contains("(generation 1)"), "{stdout}");
+        },
+    );
     cell.assert_no_misses(&r);
-    let generations: Vec<Option<u32>> = r.presses.iter().map(|p| p.generation).collect();
+    let generations: Vec<Option<u32>> = r
+        .presses
+        .iter()
+        .filter(|p| p.outcome == "snap")
+        .map(|p| p.generation)
+        .collect();
     assert!(
         generations.contains(&Some(0)) && generations.contains(&Some(1)),
         "{generations:?}"
     );
     for p in &r.presses {
-        assert_on_snap(p, window);
+        if p.true_snap_s.is_some() {
+            assert_on_snap(p, window);
+        } else {
+            assert_eq!(p.outcome, "guard", "{p:?}");
+        }
     }
     // Once generation 1 decided, no press took generation 0's word.
     let first1 = generations.iter().position(|g| *g == Some(1)).unwrap();
@@ -188,7 +229,10 @@ fn a_classifier_killed_or_stopped_during_a_press_costs_the_path_nothing() {
     // The classifier does not come back during the run (a restarted one
     // would detect the next snap): the presses after the fault have no
     // detector at all and must end by their guard or timeout.
-    let config = scenario_with(&[(CLASSIFIER_RESTART, "restart = \"never\"")]);
+    let config = scenario_with(&[(
+        CLASSIFIER_RESTART,
+        &CLASSIFIER_RESTART.replace("\"on-failure\"", "\"never\""),
+    )]);
     for (tag, sig) in [("presskill", libc::SIGKILL), ("pressstop", libc::SIGSTOP)] {
         let (cell, r) = run_scenario(tag, &config, "25s", |cell, watch| {
             watch.inside_the_next_press(Duration::from_millis(100));
@@ -217,7 +261,14 @@ fn a_classifier_killed_or_stopped_during_a_press_costs_the_path_nothing() {
         );
         // Every press was followed by the next step: none pressed forever.
         assert_went_on(&r.presses);
+        // Before the fault, the snapping parts ended on their snaps.
         let first_blind = blind[0].index as usize;
-        assert!(r.presses[..first_blind].iter().all(|p| p.outcome == "snap"));
+        assert!(
+            r.presses[..first_blind]
+                .iter()
+                .all(|p| p.outcome == "snap" || p.true_snap_s.is_none()),
+            "{tag}: {:?}",
+            r.presses
+        );
     }
 }

@@ -7,6 +7,7 @@ pub mod egm_bench;
 pub mod fixtures;
 pub mod paper1;
 pub mod plot;
+pub mod press_sim;
 pub mod raw_hop;
 pub mod sim;
 pub mod soak;
