@@ -22,6 +22,21 @@ pub fn run(a: SimArgs) -> ExitCode {
         Ok(r) => r,
         Err(e) => return crate::usage(&e),
     };
+    // A task with press steps: the same cores with the classifier's, and
+    // the presses as the live report gives them.
+    let presses = if cfg
+        .dmp
+        .tasks
+        .iter()
+        .any(|t| t.kind == runtime::config::TaskKind::Press)
+    {
+        match tools::press_sim::run(&cfg, steps) {
+            Ok(p) => Some(p.presses),
+            Err(e) => return crate::usage(&e),
+        }
+    } else {
+        None
+    };
     let s = &run.summary;
     println!(
         "{title}: {} steps, peak |ydd_r| {:.2}, final |y_a - g| {:.2e}, max tau_a/tau {:.1}, {}",
@@ -31,6 +46,9 @@ pub fn run(a: SimArgs) -> ExitCode {
         s.max_tau_ratio,
         if s.diverged { "DIVERGED" } else { "stable" }
     );
+    if let Some(p) = &presses {
+        println!("{}", press_line(p));
+    }
     let written = a
         .out
         .as_ref()
@@ -40,7 +58,14 @@ pub fn run(a: SimArgs) -> ExitCode {
             a.json
                 .as_ref()
                 .map(|p| {
-                    let text = serde_json::to_string_pretty(s).expect("summary serialises");
+                    let mut v = serde_json::to_value(s).expect("summary serialises");
+                    if let (Some(p), Some(o)) = (&presses, v.as_object_mut()) {
+                        o.insert(
+                            "presses".into(),
+                            serde_json::to_value(p).expect("presses serialise"),
+                        );
+                    }
+                    let text = serde_json::to_string_pretty(&v).expect("summary serialises");
                     supervisor::report::write_atomic(p, text.as_bytes())
                         .map_err(|e| format!("{}: {e}", p.display()))
                 })
@@ -106,4 +131,27 @@ fn setup(a: &SimArgs) -> Result<Setup, ExitCode> {
         ))),
         _ => Err(crate::usage("name a scenario (paper2) or --config FILE")),
     }
+}
+
+/// One line on the presses of a run: how many ended how, and the stop's
+/// delay after the true snap (samples).
+pub fn press_line(p: &[supervisor::report::PressReport]) -> String {
+    let count = |o: &str| p.iter().filter(|x| x.outcome == o).count();
+    let mut d: Vec<i64> = p.iter().filter_map(|x| x.stop_delay_samples).collect();
+    d.sort_unstable();
+    let delay = match (d.first(), d.get(d.len() / 2), d.last()) {
+        (Some(lo), Some(mid), Some(hi)) => {
+            format!("; stop after the true snap (samples) min {lo} p50 {mid} max {hi}")
+        }
+        _ => String::new(),
+    };
+    format!(
+        "presses: {} (snap {}, guard {}, timeout {}, aborted {}, false alarm {}){delay}",
+        p.len(),
+        count("snap"),
+        count("guard"),
+        count("timeout"),
+        count("aborted"),
+        count("false_alarm"),
+    )
 }

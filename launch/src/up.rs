@@ -52,6 +52,9 @@ pub fn run(args: UpArgs) -> ExitCode {
                     l.answer_latency_us.max
                 );
             }
+            if !r.presses.is_empty() {
+                println!("{}", crate::sim_cmd::press_line(&r.presses));
+            }
             if r.ok {
                 ExitCode::SUCCESS
             } else {
