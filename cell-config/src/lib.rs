@@ -36,7 +36,7 @@ pub use controller::{ControlLaw, ControllerSection};
 pub use dmp::{DmpMode, DmpSection, TaskConfig};
 pub use error::{ConfigError, Invalid};
 pub use library::LibrarySection;
-pub use logger::LoggerSection;
+pub use logger::{LoggerSection, RecordMode};
 pub use processes::{HandoverKind, ProcessConfig, RealtimeConfig, RestartPolicy, Role, SwapConfig};
 pub use robot::{
     Backend, ConditionsConfig, DEFAULT_EGM_TIMEOUT_MS, EgmConfig, PerturbationConfig,

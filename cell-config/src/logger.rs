@@ -15,9 +15,16 @@ use crate::error::{Invalid, bad};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LoggerSection {
-    /// Directory for log files (none: count only).
+    /// Directory for log files (none: count only; `ctl record start` is
+    /// refused).
     #[serde(default)]
     pub directory: Option<PathBuf>,
+    /// When the logger records into `directory`: from the start of the run
+    /// (`"run"`, the default: one recording named for the instance and the
+    /// start time, which `ctl record stop` may end), or only between `ctl
+    /// record start [NAME]` and `ctl record stop` (`"command"`).
+    #[serde(default)]
+    pub record: RecordMode,
     /// A part file is finished and the next begun once it holds this many
     /// MiB (1..=65536).
     #[serde(default = "default_part_max_mb")]
@@ -27,10 +34,23 @@ pub struct LoggerSection {
     pub part_max_s: u32,
 }
 
+/// When the logger records (`logger.record`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecordMode {
+    /// The whole run from its start (and whatever `ctl record` asks after
+    /// a `record stop`).
+    #[default]
+    Run,
+    /// Only on command: `ctl record start [NAME]` ... `ctl record stop`.
+    Command,
+}
+
 impl Default for LoggerSection {
     fn default() -> Self {
         Self {
             directory: None,
+            record: RecordMode::default(),
             part_max_mb: default_part_max_mb(),
             part_max_s: default_part_max_s(),
         }
@@ -47,6 +67,12 @@ fn default_part_max_s() -> u32 {
 /// The rules of `[logger]`.
 pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
     let l = &cfg.logger;
+    if l.record == RecordMode::Command && l.directory.is_none() {
+        return bad(
+            "logger.record",
+            "\"command\" records into logger.directory, which is not set",
+        );
+    }
     for (key, v, lo, hi, unit) in [
         ("logger.part_max_mb", l.part_max_mb, 1, 65_536, "MiB"),
         ("logger.part_max_s", l.part_max_s, 1, 86_400, "s"),
@@ -76,6 +102,26 @@ mod tests {
             "logger.folder",
             "unknown field",
         )]);
+    }
+
+    #[test]
+    fn recording_on_command_needs_a_directory() {
+        use super::RecordMode;
+        assert_eq!(accepted(BASE).logger.record, RecordMode::Run);
+        let l = accepted(&with("[logger]\ndirectory = \"rec\"\nrecord = \"command\"")).logger;
+        assert_eq!(l.record, RecordMode::Command);
+        assert_rules(&[
+            (
+                with("[logger]\nrecord = \"command\""),
+                "logger.record",
+                "which is not set",
+            ),
+            (
+                with("[logger]\ndirectory = \"rec\"\nrecord = \"sometimes\""),
+                "logger.record",
+                "unknown variant",
+            ),
+        ]);
     }
 
     #[test]

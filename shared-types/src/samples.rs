@@ -861,10 +861,191 @@ impl DemoStatus {
     }
 }
 
+code_enum! {
+    /// Where one recording of the logger stands, in [`Recording::state`].
+    RecordingState {
+        /// An empty slot.
+        None = 0 => "none",
+        /// Being written (as `NAME.mcap.part`).
+        Recording = 1 => "recording",
+        /// The disk is full: the last part was closed at its last
+        /// checkpoint; the logger looks for space and records on in the
+        /// next part when there is some.
+        DiskFull = 2 => "disk-full",
+        /// Finished: every part renamed to its `.mcap` name.
+        Done = 3 => "done",
+        /// Failed (`reason` says why): what was written up to the last
+        /// checkpoint is in the file named.
+        Failed = 4 => "failed",
+        /// Stopped: the writer finishes the file (its summary, a sync, the
+        /// rename); done in a moment.
+        Stopping = 5 => "stopping",
+    }
+}
+
+/// Recordings a [`RecordingStatus`] lists (the newest; older ones are
+/// dropped from the list, their files stay).
+pub const MAX_RECORDINGS: usize = 8;
+
+/// One recording of the logger.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.Recording.v1")]
+pub struct Recording {
+    /// Its name (the first part's file is `NAME.mcap`).
+    pub name: FixedStr<64>,
+    /// The file being written or last finished (absolute): `NAME.mcap.part`
+    /// while recording, `NAME.mcap` (or its last part) once done.
+    pub file: FixedStr<256>,
+    /// [`RecordingState`] code.
+    pub state: u32,
+    /// Part files begun (1 unless it rolled over or met a full disk).
+    pub parts: u32,
+    /// Messages safely in its files (up to their last checkpoints).
+    pub messages: u64,
+    /// Bytes of its files (up to their last checkpoints).
+    pub bytes: u64,
+    /// Messages it received but could not keep (a full disk, a failure).
+    pub lost: u64,
+    /// Why it failed, or what went wrong on the way (empty if nothing).
+    pub reason: FixedStr<160>,
+}
+
+impl Default for Recording {
+    fn default() -> Self {
+        Self {
+            name: FixedStr::empty(),
+            file: FixedStr::empty(),
+            state: RecordingState::None.code(),
+            parts: 0,
+            messages: 0,
+            bytes: 0,
+            lost: 0,
+            reason: FixedStr::empty(),
+        }
+    }
+}
+
+/// The longest recording name (bytes).
+pub const MAX_RECORDING_NAME: usize = 64;
+
+impl Recording {
+    /// Checks a recording's name: 1 to [`MAX_RECORDING_NAME`] characters of
+    /// `A-Z a-z 0-9 . _ -`, beginning with a letter or digit, and not
+    /// ending in `.mcap` or `.part` (the logger adds `.mcap`). It is a
+    /// plain file name: no `/`, no `..`, no hidden file.
+    pub fn check_name(name: &str) -> Result<(), String> {
+        if name.is_empty() || name.len() > MAX_RECORDING_NAME {
+            return Err(format!(
+                "recording name '{name}' is {} bytes long, out of range 1..={MAX_RECORDING_NAME}",
+                name.len()
+            ));
+        }
+        if let Some(c) = name
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-')))
+        {
+            return Err(format!(
+                "recording name '{name}' has '{c}': a file name of A-Z a-z 0-9 . _ - only"
+            ));
+        }
+        if !name.starts_with(|c: char| c.is_ascii_alphanumeric()) {
+            return Err(format!(
+                "recording name '{name}' must begin with a letter or digit"
+            ));
+        }
+        for ext in [".mcap", ".part"] {
+            if name.ends_with(ext) {
+                return Err(format!(
+                    "recording name '{name}' ends in '{ext}': give the name without it (the file is NAME.mcap)"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The decoded state.
+    pub fn recording_state(&self) -> Option<RecordingState> {
+        RecordingState::from_code(self.state)
+    }
+
+    /// Whether it is still being written (recording, or waiting out a full
+    /// disk): a `record stop` applies to it, a `record start` is refused.
+    pub fn is_active(&self) -> bool {
+        matches!(
+            self.recording_state(),
+            Some(RecordingState::Recording | RecordingState::DiskFull)
+        )
+    }
+}
+
+/// The logger's recordings (on `recording_status`, and in
+/// [`CellStatus::recordings`]): the newest [`MAX_RECORDINGS`], oldest
+/// first.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.RecordingStatus.v1")]
+pub struct RecordingStatus {
+    /// Record commands (start, stop) the logger has taken so far.
+    pub commands_taken: u64,
+    /// Recordings started in this run (including those dropped from the
+    /// list).
+    pub total: u32,
+    /// Valid entries in `recordings`.
+    pub n: u32,
+    /// The recordings, oldest first.
+    pub recordings: [Recording; MAX_RECORDINGS],
+}
+
+impl Default for RecordingStatus {
+    fn default() -> Self {
+        Self {
+            commands_taken: 0,
+            total: 0,
+            n: 0,
+            recordings: [Recording::default(); MAX_RECORDINGS],
+        }
+    }
+}
+
+impl RecordingStatus {
+    /// The valid entries, oldest first.
+    pub fn list(&self) -> &[Recording] {
+        &self.recordings[..(self.n as usize).min(MAX_RECORDINGS)]
+    }
+
+    /// The recording being written, if one is.
+    pub fn active(&self) -> Option<&Recording> {
+        self.list().iter().find(|r| r.is_active())
+    }
+
+    /// The entry named `name`.
+    pub fn get_mut(&mut self, name: &str) -> Option<&mut Recording> {
+        let n = (self.n as usize).min(MAX_RECORDINGS);
+        self.recordings[..n]
+            .iter_mut()
+            .find(|r| r.name.as_str() == name)
+    }
+
+    /// Adds `r` as the newest entry (dropping the oldest when the list is
+    /// full); counts it in `total`.
+    pub fn push(&mut self, r: Recording) {
+        let n = (self.n as usize).min(MAX_RECORDINGS);
+        if n == MAX_RECORDINGS {
+            self.recordings.copy_within(1.., 0);
+            self.recordings[MAX_RECORDINGS - 1] = r;
+        } else {
+            self.recordings[n] = r;
+            self.n += 1;
+        }
+        self.total += 1;
+    }
+}
+
 /// The state of the whole cell, published by the launcher.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CellStatus.v6")]
+#[type_name("snapcell.CellStatus.v7")]
 pub struct CellStatus {
     /// Publication counter.
     pub seq: u64,
@@ -892,6 +1073,9 @@ pub struct CellStatus {
     pub launcher_log_dropped: u64,
     /// robot-io's lead-through demonstration (the newest), as it last said.
     pub demo: DemoStatus,
+    /// The logger's recordings, as it last said (a recording the logger
+    /// died in is marked failed by the launcher).
+    pub recordings: RecordingStatus,
 }
 
 impl Default for CellStatus {
@@ -908,6 +1092,7 @@ impl Default for CellStatus {
             processes: [ProcessStatus::default(); MAX_PROCESSES],
             launcher_log_dropped: 0,
             demo: DemoStatus::default(),
+            recordings: RecordingStatus::default(),
         }
     }
 }
@@ -936,7 +1121,7 @@ pub struct CommandRequest {
 /// The cell's answer to a [`CommandRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CommandResponse.v4")]
+#[type_name("snapcell.CommandResponse.v5")]
 pub struct CommandResponse {
     /// 1 when the command was understood and carried out.
     pub ok: u32,
@@ -966,6 +1151,11 @@ code_enum! {
         DemoMark = 5 => "demo-mark",
         /// robot-io: end the running demonstration and store it.
         DemoStop = 6 => "demo-stop",
+        /// logger: start a recording; `text` is its name (checked by the
+        /// launcher: a file name free in `logger.directory`).
+        RecordStart = 7 => "record-start",
+        /// logger: finish the running recording.
+        RecordStop = 8 => "record-stop",
     }
 }
 
@@ -1030,5 +1220,51 @@ impl LatencyHistogram {
             Some(c) => *c = c.saturating_add(1),
             None => self.overflow += 1,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recording_names_are_plain_file_names() {
+        for ok in ["press-1", "A.b_c", "2026-05-01T10-00-00Z"] {
+            assert_eq!(Recording::check_name(ok), Ok(()), "{ok}");
+        }
+        let bad = |n: &str, why: &str| {
+            let e = Recording::check_name(n).unwrap_err();
+            assert!(e.contains(why), "{n}: {e}");
+        };
+        bad("", "0 bytes long");
+        bad(&"x".repeat(65), "65 bytes long");
+        bad("a/b", "has '/'");
+        bad("../x", "has '/'");
+        bad("a b", "has ' '");
+        bad(".hidden", "must begin with a letter or digit");
+        bad("-x", "must begin with a letter or digit");
+        bad("run.mcap", "without it");
+        bad("run.mcap.part", "without it");
+    }
+
+    #[test]
+    fn the_recordings_list_keeps_the_newest() {
+        let mut s = RecordingStatus::default();
+        for i in 0..MAX_RECORDINGS + 3 {
+            s.push(Recording {
+                name: FixedStr::new(&format!("r{i}")),
+                state: RecordingState::Done.code(),
+                ..Recording::default()
+            });
+        }
+        assert_eq!(s.total as usize, MAX_RECORDINGS + 3);
+        assert_eq!(s.list().len(), MAX_RECORDINGS);
+        assert_eq!(s.list()[0].name.as_str(), "r3");
+        assert_eq!(s.list()[MAX_RECORDINGS - 1].name.as_str(), "r10");
+        assert!(s.active().is_none());
+        s.get_mut("r10").unwrap().state = RecordingState::DiskFull.code();
+        assert_eq!(s.active().unwrap().name.as_str(), "r10");
+        s.get_mut("r10").unwrap().state = RecordingState::Stopping.code();
+        assert!(s.active().is_none(), "a stopping recording takes no stop");
     }
 }

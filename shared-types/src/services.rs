@@ -168,6 +168,10 @@ pub const HEARTBEAT: Topic<Heartbeat> = Topic::new(
 /// (history 1 for late joiners).
 pub const DEMO_STATUS: Topic<DemoStatus> =
     Topic::new("demo_status", Qos::latest().with_notify(false));
+/// The logger's recordings, at every change and with its heartbeat
+/// (history 1 for late joiners).
+pub const RECORDING_STATUS: Topic<RecordingStatus> =
+    Topic::new("recording_status", Qos::latest().with_notify(false));
 /// The cell status, published by the launcher.
 pub const CELL_STATUS: Topic<CellStatus> =
     Topic::new("cell_status", Qos::latest().with_notify(false));

@@ -20,14 +20,21 @@ use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 use serde_json::{Value, json};
-use shared_types::{JointCommand, JointState, MotionReference, SnapDetection};
+use shared_types::{
+    JointCommand, JointState, MotionReference, PressResult, SnapDetection, SnapTruth,
+};
+
+/// Topics a recording has.
+pub const N_TOPICS: usize = 6;
 
 /// The topics of a recording, in channel order.
-pub const TOPICS: [&str; 4] = [
+pub const TOPICS: [&str; N_TOPICS] = [
     "/joint_state",
     "/motion_reference",
     "/joint_command",
     "/snap_detection",
+    "/snap_truth",
+    "/press_result",
 ];
 
 /// Why a recording failed.
@@ -72,7 +79,7 @@ struct Extent {
     /// File length.
     len: u64,
     /// Messages per topic.
-    counts: [u64; 4],
+    counts: [u64; N_TOPICS],
     /// First and last log time.
     bounds: Option<(u64, u64)>,
     /// Chunks written.
@@ -83,9 +90,9 @@ struct Extent {
 pub struct McapLog {
     /// `None` once finished or cut.
     writer: Option<mcap::Writer<BufWriter<File>>>,
-    schema_ids: [u16; 4],
-    channels: [u16; 4],
-    sequence: [u32; 4],
+    schema_ids: [u16; N_TOPICS],
+    channels: [u16; N_TOPICS],
+    sequence: [u32; N_TOPICS],
     part: PathBuf,
     path: PathBuf,
     wall_offset_ns: i128,
@@ -171,6 +178,48 @@ pub fn encode_snap_detection(d: &SnapDetection) -> Value {
     })
 }
 
+/// The name of a [`SnapTruth`] event: `contact`, `snap`, `released`
+/// (`unknown(N)` for a code this build does not know).
+pub fn truth_event_name(event: u32) -> String {
+    match event {
+        SnapTruth::CONTACT => "contact".into(),
+        SnapTruth::SNAP => "snap".into(),
+        SnapTruth::RELEASED => "released".into(),
+        other => format!("unknown({other})"),
+    }
+}
+
+/// The JSON message of a ground-truth event of the simulated part. A part
+/// that never snaps (infinite `snap_force`) has `snap_force: null`.
+pub fn encode_snap_truth(t: &SnapTruth) -> Value {
+    json!({
+        "part": t.part,
+        "event": truth_event_name(t.event),
+        "state_seq": t.state_seq,
+        "sim_time": t.sim_time,
+        "force": t.force,
+        "snap_force": t.snap_force.is_finite().then_some(t.snap_force),
+        "stamp_ns": t.stamp_ns,
+    })
+}
+
+/// The JSON message of a press step's end.
+pub fn encode_press_result(p: &PressResult) -> Value {
+    json!({
+        "index": p.index,
+        "outcome": p.outcome_name(),
+        "start_seq": p.start_seq,
+        "stop_seq": p.stop_seq,
+        "stop_time": p.stop_time,
+        "detection_seq": p.detection_seq,
+        "generation": p.generation,
+        "step": p.step,
+        "guard_joint": p.guard_joint,
+        "guard_torque": p.guard_torque,
+        "stamp_ns": p.stamp_ns,
+    })
+}
+
 fn array() -> Value {
     json!({ "type": "array", "items": { "type": "number" } })
 }
@@ -189,7 +238,7 @@ fn schema(title: &str, properties: Value) -> Vec<u8> {
     .expect("a JSON value serialises")
 }
 
-fn schemas() -> [(&'static str, Vec<u8>); 4] {
+fn schemas() -> [(&'static str, Vec<u8>); N_TOPICS] {
     let int = || json!({ "type": "integer" });
     let num = || json!({ "type": "number" });
     let text = || json!({ "type": "string" });
@@ -232,6 +281,25 @@ fn schemas() -> [(&'static str, Vec<u8>); 4] {
                 json!({ "state_seq": int(), "stamp_ns": int(), "probability": num(),
                     "decision": boolean(), "model_generation": int(), "detections": int(),
                     "detector": text() }),
+            ),
+        ),
+        (
+            "snapcell.SnapTruth",
+            schema(
+                "snapcell.SnapTruth",
+                json!({ "part": int(), "event": text(), "state_seq": int(),
+                    "sim_time": num(), "force": num(),
+                    "snap_force": { "type": ["number", "null"] }, "stamp_ns": int() }),
+            ),
+        ),
+        (
+            "snapcell.PressResult",
+            schema(
+                "snapcell.PressResult",
+                json!({ "index": int(), "outcome": text(), "start_seq": int(),
+                    "stop_seq": int(), "stop_time": num(), "detection_seq": int(),
+                    "generation": int(), "step": int(), "guard_joint": int(),
+                    "guard_torque": num(), "stamp_ns": int() }),
             ),
         ),
     ]
@@ -331,8 +399,8 @@ impl McapLog {
             .map_err(mc)?;
         writer.flush().map_err(mc)?;
         let meta_end = sync_handle.stream_position().map_err(io)?;
-        let mut channels = [0u16; 4];
-        let mut schema_ids = [0u16; 4];
+        let mut channels = [0u16; N_TOPICS];
+        let mut schema_ids = [0u16; N_TOPICS];
         for (i, (name, data)) in schemas().into_iter().enumerate() {
             schema_ids[i] = writer.add_schema(name, "jsonschema", &data).map_err(mc)?;
             channels[i] = writer
@@ -350,7 +418,7 @@ impl McapLog {
             writer: Some(writer),
             schema_ids,
             channels,
-            sequence: [0; 4],
+            sequence: [0; N_TOPICS],
             part,
             path,
             wall_offset_ns,
@@ -380,13 +448,13 @@ impl McapLog {
     }
 
     /// Messages per topic (in [`TOPICS`] order) up to the last checkpoint.
-    pub fn checkpointed(&self) -> [u64; 4] {
+    pub fn checkpointed(&self) -> [u64; N_TOPICS] {
         self.good.counts
     }
 
     /// Messages per topic written so far (some perhaps after the last
     /// checkpoint).
-    pub fn written(&self) -> [u64; 4] {
+    pub fn written(&self) -> [u64; N_TOPICS] {
         self.now.counts
     }
 
@@ -461,6 +529,22 @@ impl McapLog {
     /// Records a snap detection, dated by its stamp.
     pub fn snap_detection(&mut self, d: &SnapDetection) -> Result<(), LogError> {
         self.write(3, d.stamp_ns, &encode_snap_detection(d))
+    }
+
+    /// Records a ground-truth event of the simulated part, dated by its
+    /// stamp.
+    pub fn snap_truth(&mut self, t: &SnapTruth) -> Result<(), LogError> {
+        self.write(4, t.stamp_ns, &encode_snap_truth(t))
+    }
+
+    /// Records how a press step ended, dated by its stamp.
+    pub fn press_result(&mut self, p: &PressResult) -> Result<(), LogError> {
+        self.write(5, p.stamp_ns, &encode_press_result(p))
+    }
+
+    /// The file being written now (`NAME.mcap.part`).
+    pub fn part_path(&self) -> &Path {
+        &self.part
     }
 
     /// Closes the open chunk and syncs the file: what was recorded so far
@@ -607,14 +691,14 @@ impl McapLog {
         let (first, last) = g.bounds.unwrap_or((0, 0));
         let mut b = Vec::new();
         b.extend_from_slice(&g.counts.iter().sum::<u64>().to_le_bytes());
-        b.extend_from_slice(&4u16.to_le_bytes()); // schemas
-        b.extend_from_slice(&4u32.to_le_bytes()); // channels
+        b.extend_from_slice(&(N_TOPICS as u16).to_le_bytes()); // schemas
+        b.extend_from_slice(&(N_TOPICS as u32).to_le_bytes()); // channels
         b.extend_from_slice(&0u32.to_le_bytes()); // attachments
         b.extend_from_slice(&1u32.to_le_bytes()); // metadata
         b.extend_from_slice(&g.chunks.to_le_bytes());
         b.extend_from_slice(&first.to_le_bytes());
         b.extend_from_slice(&last.to_le_bytes());
-        b.extend_from_slice(&(4u32 * 10).to_le_bytes()); // 4 × (u16 + u64)
+        b.extend_from_slice(&(N_TOPICS as u32 * 10).to_le_bytes()); // N × (u16 + u64)
         for (i, n) in g.counts.iter().enumerate() {
             b.extend_from_slice(&self.channels[i].to_le_bytes());
             b.extend_from_slice(&n.to_le_bytes());
@@ -760,8 +844,8 @@ mod tests {
         }
         log.writer.as_mut().unwrap().flush().unwrap();
         assert!(log.sync_handle.stream_position().unwrap() > kept);
-        assert_eq!(log.checkpointed(), [20, 0, 0, 0]);
-        assert_eq!(log.written(), [25, 0, 0, 0]);
+        assert_eq!(log.checkpointed(), [20, 0, 0, 0, 0, 0]);
+        assert_eq!(log.written(), [25, 0, 0, 0, 0, 0]);
         let path = log.close_at_checkpoint().unwrap();
         assert_eq!(path, dir.path().join("cut.mcap"));
         assert!(!dir.path().join("cut.mcap.part").exists());
@@ -777,8 +861,8 @@ mod tests {
         assert_eq!(stats.message_end_time, 20_000_000);
         assert_eq!(stats.channel_message_counts[&log.channels[0]], 20);
         assert_eq!(stats.channel_message_counts[&log.channels[3]], 0);
-        assert_eq!(summary.channels.len(), 4);
-        assert_eq!(summary.schemas.len(), 4);
+        assert_eq!(summary.channels.len(), N_TOPICS);
+        assert_eq!(summary.schemas.len(), N_TOPICS);
         assert!(summary.chunk_indexes.is_empty(), "read in order, unindexed");
         let topics: Vec<&str> = TOPICS.to_vec();
         for ch in summary.channels.values() {
@@ -803,6 +887,75 @@ mod tests {
         assert!(read_all(&bytes).is_empty());
         let stats = mcap::Summary::read(&bytes).unwrap().unwrap().stats.unwrap();
         assert_eq!(stats.message_count, 0);
+    }
+
+    #[test]
+    fn ground_truth_and_press_results_are_recorded_with_their_schemas() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut log = McapLog::create(dir.path(), "events", BTreeMap::new(), 0).unwrap();
+        let snap = SnapTruth {
+            part: 2,
+            event: SnapTruth::SNAP,
+            state_seq: 1234,
+            sim_time: 4.932,
+            force: 17.5,
+            snap_force: 17.0,
+            stamp_ns: 5_000,
+        };
+        let touch = SnapTruth {
+            event: SnapTruth::CONTACT,
+            snap_force: f64::INFINITY,
+            stamp_ns: 4_000,
+            ..snap
+        };
+        let press = PressResult {
+            index: 3,
+            outcome: PressResult::SNAP,
+            start_seq: 1100,
+            stop_seq: 1240,
+            stop_time: 4.96,
+            detection_seq: 1238,
+            generation: 1,
+            step: 2,
+            stamp_ns: 6_000,
+            ..PressResult::default()
+        };
+        log.snap_truth(&touch).unwrap();
+        log.snap_truth(&snap).unwrap();
+        log.press_result(&press).unwrap();
+        let path = log.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .collect();
+        assert_eq!(msgs.len(), 3);
+        let body = |i: usize| serde_json::from_slice::<Value>(&msgs[i].data).unwrap();
+        assert_eq!(msgs[0].channel.topic, "/snap_truth");
+        assert_eq!(body(0)["event"], "contact");
+        assert_eq!(body(0)["snap_force"], Value::Null, "never snaps");
+        assert_eq!(body(1)["event"], "snap");
+        assert_eq!(body(1)["state_seq"], 1234);
+        assert_eq!(body(1)["snap_force"], 17.0);
+        assert_eq!(msgs[2].channel.topic, "/press_result");
+        let p = body(2);
+        assert_eq!(
+            (p["outcome"].as_str(), p["start_seq"].as_u64(), p["stop_seq"].as_u64()),
+            (Some("snap"), Some(1100), Some(1240))
+        );
+        // Every field of a message is in its schema, and required.
+        for (i, title) in [(1, "snapcell.SnapTruth"), (2, "snapcell.PressResult")] {
+            let schema = msgs[i].channel.schema.as_ref().unwrap();
+            assert_eq!((schema.name.as_str(), schema.encoding.as_str()), (title, "jsonschema"));
+            let s: Value = serde_json::from_slice(&schema.data).unwrap();
+            let mut keys: Vec<&String> = s["properties"].as_object().unwrap().keys().collect();
+            let mut fields: Vec<&String> = body(i).as_object().unwrap().keys().collect();
+            keys.sort();
+            fields.sort();
+            assert_eq!(keys, fields, "{title}");
+            assert_eq!(s["required"].as_array().unwrap().len(), fields.len());
+        }
+        assert_eq!(truth_event_name(9), "unknown(9)");
     }
 
     #[test]

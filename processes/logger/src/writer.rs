@@ -24,15 +24,17 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, AtomicU32, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
-use shared_types::{JointCommand, JointState, MotionReference, SnapDetection};
+use shared_types::{
+    JointCommand, JointState, MotionReference, PressResult, SnapDetection, SnapTruth,
+};
 
-use crate::mcap_log::{LogError, McapLog, PartLimits, RESERVE_BYTES};
+use crate::mcap_log::{LogError, McapLog, N_TOPICS, PartLimits, RESERVE_BYTES};
 
 /// A sample on its way to the recording.
 #[derive(Debug, Clone, Copy)]
@@ -45,6 +47,10 @@ pub enum Sample {
     Command(JointCommand),
     /// `/snap_detection`.
     Detection(SnapDetection),
+    /// `/snap_truth`.
+    Truth(SnapTruth),
+    /// `/press_result`.
+    Press(PressResult),
 }
 
 impl Sample {
@@ -55,6 +61,8 @@ impl Sample {
             Sample::Reference(_) => 1,
             Sample::Command(_) => 2,
             Sample::Detection(_) => 3,
+            Sample::Truth(_) => 4,
+            Sample::Press(_) => 5,
         }
     }
 }
@@ -125,8 +133,15 @@ pub struct WriterStatus {
     parts_finished: AtomicU32,
     disk_full_episodes: AtomicU32,
     faults: AtomicU64,
-    recorded: [AtomicU64; 4],
-    lost: [AtomicU64; 4],
+    recorded: [AtomicU64; N_TOPICS],
+    lost: [AtomicU64; N_TOPICS],
+    bytes: AtomicU64,
+    /// Set once recording failed for a reason other than a full disk.
+    failed: std::sync::atomic::AtomicBool,
+    /// The part file on disk now (`.part` while it is written).
+    file: Mutex<PathBuf>,
+    /// The last error (a failure, a full disk), for the status.
+    note: Mutex<String>,
 }
 
 impl WriterStatus {
@@ -157,14 +172,53 @@ impl WriterStatus {
     }
 
     /// Samples per topic safely in part files (up to their checkpoints).
-    pub fn recorded(&self) -> [u64; 4] {
+    pub fn recorded(&self) -> [u64; N_TOPICS] {
         std::array::from_fn(|i| self.recorded[i].load(Ordering::Relaxed))
+    }
+
+    /// Bytes of the part files up to their checkpoints (finished parts
+    /// whole).
+    pub fn bytes(&self) -> u64 {
+        self.bytes.load(Ordering::Relaxed)
+    }
+
+    /// The part file being written (`.part`) or last finished.
+    pub fn file(&self) -> PathBuf {
+        self.file.lock().map(|f| f.clone()).unwrap_or_default()
+    }
+
+    /// The last error the writer met (empty: none).
+    pub fn note(&self) -> String {
+        self.note.lock().map(|n| n.clone()).unwrap_or_default()
+    }
+
+    /// Whether recording failed (for a reason other than a full disk) at
+    /// some point: the recording is incomplete even once stopped.
+    pub fn failed(&self) -> bool {
+        self.failed.load(Ordering::Relaxed)
+    }
+
+    fn set_failed(&self) {
+        self.failed.store(true, Ordering::Relaxed);
+        self.set_state(WriterState::Failed);
+    }
+
+    fn set_file(&self, p: &Path) {
+        if let Ok(mut f) = self.file.lock() {
+            *f = p.to_path_buf();
+        }
+    }
+
+    fn set_note(&self, n: String) {
+        if let Ok(mut x) = self.note.lock() {
+            *x = n;
+        }
     }
 
     /// Samples per topic the writer received but could not keep: cut off
     /// after the last checkpoint, or arrived while the disk was full (or
     /// after recording failed).
-    pub fn lost(&self) -> [u64; 4] {
+    pub fn lost(&self) -> [u64; N_TOPICS] {
         std::array::from_fn(|i| self.lost[i].load(Ordering::Relaxed))
     }
 
@@ -232,6 +286,7 @@ impl Writer {
         match &mut first {
             Some(f) => {
                 status.part.store(1, Ordering::Relaxed);
+                status.set_file(f.part_path());
                 f.set_sync_delay(cfg.sync_delay);
             }
             None => {
@@ -242,13 +297,15 @@ impl Writer {
                 );
                 status.faults.store(1, Ordering::Relaxed);
                 status.disk_full_episodes.store(1, Ordering::Relaxed);
+                status.set_note(format!("disk full: cannot start {}", cfg.base));
                 status.set_state(WriterState::DiskFull);
             }
         }
         let mut t = Thread {
             rec: first,
             status: status.clone(),
-            done: [0; 4],
+            done: [0; N_TOPICS],
+            done_bytes: 0,
             next_probe: Instant::now(),
             cfg,
         };
@@ -298,7 +355,8 @@ impl Writer {
         {
             tracing::error!("the MCAP writer thread panicked");
             self.status.faults.fetch_add(1, Ordering::Relaxed);
-            self.status.set_state(WriterState::Failed);
+            self.status.set_note("the MCAP writer thread panicked".into());
+            self.status.set_failed();
         }
     }
 }
@@ -313,7 +371,9 @@ struct Thread {
     rec: Option<McapLog>,
     status: Arc<WriterStatus>,
     /// Per topic, what finished parts hold.
-    done: [u64; 4],
+    done: [u64; N_TOPICS],
+    /// Bytes of the finished parts.
+    done_bytes: u64,
     next_probe: Instant,
     cfg: WriterConfig,
 }
@@ -367,6 +427,8 @@ impl Thread {
             Sample::Reference(x) => rec.motion_reference(x),
             Sample::Command(x) => rec.joint_command(x),
             Sample::Detection(x) => rec.snap_detection(x),
+            Sample::Truth(x) => rec.snap_truth(x),
+            Sample::Press(x) => rec.press_result(x),
         };
         if let Err(e) = r {
             self.fail(e);
@@ -376,10 +438,23 @@ impl Thread {
     }
 
     fn publish_recorded(&self) {
-        let now = self.rec.as_ref().map_or([0; 4], McapLog::checkpointed);
+        let now = self
+            .rec
+            .as_ref()
+            .map_or([0; N_TOPICS], McapLog::checkpointed);
         for (i, r) in self.status.recorded.iter().enumerate() {
             r.store(self.done[i] + now[i], Ordering::Relaxed);
         }
+        let bytes = self.rec.as_ref().map_or(0, McapLog::checkpointed_bytes);
+        self.status
+            .bytes
+            .store(self.done_bytes + bytes, Ordering::Relaxed);
+    }
+
+    /// A part was finished (or closed at its checkpoint) as `path`.
+    fn part_done(&mut self, path: &Path) {
+        self.done_bytes += std::fs::metadata(path).map_or(0, |m| m.len());
+        self.status.set_file(path);
     }
 
     /// A write, sync or finish failed: closes the part at its last
@@ -392,13 +467,19 @@ impl Thread {
         let full = e.is_disk_full();
         let kept = rec.checkpointed();
         let written = rec.written();
-        for i in 0..4 {
+        for i in 0..N_TOPICS {
             self.done[i] += kept[i];
             self.status.lost[i].fetch_add(written[i] - kept[i], Ordering::Relaxed);
         }
         let bytes = rec.checkpointed_bytes();
+        self.status.set_note(if full {
+            format!("disk full: {e}")
+        } else {
+            e.to_string()
+        });
         match rec.close_at_checkpoint() {
             Ok(path) => {
+                self.part_done(&path);
                 self.status.parts_finished.fetch_add(1, Ordering::Relaxed);
                 tracing::error!(
                     "recording: {e}; {} closed at its last checkpoint ({bytes} bytes, {} messages)",
@@ -406,9 +487,15 @@ impl Thread {
                     kept.iter().sum::<u64>()
                 );
             }
-            Err(e2) => tracing::error!(
-                "recording: {e}; closing at the last checkpoint ({bytes} bytes) failed too: {e2}; the .part file is readable up to it"
-            ),
+            Err(e2) => {
+                self.done_bytes += bytes;
+                tracing::error!(
+                    "recording: {e}; closing at the last checkpoint ({bytes} bytes) failed too: {e2}; the .part file is readable up to it"
+                );
+                self.status.set_note(format!(
+                    "{e}; closing at the last checkpoint failed too: {e2}; the .part file is readable up to it"
+                ));
+            }
         }
         if full {
             self.status
@@ -421,7 +508,7 @@ impl Thread {
                 self.cfg.probe_every.as_millis()
             );
         } else {
-            self.status.set_state(WriterState::Failed);
+            self.status.set_failed();
             tracing::error!("recording failed: counting only from now on");
         }
         self.publish_recorded();
@@ -435,6 +522,7 @@ impl Thread {
             let kept = rec.checkpointed();
             match rec.finish() {
                 Ok(path) => {
+                    self.part_done(&path);
                     tracing::info!(
                         "part {} finished: {} ({} messages)",
                         self.status.part(),
@@ -474,6 +562,11 @@ impl Thread {
 
     /// A part could not be started after a finished one.
     fn no_next_part(&mut self, e: LogError) {
+        self.status.set_note(if e.is_disk_full() {
+            format!("disk full: cannot start the next part: {e}")
+        } else {
+            format!("cannot start the next part: {e}")
+        });
         if e.is_disk_full() {
             self.status
                 .disk_full_episodes
@@ -482,7 +575,7 @@ impl Thread {
             self.next_probe = Instant::now() + self.cfg.probe_every;
             tracing::warn!("disk full: cannot start the next part: {e}; looking for space");
         } else {
-            self.status.set_state(WriterState::Failed);
+            self.status.set_failed();
             tracing::error!("cannot start the next part: {e}; counting only from now on");
         }
     }
@@ -505,6 +598,7 @@ impl Thread {
             return Err(e);
         }
         let path = rec.path().to_path_buf();
+        self.status.set_file(rec.part_path());
         self.rec = Some(rec);
         self.status.part.store(n, Ordering::Relaxed);
         self.status.set_state(WriterState::Recording);
@@ -516,6 +610,7 @@ impl Thread {
             let kept = rec.written();
             match rec.finish() {
                 Ok(path) => {
+                    self.part_done(&path);
                     for (d, k) in self.done.iter_mut().zip(kept) {
                         *d += k;
                     }
@@ -535,6 +630,9 @@ impl Thread {
         for (i, r) in self.status.recorded.iter().enumerate() {
             r.store(self.done[i], Ordering::Relaxed);
         }
+        self.status
+            .bytes
+            .store(self.done_bytes, Ordering::Relaxed);
         self.status.set_state(WriterState::Stopped);
     }
 }
@@ -627,11 +725,18 @@ mod tests {
         w.finish();
         let st = w.status();
         assert_eq!(st.state(), WriterState::Stopped);
-        assert_eq!(st.recorded(), [6000, 0, 0, 0]);
-        assert_eq!(st.lost(), [0; 4]);
+        assert_eq!(st.recorded(), [6000, 0, 0, 0, 0, 0]);
+        assert_eq!(st.lost(), [0; N_TOPICS]);
         assert_eq!(st.faults(), 0);
         let found = parts(dir.path());
         assert!(found.len() >= 4, "{found:?}");
+        let on_disk: u64 = found
+            .iter()
+            .map(|p| std::fs::metadata(p).unwrap().len())
+            .sum();
+        assert_eq!(st.bytes(), on_disk, "bytes: the finished parts whole");
+        assert_eq!(st.file(), *found.last().unwrap(), "the last part, finished");
+        assert!(!st.failed() && st.note().is_empty());
         assert_eq!(st.parts_finished() as usize, found.len());
         assert_eq!(st.part() as usize, found.len());
         let mut all = Vec::new();
