@@ -969,6 +969,12 @@ impl Recording {
         RecordingState::from_code(self.state)
     }
 
+    /// The state's name (`unknown(N)` for a code this build does not know).
+    pub fn state_name(&self) -> String {
+        self.recording_state()
+            .map_or_else(|| format!("unknown({})", self.state), |s| s.to_string())
+    }
+
     /// Whether it is still being written (recording, or waiting out a full
     /// disk): a `record stop` applies to it, a `record start` is refused.
     pub fn is_active(&self) -> bool {

@@ -85,6 +85,12 @@ pub enum FileJob {
         /// DMP's parent when it is a library entry and none is given.
         ran: Option<String>,
     },
+    /// `record start [NAME]`: `logger.directory` must be set and hold no
+    /// file of the name.
+    Record {
+        /// The name asked for (none: one for the instance and the time).
+        name: Option<String>,
+    },
     /// `swap PROCESS FILE`.
     Model {
         /// The process to swap.
@@ -109,6 +115,7 @@ impl FileJob {
                 robot_io::lead::HandSpec::File(f) => f,
                 robot_io::lead::HandSpec::Operator(_) => "the DMP library",
             },
+            FileJob::Record { .. } => "the logger's directory",
         }
     }
 
@@ -134,6 +141,8 @@ impl FileJob {
                         text,
                         hand,
                     }),
+                FileJob::Record { name } => record_check(name.as_deref(), cfg)
+                    .map(|(name, file)| Request::RecordStart { name, file }),
             };
         r.unwrap_or_else(Request::Refused)
     }
@@ -183,7 +192,63 @@ pub fn plan(line: &str, core: &Core, arm: Option<&shared_types::Joints>) -> Plan
         }),
         Ok(CellCommand::DemoMark) => Plan::Now(Request::DemoMark),
         Ok(CellCommand::DemoStop) => Plan::Now(Request::DemoStop),
+        Ok(CellCommand::RecordStart { name }) => Plan::Read(FileJob::Record { name }),
+        Ok(CellCommand::RecordStop) => Plan::Now(Request::RecordStop),
     }
+}
+
+/// Checks a `record start`: the config has `[logger] directory`, and no
+/// file of the recording's name is there (`NAME.mcap`, `NAME.mcap.part`):
+/// a recording never replaces one. Without a name, one is made of the
+/// instance and the UTC time (`-2`, `-3`, ... when that is taken). Gives
+/// the name and its file.
+pub fn record_check(name: Option<&str>, cfg: &CellConfig) -> Result<(String, String), String> {
+    let Some(dir) = &cfg.logger.directory else {
+        return Err(
+            "the cell config has no [logger] directory: the logger has nowhere to record (set [logger] directory = \"rec\")".into(),
+        );
+    };
+    let dir = std::path::absolute(dir).unwrap_or(dir.clone());
+    let taken = |n: &str| {
+        [format!("{n}.mcap"), format!("{n}.mcap.part")]
+            .into_iter()
+            .map(|f| dir.join(f))
+            .find(|p| p.symlink_metadata().is_ok())
+    };
+    let name = match name {
+        Some(n) => {
+            shared_types::Recording::check_name(n)?;
+            if let Some(p) = taken(n) {
+                return Err(format!(
+                    "{} exists: a recording never replaces a file; choose another name",
+                    p.display()
+                ));
+            }
+            n.to_string()
+        }
+        None => {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs() as i64);
+            let base = format!(
+                "{}-{}",
+                cfg.cell.instance,
+                motion::file::rfc3339_utc(now).replace(':', "-")
+            );
+            (1..100)
+                .map(|k| {
+                    if k == 1 {
+                        base.clone()
+                    } else {
+                        format!("{base}-{k}")
+                    }
+                })
+                .find(|n| taken(n).is_none())
+                .ok_or_else(|| format!("{base}: 99 recordings of that name exist"))?
+        }
+    };
+    let file = dir.join(format!("{name}.mcap")).display().to_string();
+    Ok((name, file))
 }
 
 /// The request of command `line` in the cell `cfg` as `core` stands,
@@ -644,6 +709,43 @@ mod tests {
                 && e.contains("take the arm nearer the DMP's start ([0.000, 0.000, 0.000, -1.500"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_recording_needs_a_directory_and_a_name_no_file_has() {
+        let base = include_str!("../../config/cell.toml");
+        let cfg = CellConfig::parse(base, "cell.toml").unwrap();
+        let e = record_check(Some("r1"), &cfg).unwrap_err();
+        assert!(e.contains("no [logger] directory"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let text = base.replace(
+            "[logger]\n",
+            &format!("[logger]\ndirectory = \"{}\"\n", dir.path().display()),
+        );
+        let mut cfg = CellConfig::parse(&text, "cell.toml").unwrap();
+        cfg.cell.instance = "rc".into();
+        let (name, file) = record_check(Some("r1"), &cfg).unwrap();
+        assert_eq!(name, "r1");
+        assert_eq!(file, dir.path().join("r1.mcap").display().to_string());
+        // A finished file or one being written: never replaced.
+        std::fs::write(dir.path().join("r1.mcap"), b"x").unwrap();
+        std::fs::write(dir.path().join("r2.mcap.part"), b"x").unwrap();
+        for n in ["r1", "r2"] {
+            let e = record_check(Some(n), &cfg).unwrap_err();
+            assert!(
+                e.contains("exists: a recording never replaces a file"),
+                "{e}"
+            );
+        }
+        let e = record_check(Some("a/b"), &cfg).unwrap_err();
+        assert!(e.contains("has '/'"), "{e}");
+        // Without a name: the instance and the time, made unique.
+        let (a, _) = record_check(None, &cfg).unwrap();
+        assert!(a.starts_with("rc-20") && a.ends_with('Z'), "{a}");
+        assert_eq!(shared_types::Recording::check_name(&a), Ok(()));
+        std::fs::write(dir.path().join(format!("{a}.mcap")), b"x").unwrap();
+        let (b, _) = record_check(None, &cfg).unwrap();
+        assert!(b == format!("{a}-2") || b > a, "{a} then {b}");
     }
 
     #[test]

@@ -51,6 +51,14 @@ pub enum CellCommand {
     DemoMark,
     /// End the running demonstration and store it.
     DemoStop,
+    /// Start a recording of every topic (the logger's), named `name` or
+    /// for the instance and the time.
+    RecordStart {
+        /// Its name (the file is `logger.directory/NAME.mcap`).
+        name: Option<String>,
+    },
+    /// Finish the running recording.
+    RecordStop,
 }
 
 /// The commands and their one-line help.
@@ -83,7 +91,14 @@ pub const HELP: &[(&str, &str)] = &[
         "demo",
         "demo start NAME (--hand FILE.csv | --operator --target Q0,..) [--mark-at ROW] | demo mark | demo stop: lead-through",
     ),
+    (
+        "record",
+        "record start [NAME] | record stop: record every topic to logger.directory/NAME.mcap",
+    ),
 ];
+
+/// How `record` is used.
+pub const RECORD_USAGE: &str = "usage: record start [NAME] | record stop (NAME: a file name of A-Z a-z 0-9 . _ -, without .mcap; default INSTANCE-TIME)";
 
 /// The longest perturbation `ctl perturb` asks for (s).
 pub const MAX_PERTURB_SECONDS: f64 = 600.0;
@@ -203,6 +218,15 @@ pub fn parse(line: &str) -> Result<CellCommand, String> {
         ["demo", "mark"] => Ok(CellCommand::DemoMark),
         ["demo", "stop"] => Ok(CellCommand::DemoStop),
         ["demo", ..] => Err(robot_io::lead::USAGE.into()),
+        ["record", "start"] => Ok(CellCommand::RecordStart { name: None }),
+        ["record", "start", name] => {
+            shared_types::Recording::check_name(name)?;
+            Ok(CellCommand::RecordStart {
+                name: Some(name.to_string()),
+            })
+        }
+        ["record", "stop"] => Ok(CellCommand::RecordStop),
+        ["record", ..] => Err(RECORD_USAGE.into()),
         [c @ ("status" | "stop"), extra @ ..] => Err(format!(
             "command '{c}' takes no arguments (got '{}')",
             extra.join(" ")
@@ -245,6 +269,32 @@ mod tests {
                 .contains("'x' is not a finite number")
         );
         assert!(parse("perturb stop 1 q").unwrap_err().contains("joint 'q'"));
+    }
+
+    #[test]
+    fn record_commands_parse_and_the_name_is_a_plain_file_name() {
+        assert_eq!(
+            parse("record start"),
+            Ok(CellCommand::RecordStart { name: None })
+        );
+        assert_eq!(
+            parse("record start press-1"),
+            Ok(CellCommand::RecordStart {
+                name: Some("press-1".into())
+            })
+        );
+        assert_eq!(parse("record stop"), Ok(CellCommand::RecordStop));
+        for (line, why) in [
+            ("record", "usage: record start [NAME] | record stop"),
+            ("record stop now", "usage: record start"),
+            ("record start a b", "usage: record start"),
+            ("record start ../x", "has '/'"),
+            ("record start x.mcap", "without it"),
+            ("record start .x", "must begin with a letter or digit"),
+        ] {
+            let e = parse(line).unwrap_err();
+            assert!(e.contains(why), "{line}: {e}");
+        }
     }
 
     #[test]

@@ -115,6 +115,10 @@ pub struct Supervisor {
     references: Sub<MotionReference>,
     /// robot-io's lead-through state.
     demos: Sub<shared_types::DemoStatus>,
+    /// The logger's recordings.
+    recordings: Sub<shared_types::RecordingStatus>,
+    /// The logger's pid, kept after it exited (its last status counts).
+    last_logger_pid: Option<u32>,
     status: Pub<CellStatus>,
     commands: Pub<CellCommand>,
     command_seq: u64,
@@ -240,6 +244,7 @@ impl Supervisor {
         // connection set-up inside a send.
         let references = node.subscriber(MOTION_REFERENCE)?;
         let demos = node.subscriber(shared_types::services::DEMO_STATUS)?;
+        let recordings = node.subscriber(shared_types::services::RECORDING_STATUS)?;
         let status = node.publisher(CELL_STATUS)?;
         let commands = node.publisher(CELL_COMMAND)?;
         let server = node.command_server()?;
@@ -264,6 +269,8 @@ impl Supervisor {
             histograms,
             references,
             demos,
+            recordings,
+            last_logger_pid: None,
             status,
             commands,
             command_seq: 0,
@@ -457,6 +464,11 @@ impl Supervisor {
         self.take_misses_and_stalls(robot, &mut foreign);
         if let Some(d) = foreign.newest(&self.demos, robot) {
             self.dispatch(Event::Demo(Box::new(d)));
+        }
+        let logger = self.role_pid(Role::Logger).or(self.last_logger_pid);
+        self.last_logger_pid = logger;
+        if let Some(r) = foreign.newest(&self.recordings, logger) {
+            self.dispatch(Event::Recordings(Box::new(r)));
         }
         let reference = foreign.newest(&self.references, dmp);
         if let Some(r) = reference {
@@ -824,6 +836,11 @@ impl Supervisor {
         self.take_misses_and_stalls(robot, &mut foreign);
         if let Some(d) = foreign.newest(&self.demos, robot) {
             self.dispatch(Event::Demo(Box::new(d)));
+        }
+        let logger = self.role_pid(Role::Logger).or(self.last_logger_pid);
+        self.last_logger_pid = logger;
+        if let Some(r) = foreign.newest(&self.recordings, logger) {
+            self.dispatch(Event::Recordings(Box::new(r)));
         }
         if let Some(h) = foreign.newest(&self.histograms, robot) {
             self.last_histogram = Some(h);

@@ -98,6 +98,71 @@ pub struct CellView {
     pub processes: Vec<ProcessView>,
     /// robot-io's lead-through demonstration (the newest).
     pub demo: DemoView,
+    /// The logger's recordings in this run (the newest
+    /// [`shared_types::MAX_RECORDINGS`]), oldest first.
+    pub recordings: Vec<RecordingView>,
+    /// Recordings started in this run (some perhaps no longer listed).
+    pub recordings_total: u32,
+}
+
+/// One recording as shown by `snapcell status --json`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RecordingView {
+    /// Its name.
+    pub name: String,
+    /// The file being written (`.mcap.part`) or finished (`.mcap`).
+    pub file: String,
+    /// `recording`, `disk-full`, `stopping`, `done` or `failed`.
+    pub state: String,
+    /// Part files begun.
+    pub parts: u32,
+    /// Messages in its files (up to their last checkpoints).
+    pub messages: u64,
+    /// Bytes of its files (up to their last checkpoints).
+    pub bytes: u64,
+    /// Messages it could not keep (a full disk, a failure).
+    pub lost: u64,
+    /// Why it failed, or what went wrong on the way (null: nothing).
+    pub reason: Option<String>,
+}
+
+impl From<&shared_types::Recording> for RecordingView {
+    fn from(r: &shared_types::Recording) -> Self {
+        Self {
+            name: r.name.to_string(),
+            file: r.file.to_string(),
+            state: r.state_name(),
+            parts: r.parts,
+            messages: r.messages,
+            bytes: r.bytes,
+            lost: r.lost,
+            reason: (!r.reason.as_str().is_empty()).then(|| r.reason.to_string()),
+        }
+    }
+}
+
+impl RecordingView {
+    /// One line for people: `recording r1: done, 12034 messages, 1.2 MB,
+    /// /rec/r1.mcap`.
+    pub fn line(&self) -> String {
+        let mut s = format!(
+            "recording {}: {}, {} messages, {} bytes",
+            self.name, self.state, self.messages, self.bytes
+        );
+        if self.parts > 1 {
+            s.push_str(&format!(", {} parts", self.parts));
+        }
+        if self.lost > 0 {
+            s.push_str(&format!(", {} lost", self.lost));
+        }
+        if !self.file.is_empty() {
+            s.push_str(&format!(", {}", self.file));
+        }
+        if let Some(r) = &self.reason {
+            s.push_str(&format!(": {r}"));
+        }
+        s
+    }
 }
 
 /// A lead-through demonstration as shown by `snapcell status --json`.
@@ -236,6 +301,13 @@ impl From<&CellStatus> for CellView {
                 })
                 .collect(),
             demo: DemoView::from(&s.demo),
+            recordings: s
+                .recordings
+                .list()
+                .iter()
+                .map(RecordingView::from)
+                .collect(),
+            recordings_total: s.recordings.total,
         }
     }
 }
@@ -277,6 +349,10 @@ pub fn render_table(s: &CellStatus) -> String {
         out.push_str(&v.demo.line());
         out.push('\n');
     }
+    for r in &v.recordings {
+        out.push_str(&r.line());
+        out.push('\n');
+    }
     out
 }
 
@@ -312,6 +388,51 @@ mod tests {
         assert_eq!(j["processes"][0]["state"], "running");
         assert_eq!(j["mode"], "starting");
         assert_eq!(j["seq"], 0);
+    }
+
+    #[test]
+    fn recordings_are_listed_in_the_table_and_the_json() {
+        use shared_types::{Recording, RecordingState};
+        let mut s = CellStatus::default();
+        s.recordings.push(Recording {
+            name: FixedStr::new("r1"),
+            file: FixedStr::new("/rec/r1.mcap"),
+            state: RecordingState::Done.code(),
+            parts: 1,
+            messages: 1200,
+            bytes: 56_000,
+            ..Recording::default()
+        });
+        s.recordings.push(Recording {
+            name: FixedStr::new("r2"),
+            file: FixedStr::new("/rec/r2.mcap.part"),
+            state: RecordingState::Failed.code(),
+            parts: 1,
+            messages: 30,
+            bytes: 4000,
+            reason: FixedStr::new("the logger exited while recording"),
+            ..Recording::default()
+        });
+        let t = render_table(&s);
+        assert!(
+            t.contains("recording r1: done, 1200 messages, 56000 bytes, /rec/r1.mcap\n"),
+            "{t}"
+        );
+        assert!(
+            t.contains("recording r2: failed, 30 messages, 4000 bytes, /rec/r2.mcap.part: the logger exited while recording\n"),
+            "{t}"
+        );
+        let j: serde_json::Value = serde_json::from_str(&render_json(&s)).unwrap();
+        assert_eq!(j["recordings_total"], 2);
+        let r = &j["recordings"];
+        assert_eq!(
+            (r[0]["name"].as_str(), r[0]["state"].as_str()),
+            (Some("r1"), Some("done"))
+        );
+        assert_eq!((r[0]["messages"].as_u64(), r[0]["bytes"].as_u64()), (Some(1200), Some(56_000)));
+        assert_eq!(r[0]["reason"], serde_json::Value::Null);
+        assert_eq!(r[1]["state"], "failed");
+        assert_eq!(r[1]["reason"], "the logger exited while recording");
     }
 
     #[test]

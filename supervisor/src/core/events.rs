@@ -104,6 +104,8 @@ pub enum Event<'a> {
     },
     /// robot-io's lead-through state (its newest).
     Demo(Box<shared_types::DemoStatus>),
+    /// The logger's recordings (its newest status).
+    Recordings(Box<shared_types::RecordingStatus>),
     /// A client's command, parsed and its files read by the shell.
     Request {
         /// The command line as received.

@@ -137,6 +137,8 @@ struct PendingSend {
     queue: Option<String>,
     /// What was sent.
     kind: CommandKind,
+    /// The name of a recording it starts.
+    record: Option<String>,
 }
 
 /// The supervision state of a whole cell.
@@ -190,6 +192,16 @@ pub struct Core {
     /// Whether a demonstration is under way, counting commands sent that
     /// robot-io has not yet reported taking.
     demo_active: bool,
+    /// The logger's recordings, as it last said (merged by name over its
+    /// restarts; the launcher marks those a dead logger left as failed).
+    recordings: shared_types::RecordingStatus,
+    /// Record commands the logger has been sent (since it last started).
+    record_sent: u64,
+    /// Whether a recording is under way, counting a start the logger has
+    /// not yet reported taking: its name.
+    record_active: Option<String>,
+    /// Recordings the logger died in (never shown as running again).
+    died_in: Vec<String>,
     out: Vec<Action>,
     now: u64,
 }
@@ -248,6 +260,10 @@ impl Core {
             demo: shared_types::DemoStatus::default(),
             demo_sent: 0,
             demo_active: false,
+            recordings: shared_types::RecordingStatus::default(),
+            record_sent: 0,
+            record_active: None,
+            died_in: Vec::new(),
             out: Vec::new(),
             now: 0,
         }
@@ -307,6 +323,7 @@ impl Core {
                     }
                 }
             }
+            Event::Recordings(r) => self.recordings_said(&r),
             Event::Request { line, request } => self.request(line, request),
             Event::CommandSent { taken } => self.command_sent(taken),
             Event::StopRequested(why) => self.ask_stop(why),
@@ -549,12 +566,18 @@ impl Core {
             foreign_samples: self.foreign_samples,
             last_swap: self.last_swap,
             demo: self.demo,
+            recordings: self.recordings,
             ..CellStatus::default()
         };
         for (slot, p) in s.processes.iter_mut().zip(&self.procs) {
             *slot = p.status(self.now);
         }
         s
+    }
+
+    /// The logger's recordings, as the status lists them.
+    pub fn recordings(&self) -> &shared_types::RecordingStatus {
+        &self.recordings
     }
 
     /// The processes, in start order.

@@ -63,6 +63,16 @@ pub enum Request {
     DemoMark,
     /// End the running demonstration.
     DemoStop,
+    /// Start a recording (its name checked: a file name free in
+    /// `logger.directory`).
+    RecordStart {
+        /// Its name.
+        name: String,
+        /// Its file once finished (absolute).
+        file: String,
+    },
+    /// Finish the running recording.
+    RecordStop,
     /// Refused before it reached the core (bad syntax, a bad file).
     Refused(String),
 }
@@ -229,6 +239,45 @@ impl Core {
                 Err(e) => Err(e),
             },
             Request::Restart { target } => self.restart_asked(&target),
+            Request::RecordStart { name, file } => match self.record_start_check() {
+                Err(e) => Err(e),
+                Ok(()) => {
+                    let ok = format!(
+                        "recording '{name}' to {file} (written as {file}.part until `record stop`; `snapcell status` lists it)"
+                    );
+                    self.send(
+                        line,
+                        CommandKind::RecordStart,
+                        0,
+                        [0.0; 4],
+                        name,
+                        ok,
+                        "the logger did not take the command",
+                        None,
+                    );
+                    return;
+                }
+            },
+            Request::RecordStop => match (&self.record_active, self.logger_check()) {
+                (None, _) => Err(self.no_recording()),
+                (Some(_), Err(e)) => Err(e),
+                (Some(name), Ok(())) => {
+                    let ok = format!(
+                        "recording '{name}' stops: the logger finishes its file and renames it to .mcap (`snapcell status` shows it done)"
+                    );
+                    self.send(
+                        line,
+                        CommandKind::RecordStop,
+                        0,
+                        [0.0; 4],
+                        String::new(),
+                        ok,
+                        "the logger did not take the command",
+                        None,
+                    );
+                    return;
+                }
+            },
             Request::Refused(why) => Err(why),
         };
         self.answer(line, result, 0);
@@ -286,6 +335,105 @@ impl Core {
         )
     }
 
+    /// Whether the cell's logger runs and so can take a record command.
+    fn logger_check(&self) -> Result<(), String> {
+        use runtime::config::Role;
+        use shared_types::SupervisedState;
+        let Some(p) = self.procs.iter().find(|p| p.cfg.role == Role::Logger) else {
+            return Err("the cell has no logger process: nothing can record".into());
+        };
+        if p.state != SupervisedState::Running {
+            return Err(format!(
+                "the logger '{}' is {}: a recording needs it running",
+                p.name, p.state
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether a recording may start now: the logger runs and none is
+    /// under way.
+    fn record_start_check(&self) -> Result<(), String> {
+        self.logger_check()?;
+        if let Some(name) = &self.record_active {
+            let more = self
+                .recordings
+                .list()
+                .iter()
+                .find(|r| r.name.as_str() == name)
+                .map(|r| format!(" ({}, {} messages, {})", r.file, r.messages, r.state_name()))
+                .unwrap_or_default();
+            return Err(format!(
+                "recording '{name}' is under way{more}: stop it first (record stop)"
+            ));
+        }
+        Ok(())
+    }
+
+    /// The refusal of a stop without a recording.
+    fn no_recording(&self) -> String {
+        let last = match self.recordings.list().last() {
+            Some(r) => format!(
+                " (the last one, '{}', {}: {}{})",
+                r.name,
+                r.state_name(),
+                r.file,
+                if r.reason.as_str().is_empty() {
+                    String::new()
+                } else {
+                    format!("; {}", r.reason)
+                }
+            ),
+            None => String::new(),
+        };
+        format!("no recording is under way{last}; start one: record start [NAME]")
+    }
+
+    /// The logger's newest status: its entries replace the launcher's of
+    /// the same name, new ones are added.
+    pub(super) fn recordings_said(&mut self, r: &shared_types::RecordingStatus) {
+        for e in r.list() {
+            match self.recordings.get_mut(e.name.as_str()) {
+                // A dead logger's recording stays failed (a sample it sent
+                // before it died may still arrive).
+                Some(_) if e.is_active() && self.died_in.iter().any(|n| n == e.name.as_str()) => {}
+                Some(mine) => *mine = *e,
+                None => self.recordings.push(*e),
+            }
+        }
+        if r.commands_taken >= self.record_sent {
+            self.record_active = r.active().map(|a| a.name.to_string());
+        }
+    }
+
+    /// The logger exited: a recording it was writing ends failed, its
+    /// `.part` file readable up to its last checkpoint; a new logger
+    /// counts its commands from 0.
+    pub(super) fn logger_exited(&mut self, reason: &str) {
+        let n = self.recordings.n as usize;
+        let mut failed = Vec::new();
+        for e in &mut self.recordings.recordings[..n.min(shared_types::MAX_RECORDINGS)] {
+            if e.is_active() || e.recording_state() == Some(shared_types::RecordingState::Stopping)
+            {
+                e.state = shared_types::RecordingState::Failed.code();
+                e.reason = FixedStr::new(&format!(
+                    "the logger exited while recording ({reason}): {} holds it up to its last checkpoint (at most 100 ms before)",
+                    e.file
+                ));
+                failed.push(e.name.to_string());
+            }
+        }
+        for name in failed {
+            self.log(
+                "cell",
+                format!("recording '{name}' failed: the logger exited while writing it"),
+            );
+            self.died_in.push(name);
+        }
+        self.record_sent = 0;
+        self.record_active = None;
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn send(
         &mut self,
@@ -304,6 +452,7 @@ impl Core {
             not_taken: not_taken.into(),
             queue,
             kind,
+            record: (kind == CommandKind::RecordStart).then(|| text.clone()),
         });
         self.out.push(Action::SendCommand {
             kind,
@@ -322,6 +471,14 @@ impl Core {
                 self.queued.push(f);
             }
             match p.kind {
+                CommandKind::RecordStart => {
+                    self.record_sent += 1;
+                    self.record_active = p.record;
+                }
+                CommandKind::RecordStop => {
+                    self.record_sent += 1;
+                    self.record_active = None;
+                }
                 CommandKind::DemoStart => {
                     self.demo_sent += 1;
                     self.demo_active = true;

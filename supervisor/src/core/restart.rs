@@ -59,6 +59,9 @@ impl Core {
         p.last_exit = reason.clone();
         p.exits.push(reason.clone());
         let name = p.name.clone();
+        if p.cfg.role == runtime::config::Role::Logger {
+            self.logger_exited(&reason);
+        }
         if self.stopping() {
             self.procs[i].state = SupervisedState::Stopped;
             self.log(&name, format!("stopped: {reason}"));

@@ -1651,3 +1651,160 @@ fn demo_commands_are_refused_by_the_cell_state_and_a_start_counts_until_robot_io
         r.message
     );
 }
+
+#[test]
+fn record_commands_are_checked_and_a_recording_the_logger_died_in_ends_failed() {
+    use shared_types::{Recording, RecordingState, RecordingStatus};
+    let start = |name: &str| Request::RecordStart {
+        name: name.into(),
+        file: format!("/rec/{name}.mcap"),
+    };
+    let mut c = Cell::new();
+    c.start();
+    // Nothing under way: a stop is refused.
+    let r = c.command("record stop", Request::RecordStop);
+    assert_eq!(r.ok, 0);
+    assert_eq!(
+        r.message.as_str(),
+        "no recording is under way; start one: record start [NAME]"
+    );
+    let r = c.command("record start r1", start("r1"));
+    assert_eq!(r.ok, 1, "{}", r.message);
+    assert!(
+        r.message
+            .as_str()
+            .starts_with("recording 'r1' to /rec/r1.mcap (written as /rec/r1.mcap.part"),
+        "{}",
+        r.message
+    );
+    assert_eq!(
+        c.sent[0],
+        (CommandKind::RecordStart, 0, [0.0; 4], "r1".to_string())
+    );
+    // The logger has not said so yet: a second start is refused all the same.
+    c.on(Event::Recordings(Box::default()));
+    let r = c.command("record start r2", start("r2"));
+    assert_eq!(r.ok, 0);
+    assert!(
+        r.message
+            .as_str()
+            .starts_with("recording 'r1' is under way"),
+        "{}",
+        r.message
+    );
+    // The logger reports it: listed in the status.
+    let mut s = RecordingStatus {
+        commands_taken: 1,
+        ..RecordingStatus::default()
+    };
+    s.push(Recording {
+        name: FixedStr::new("r1"),
+        file: FixedStr::new("/rec/r1.mcap.part"),
+        state: RecordingState::Recording.code(),
+        parts: 1,
+        messages: 250,
+        bytes: 9000,
+        ..Recording::default()
+    });
+    c.on(Event::Recordings(Box::new(s)));
+    let listed = c.core.status().recordings;
+    assert_eq!(listed.list().len(), 1);
+    assert_eq!(listed.list()[0].messages, 250);
+    let r = c.command("record start r2", start("r2"));
+    assert!(
+        r.message
+            .as_str()
+            .contains("(/rec/r1.mcap.part, 250 messages, recording)"),
+        "{}",
+        r.message
+    );
+    // Stop: sent, and no longer under way before the logger says so.
+    let r = c.command("record stop", Request::RecordStop);
+    assert_eq!(r.ok, 1, "{}", r.message);
+    assert_eq!(c.sent[1].0, CommandKind::RecordStop);
+    let r = c.command("record stop", Request::RecordStop);
+    assert_eq!(r.ok, 0);
+    assert!(
+        r.message
+            .as_str()
+            .starts_with("no recording is under way (the last one, 'r1', recording: /rec/r1.mcap.part)"),
+        "{}",
+        r.message
+    );
+    s.commands_taken = 2;
+    let e = s.get_mut("r1").unwrap();
+    e.state = RecordingState::Done.code();
+    e.file = FixedStr::new("/rec/r1.mcap");
+    c.on(Event::Recordings(Box::new(s)));
+    // A second recording; the logger is killed while writing it.
+    assert_eq!(c.command("record start r2", start("r2")).ok, 1);
+    s.commands_taken = 3;
+    s.push(Recording {
+        name: FixedStr::new("r2"),
+        file: FixedStr::new("/rec/r2.mcap.part"),
+        state: RecordingState::Recording.code(),
+        ..Recording::default()
+    });
+    c.on(Event::Recordings(Box::new(s)));
+    let pid = c.pid("logger");
+    c.exit(pid, ExitKind::Signal(libc::SIGKILL));
+    let listed = c.core.status().recordings;
+    let r2 = listed.list()[1];
+    assert_eq!(r2.recording_state(), Some(RecordingState::Failed));
+    assert!(
+        r2.reason
+            .as_str()
+            .starts_with("the logger exited while recording (killed by signal 9")
+            && r2.reason.as_str().contains("/rec/r2.mcap.part holds it up to its last checkpoint"),
+        "{}",
+        r2.reason
+    );
+    assert_eq!(
+        listed.list()[0].recording_state(),
+        Some(RecordingState::Done)
+    );
+    // Its last sample, read late, does not bring it back; a new start waits
+    // for the logger to run again.
+    c.on(Event::Recordings(Box::new(s)));
+    assert_eq!(
+        c.core.status().recordings.list()[1].recording_state(),
+        Some(RecordingState::Failed)
+    );
+    let r = c.command("record start r3", start("r3"));
+    assert_eq!(r.ok, 0);
+    assert!(
+        r.message.as_str().contains("a recording needs it running"),
+        "{}",
+        r.message
+    );
+    // The new logger counts its commands from 0, and lists only its own.
+    c.run(3000);
+    assert_eq!(c.state("logger"), SupervisedState::Running);
+    c.on(Event::Recordings(Box::default()));
+    assert_eq!(c.command("record start r3", start("r3")).ok, 1);
+    let mut fresh = RecordingStatus {
+        commands_taken: 1,
+        ..RecordingStatus::default()
+    };
+    fresh.push(Recording {
+        name: FixedStr::new("r3"),
+        state: RecordingState::Recording.code(),
+        ..Recording::default()
+    });
+    c.on(Event::Recordings(Box::new(fresh)));
+    let names: Vec<String> = c
+        .core
+        .status()
+        .recordings
+        .list()
+        .iter()
+        .map(|r| r.name.to_string())
+        .collect();
+    assert_eq!(names, ["r1", "r2", "r3"]);
+    assert!(
+        c.command("record start r4", start("r4"))
+            .message
+            .as_str()
+            .starts_with("recording 'r3' is under way")
+    );
+}
