@@ -62,6 +62,17 @@ pub enum Cmd {
     /// Trains on recorded presses (--data, CSV) or on synthetic ones. Without
     /// --window, the paper's search chooses n_pre and n_post.
     Train(TrainArgs),
+    /// Training data from recordings: `dataset from-mcap REC.mcap --out
+    /// presses.csv` cuts the presses of a recording into the CSV `snapcell
+    /// train --data` reads.
+    ///
+    /// Exit status: 0 on success, 2 for a bad input (the file and the row
+    /// or seq named; nothing written), 1 for any other failure.
+    Dataset {
+        /// What to do.
+        #[command(subcommand)]
+        cmd: DatasetCmd,
+    },
     /// Validate a config and print the start order (without CONFIG: the built-in default cell).
     ///
     /// With --host: report what this machine gives the config's 250 Hz path
@@ -111,7 +122,8 @@ pub enum Cmd {
         timeout: Duration,
     },
     /// Send a command to a running cell (`status`, `stop`, `perturb`, `dmp
-    /// run FILE`, `swap classifier MODEL`, `restart NAME`).
+    /// run FILE`, `swap classifier MODEL`, `restart NAME`, `demo ...`,
+    /// `record start [NAME]`, `record stop`).
     Ctl {
         /// Instance name.
         #[arg(long, default_value = "default")]
@@ -300,6 +312,34 @@ pub struct EgmRobotArgs {
     /// a list that starts negative as --start=-10,30); default all 0.
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub start: Vec<f64>,
+}
+
+/// `snapcell dataset ...`.
+#[derive(Subcommand)]
+pub enum DatasetCmd {
+    /// Cut the presses of an MCAP recording into training presses: one
+    /// episode per /press_result, from its start_seq to its stop_seq and
+    /// --tail states more, the joint torques of /joint_state; the snap
+    /// labelled from the recording's /snap_truth (the simulator's ground
+    /// truth) or from --labels (which win where both are).
+    FromMcap(FromMcapArgs),
+}
+
+/// `snapcell dataset from-mcap`.
+#[derive(Args)]
+pub struct FromMcapArgs {
+    /// The recording (.mcap, or a .mcap.part a killed logger left).
+    pub recording: PathBuf,
+    /// Labels file (`# snapcell labels v1`: press,start_seq,end_seq,snap_seq).
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// The presses CSV to write (atomically; `snapcell train --data` reads it).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Joint states after a press's stop_seq that its episode keeps (the
+    /// detector's n_post after a snap that stopped it).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=100_000))]
+    pub tail: u32,
 }
 
 /// `snapcell train`.

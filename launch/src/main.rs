@@ -5,6 +5,7 @@ mod bench_cmd;
 mod cli;
 mod client;
 mod config_cmd;
+mod dataset_cmd;
 mod dmp_cmd;
 mod egm_cmd;
 mod from_run;
@@ -18,7 +19,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use cli::{Cli, Cmd, ConfigCmd};
+use cli::{Cli, Cmd, ConfigCmd, DatasetCmd};
 use config_cmd::Source;
 
 /// Exit status of usage and config errors.
@@ -39,6 +40,9 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::Bench(args) => bench_cmd::run(args),
         Cmd::BenchPong { service, busy } => bench_cmd::pong(&service, busy),
         Cmd::Train(args) => train_cmd::run(args),
+        Cmd::Dataset {
+            cmd: DatasetCmd::FromMcap(args),
+        } => dataset_cmd::run(&args),
         Cmd::Dmp { cmd } => dmp_cmd::run(cmd),
         Cmd::EgmRobot(args) => egm_cmd::run(args),
         Cmd::Check {

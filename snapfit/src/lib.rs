@@ -10,6 +10,7 @@
 pub mod dataset;
 pub mod detector;
 pub mod kinematics;
+pub mod labels;
 pub mod metrics;
 pub mod model;
 pub mod rnn;
