@@ -88,7 +88,10 @@ pub fn read(path: &Path) -> Result<Recorded, Bad> {
     use mcap::records::Record;
     let bytes = std::fs::read(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
     if !bytes.starts_with(MCAP_MAGIC) {
-        return Err(bad(path, "not an MCAP file (it does not begin with the MCAP magic)"));
+        return Err(bad(
+            path,
+            "not an MCAP file (it does not begin with the MCAP magic)",
+        ));
     }
     let partial = path.to_string_lossy().ends_with(".part");
     let reader = ChunkFlattener::new_with_options(&bytes, Options::IgnoreEndMagic.into())
@@ -323,7 +326,10 @@ pub fn extract(
             if t.len() != n {
                 return Err(bad(
                     path,
-                    format!("/joint_state seq {seq}: {} torques, the first state has {n}", t.len()),
+                    format!(
+                        "/joint_state seq {seq}: {} torques, the first state has {n}",
+                        t.len()
+                    ),
                 ));
             }
             let mut v = [0.0; MAX_CH];
@@ -385,7 +391,10 @@ pub fn extract(
     if out.episodes.is_empty() {
         return Err(bad(
             path,
-            format!("no press is whole in the recording: {}", out.left_out.join("; ")),
+            format!(
+                "no press is whole in the recording: {}",
+                out.left_out.join("; ")
+            ),
         ));
     }
     Ok(out)
@@ -405,7 +414,8 @@ pub fn from_mcap(a: &FromMcapArgs) -> Result<String, Bad> {
     let rec = read(&a.recording)?;
     let rows = match &a.labels {
         Some(f) => {
-            let text = std::fs::read_to_string(f).map_err(|e| bad(f, format!("cannot read: {e}")))?;
+            let text =
+                std::fs::read_to_string(f).map_err(|e| bad(f, format!("cannot read: {e}")))?;
             Some(snapfit::labels::from_csv(&text).map_err(|e| bad(f, e))?)
         }
         None => None,
@@ -516,7 +526,12 @@ mod tests {
     /// A recording of states `states` (less `skip`), presses 0 (states
     /// 20..=40) and 1 (60..=80), and with `truth` the simulator's events:
     /// press 0 snaps at 35, press 1 only touches.
-    fn record(dir: &Path, states: std::ops::RangeInclusive<u64>, skip: &[u64], truth: bool) -> PathBuf {
+    fn record(
+        dir: &Path,
+        states: std::ops::RangeInclusive<u64>,
+        skip: &[u64],
+        truth: bool,
+    ) -> PathBuf {
         let mut log = McapLog::create(dir, "rec", BTreeMap::new(), 0).unwrap();
         for seq in states {
             if skip.contains(&seq) {
@@ -535,10 +550,12 @@ mod tests {
                 log.snap_truth(&snap(35)).unwrap();
             }
             if seq == 40 {
-                log.press_result(&press(0, 20, 40, PressResult::SNAP)).unwrap();
+                log.press_result(&press(0, 20, 40, PressResult::SNAP))
+                    .unwrap();
             }
             if seq == 80 {
-                log.press_result(&press(1, 60, 80, PressResult::TIMEOUT)).unwrap();
+                log.press_result(&press(1, 60, 80, PressResult::TIMEOUT))
+                    .unwrap();
             }
         }
         log.finish().unwrap()
@@ -591,7 +608,10 @@ mod tests {
         let x = extract(&rec, &path, Some(&l), 10).unwrap();
         assert_eq!((x.from_labels, x.from_truth), (2, 0));
         assert!(x.disagree.is_empty());
-        assert_eq!((x.episodes[0].tau.len(), x.episodes[0].snap), (28, Some(15)));
+        assert_eq!(
+            (x.episodes[0].tau.len(), x.episodes[0].snap),
+            (28, Some(15))
+        );
         assert_eq!(x.episodes[0].tau[15][0], 33.0);
         assert_eq!((x.episodes[1].tau.len(), x.episodes[1].snap), (31, None));
         // An unlabelled press without truth is refused, naming it.
@@ -612,7 +632,11 @@ mod tests {
         let l = Labels { file, rows: &rows };
         let x = extract(&rec, &tpath, Some(&l), 10).unwrap();
         assert_eq!(x.disagree, [(0, Some(33), Some(35))]);
-        assert_eq!(x.episodes[0].snap, Some(15), "the label's 33, not the truth's 35");
+        assert_eq!(
+            x.episodes[0].snap,
+            Some(15),
+            "the label's 33, not the truth's 35"
+        );
         // A labelled press and one from the truth.
         let l = Labels {
             file,
@@ -660,7 +684,13 @@ mod tests {
         );
         // A gap outside every episode is fine.
         let ok = record(&dir.path().join("o"), 1..=200, &[5, 150], true);
-        assert_eq!(extract(&read(&ok).unwrap(), &ok, None, 10).unwrap().episodes.len(), 2);
+        assert_eq!(
+            extract(&read(&ok).unwrap(), &ok, None, 10)
+                .unwrap()
+                .episodes
+                .len(),
+            2
+        );
     }
 
     #[test]
@@ -686,7 +716,10 @@ mod tests {
         let csv = dir.path().join("presses.csv");
         std::fs::write(&csv, "# snapcell presses v1\n").unwrap();
         let Bad(m) = read(&csv).unwrap_err();
-        assert!(m.ends_with("presses.csv: not an MCAP file (it does not begin with the MCAP magic)"), "{m}");
+        assert!(
+            m.ends_with("presses.csv: not an MCAP file (it does not begin with the MCAP magic)"),
+            "{m}"
+        );
         // A finished recording cut short: refused; as a .part it is read.
         let path = record(dir.path(), 1..=200, &[], true);
         let bytes = std::fs::read(&path).unwrap();
@@ -694,7 +727,10 @@ mod tests {
             let short = dir.path().join("short.mcap");
             std::fs::write(&short, &bytes[..cut]).unwrap();
             let Bad(m) = read(&short).unwrap_err();
-            assert!(m.contains("short.mcap: ") && m.contains("truncated"), "{cut}: {m}");
+            assert!(
+                m.contains("short.mcap: ") && m.contains("truncated"),
+                "{cut}: {m}"
+            );
         }
         // States out of order.
         let mut log = McapLog::create(&dir.path().join("x"), "rec", BTreeMap::new(), 0).unwrap();
@@ -703,7 +739,10 @@ mod tests {
         }
         let odd = log.finish().unwrap();
         let Bad(m) = read(&odd).unwrap_err();
-        assert!(m.ends_with("/joint_state seq 3 after seq 4: the states are out of order"), "{m}");
+        assert!(
+            m.ends_with("/joint_state seq 3 after seq 4: the states are out of order"),
+            "{m}"
+        );
     }
 
     #[test]
@@ -713,7 +752,8 @@ mod tests {
         for seq in 1..=100 {
             log.joint_state(&state(seq)).unwrap();
             if seq == 40 {
-                log.press_result(&press(0, 20, 40, PressResult::SNAP)).unwrap();
+                log.press_result(&press(0, 20, 40, PressResult::SNAP))
+                    .unwrap();
                 log.snap_truth(&snap(35)).unwrap();
             }
             if seq % 25 == 0 {
@@ -726,6 +766,9 @@ mod tests {
         let rec = read(&part).unwrap();
         assert_eq!(rec.states.len(), 100);
         let x = extract(&rec, &part, None, 50).unwrap();
-        assert_eq!((x.episodes[0].tau.len(), x.episodes[0].snap), (71, Some(15)));
+        assert_eq!(
+            (x.episodes[0].tau.len(), x.episodes[0].snap),
+            (71, Some(15))
+        );
     }
 }

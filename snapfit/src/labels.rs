@@ -97,7 +97,10 @@ pub fn from_csv(text: &str) -> Result<Vec<Label>, LabelsError> {
         }
         let f: Vec<&str> = l.split(',').map(str::trim).collect();
         if f.len() != 4 {
-            return Err(err(line, format!("{} fields, expected 4 ({LABELS_HEADER})", f.len())));
+            return Err(err(
+                line,
+                format!("{} fields, expected 4 ({LABELS_HEADER})", f.len()),
+            ));
         }
         let num = |i: usize, name: &str| -> Result<u64, LabelsError> {
             f[i].parse::<u64>().map_err(|_| {
@@ -127,7 +130,9 @@ pub fn from_csv(text: &str) -> Result<Vec<Label>, LabelsError> {
         {
             return Err(err(
                 line,
-                format!("press {press}: snap_seq {s} is outside its states {start_seq}..={end_seq}"),
+                format!(
+                    "press {press}: snap_seq {s} is outside its states {start_seq}..={end_seq}"
+                ),
             ));
         }
         if let Some(prev) = out.last()
@@ -193,7 +198,11 @@ mod tests {
         assert_eq!(bad("# snapcell labels v1", "x").line, 1);
         let e = bad("snap_seq", "peak");
         assert_eq!(e.line, 2);
-        assert!(e.message.starts_with("header 'press,start_seq,end_seq,peak'"), "{e}");
+        assert!(
+            e.message
+                .starts_with("header 'press,start_seq,end_seq,peak'"),
+            "{e}"
+        );
         assert_eq!(
             bad("0,1100", "x,1100").to_string(),
             "line 3: column press: 'x' is not a whole number"

@@ -429,7 +429,10 @@ mod tests {
             (r[0]["name"].as_str(), r[0]["state"].as_str()),
             (Some("r1"), Some("done"))
         );
-        assert_eq!((r[0]["messages"].as_u64(), r[0]["bytes"].as_u64()), (Some(1200), Some(56_000)));
+        assert_eq!(
+            (r[0]["messages"].as_u64(), r[0]["bytes"].as_u64()),
+            (Some(1200), Some(56_000))
+        );
         assert_eq!(r[0]["reason"], serde_json::Value::Null);
         assert_eq!(r[1]["state"], "failed");
         assert_eq!(r[1]["reason"], "the logger exited while recording");

@@ -940,13 +940,20 @@ mod tests {
         assert_eq!(msgs[2].channel.topic, "/press_result");
         let p = body(2);
         assert_eq!(
-            (p["outcome"].as_str(), p["start_seq"].as_u64(), p["stop_seq"].as_u64()),
+            (
+                p["outcome"].as_str(),
+                p["start_seq"].as_u64(),
+                p["stop_seq"].as_u64()
+            ),
             (Some("snap"), Some(1100), Some(1240))
         );
         // Every field of a message is in its schema, and required.
         for (i, title) in [(1, "snapcell.SnapTruth"), (2, "snapcell.PressResult")] {
             let schema = msgs[i].channel.schema.as_ref().unwrap();
-            assert_eq!((schema.name.as_str(), schema.encoding.as_str()), (title, "jsonschema"));
+            assert_eq!(
+                (schema.name.as_str(), schema.encoding.as_str()),
+                (title, "jsonschema")
+            );
             let s: Value = serde_json::from_slice(&schema.data).unwrap();
             let mut keys: Vec<&String> = s["properties"].as_object().unwrap().keys().collect();
             let mut fields: Vec<&String> = body(i).as_object().unwrap().keys().collect();

@@ -220,9 +220,9 @@ impl Recordings {
             ..Recording::default()
         };
         let result = match (&self.dir, &self.active) {
-            (None, _) => Err(
-                "no [logger] directory in the cell config: nothing is recorded".to_string(),
-            ),
+            (None, _) => {
+                Err("no [logger] directory in the cell config: nothing is recorded".to_string())
+            }
             (Some(_), Some((other, _))) => Err(format!(
                 "recording '{other}' is under way: stop it first (record stop)"
             )),

@@ -355,7 +355,8 @@ impl Writer {
         {
             tracing::error!("the MCAP writer thread panicked");
             self.status.faults.fetch_add(1, Ordering::Relaxed);
-            self.status.set_note("the MCAP writer thread panicked".into());
+            self.status
+                .set_note("the MCAP writer thread panicked".into());
             self.status.set_failed();
         }
     }
@@ -630,9 +631,7 @@ impl Thread {
         for (i, r) in self.status.recorded.iter().enumerate() {
             r.store(self.done[i], Ordering::Relaxed);
         }
-        self.status
-            .bytes
-            .store(self.done_bytes, Ordering::Relaxed);
+        self.status.bytes.store(self.done_bytes, Ordering::Relaxed);
         self.status.set_state(WriterState::Stopped);
     }
 }

@@ -1725,9 +1725,9 @@ fn record_commands_are_checked_and_a_recording_the_logger_died_in_ends_failed() 
     let r = c.command("record stop", Request::RecordStop);
     assert_eq!(r.ok, 0);
     assert!(
-        r.message
-            .as_str()
-            .starts_with("no recording is under way (the last one, 'r1', recording: /rec/r1.mcap.part)"),
+        r.message.as_str().starts_with(
+            "no recording is under way (the last one, 'r1', recording: /rec/r1.mcap.part)"
+        ),
         "{}",
         r.message
     );
@@ -1755,7 +1755,10 @@ fn record_commands_are_checked_and_a_recording_the_logger_died_in_ends_failed() 
         r2.reason
             .as_str()
             .starts_with("the logger exited while recording (killed by signal 9")
-            && r2.reason.as_str().contains("/rec/r2.mcap.part holds it up to its last checkpoint"),
+            && r2
+                .reason
+                .as_str()
+                .contains("/rec/r2.mcap.part holds it up to its last checkpoint"),
         "{}",
         r2.reason
     );
