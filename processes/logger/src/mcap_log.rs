@@ -956,7 +956,8 @@ mod tests {
             );
             let s: Value = serde_json::from_slice(&schema.data).unwrap();
             let mut keys: Vec<&String> = s["properties"].as_object().unwrap().keys().collect();
-            let mut fields: Vec<&String> = body(i).as_object().unwrap().keys().collect();
+            let b = body(i);
+            let mut fields: Vec<&String> = b.as_object().unwrap().keys().collect();
             keys.sort();
             fields.sort();
             assert_eq!(keys, fields, "{title}");
