@@ -441,3 +441,119 @@ fn dataset_from_mcap_writes_what_train_reads_and_refuses_bad_input_writing_nothi
     );
     assert!(!fresh.exists());
 }
+
+/// A live cell running press steps (dmp publishes a `/press_result` as each
+/// ends; there is no simulated part's truth in this cell), recorded on
+/// command; `dataset from-mcap` cuts its presses with a labels file made
+/// from the recording, and refuses without one.
+#[test]
+fn dataset_from_mcap_cuts_the_presses_of_a_live_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let inst = unique_instance("presses");
+    let logger = format!(
+        "[logger]\ndirectory = \"{}\"\nrecord = \"command\"\n",
+        rec.display()
+    );
+    let dmp = "[dmp]\nmode = \"tasks\"\nrepeat = true\n\n[[dmp.tasks]]\nname = \"press\"\nkind = \"press\"\ntimeout_s = 0.6\n\n[[dmp.tasks]]\nname = \"back\"\nkind = \"retract\"\n\n";
+    let config = config_with(&[
+        (
+            "[dmp]\nmode = \"hold\"               # hold | sine (a jog test about the start position)\nsine_amplitude = [0.2]\nsine_period_s = 2.0\n\n",
+            dmp,
+        ),
+        ("[logger]\n", logger.as_str()),
+    ]);
+    let cell = Cell::start(&inst, &config, Some("600s"));
+    cell.wait_running(Duration::from_secs(60));
+    let (code, _, err) = ctl(&inst, &["record", "start", "live"]);
+    assert_eq!(code, 0, "{err}");
+    // About 6 s: a few presses and retracts.
+    wait_recording(&cell, "live", "6 s of the path", |r| r.messages >= 6000);
+    let (code, _, err) = ctl(&inst, &["record", "stop"]);
+    assert_eq!(code, 0, "{err}");
+    wait_recording(&cell, "live", "done", |r| {
+        r.recording_state() == Some(RecordingState::Done)
+    });
+    let file = rec.join("live.mcap");
+    let d = read_mcap(&file, false);
+    let seqs: Vec<u64> = d["messages"]["/joint_state"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["seq"].as_u64().unwrap())
+        .collect();
+    let (first, last) = (seqs[0], *seqs.last().unwrap());
+    let presses = d["messages"]["/press_result"].as_array().unwrap();
+    assert!(!presses.is_empty(), "a press ended while recording");
+    // The presses whole in the recording, labelled: the first as a snap
+    // 20 states after its start, the rest without.
+    let whole: Vec<(u64, u64, u64)> = presses
+        .iter()
+        .map(|p| {
+            (
+                p["index"].as_u64().unwrap(),
+                p["start_seq"].as_u64().unwrap(),
+                p["stop_seq"].as_u64().unwrap(),
+            )
+        })
+        .filter(|&(_, a, _)| a >= first)
+        .map(|(i, a, b)| (i, a, (b + 10).min(last)))
+        .collect();
+    assert!(!whole.is_empty(), "{presses:?} in states {first}..={last}");
+    let mut labels = String::from("# snapcell labels v1\npress,start_seq,end_seq,snap_seq\n");
+    for (k, (i, a, b)) in whole.iter().enumerate() {
+        let snap = if k == 0 {
+            (a + 20).to_string()
+        } else {
+            String::new()
+        };
+        labels.push_str(&format!("{i},{a},{b},{snap}\n"));
+    }
+    let labels_file = dir.path().join("labels.csv");
+    std::fs::write(&labels_file, &labels).unwrap();
+    let out = dir.path().join("presses.csv");
+    let f = file.to_str().unwrap();
+    let o = out.to_str().unwrap();
+    // Without labels: no truth in this cell, refused.
+    let (code, _, err) = snapcell(&["dataset", "from-mcap", f, "--out", o], None);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("no ground truth in the recording"), "{err}");
+    assert!(!out.exists());
+    // A press that began before the recording (no row) is left out.
+    let (code, stdout, err) = snapcell(
+        &[
+            "dataset",
+            "from-mcap",
+            f,
+            "--labels",
+            labels_file.to_str().unwrap(),
+            "--tail",
+            "10",
+            "--out",
+            o,
+        ],
+        None,
+    );
+    assert_eq!(code, 0, "{err}");
+    let left_out = presses.len() - whole.len();
+    assert_eq!(
+        stdout.matches("left out: press ").count(),
+        left_out,
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!(
+            "labels: 0 from the ground truth, {} from",
+            whole.len()
+        )),
+        "{stdout}"
+    );
+    let eps = snapfit::dataset::from_csv(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(eps.len(), whole.len(), "{stdout}");
+    for (e, (_, a, b)) in eps.iter().zip(&whole) {
+        assert_eq!(e.tau.len() as u64, b - a + 1);
+        assert_eq!(e.n, 7);
+    }
+    assert_eq!(eps[0].snap, Some(20));
+    assert!(eps[1..].iter().all(|e| e.snap.is_none()));
+}
