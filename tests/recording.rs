@@ -535,6 +535,7 @@ fn dataset_from_mcap_cuts_the_presses_of_a_live_recording() {
         None,
     );
     assert_eq!(code, 0, "{err}");
+    println!("{stdout}");
     let left_out = presses.len() - whole.len();
     assert_eq!(
         stdout.matches("left out: press ").count(),
