@@ -115,6 +115,10 @@ pub struct Supervisor {
     references: Sub<MotionReference>,
     /// robot-io's lead-through state.
     demos: Sub<shared_types::DemoStatus>,
+    /// The logger's recordings.
+    recordings: Sub<shared_types::RecordingStatus>,
+    /// The logger's pid, kept after it exited (its last status counts).
+    last_logger_pid: Option<u32>,
     /// dmp's press results and the simulated part's truth (bounded by
     /// [`KEEP`]).
     press_results: Sub<PressResult>,
@@ -248,6 +252,7 @@ impl Supervisor {
         // connection set-up inside a send.
         let references = node.subscriber(MOTION_REFERENCE)?;
         let demos = node.subscriber(shared_types::services::DEMO_STATUS)?;
+        let recordings = node.subscriber(shared_types::services::RECORDING_STATUS)?;
         let press_results = node.subscriber(PRESS_RESULT)?;
         let truths = node.subscriber(SNAP_TRUTH)?;
         let detector_n_pre = match (&cfg.classifier.detector, &cfg.classifier.model) {
@@ -280,6 +285,8 @@ impl Supervisor {
             histograms,
             references,
             demos,
+            recordings,
+            last_logger_pid: None,
             press_results,
             press_log: Vec::new(),
             truths,
@@ -479,6 +486,11 @@ impl Supervisor {
         self.take_presses(robot, dmp, &mut foreign);
         if let Some(d) = foreign.newest(&self.demos, robot) {
             self.dispatch(Event::Demo(Box::new(d)));
+        }
+        let logger = self.role_pid(Role::Logger).or(self.last_logger_pid);
+        self.last_logger_pid = logger;
+        if let Some(r) = foreign.newest(&self.recordings, logger) {
+            self.dispatch(Event::Recordings(Box::new(r)));
         }
         let reference = foreign.newest(&self.references, dmp);
         if let Some(r) = reference {
@@ -869,6 +881,11 @@ impl Supervisor {
         self.take_presses(robot, dmp, &mut foreign);
         if let Some(d) = foreign.newest(&self.demos, robot) {
             self.dispatch(Event::Demo(Box::new(d)));
+        }
+        let logger = self.role_pid(Role::Logger).or(self.last_logger_pid);
+        self.last_logger_pid = logger;
+        if let Some(r) = foreign.newest(&self.recordings, logger) {
+            self.dispatch(Event::Recordings(Box::new(r)));
         }
         if let Some(h) = foreign.newest(&self.histograms, robot) {
             self.last_histogram = Some(h);
