@@ -44,6 +44,7 @@ pub fn start_from(dmp: &mut motion::dmp::Dmp, from: &[f64; MAX_JOINTS]) -> bool 
 
 /// A step of the task sequence.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // a handful per sequence; boxing buys nothing
 pub enum Step {
     /// Run a movement primitive.
     Dmp(Primitive),
@@ -89,6 +90,7 @@ impl From<Primitive> for Step {
 
 /// What runs now.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // one at a time; a box would allocate on the path at each step
 enum Run {
     Dmp(CoupledDmp),
     Press(PressRun),
