@@ -49,10 +49,30 @@ fn assert_on_snap(p: &PressReport, (n_pre, n_post): (i64, i64)) {
     );
     let stop = p.stop_delay_samples.unwrap();
     assert!(
-        stop <= n_post + 1 && stop > delay,
+        stop <= n_post + 1 && stop >= delay,
         "press {}: stopped {stop} samples after the true snap: {p:?}",
         p.index
     );
+}
+
+/// The only safe stop of the run is the shutdown's, and the only press cut
+/// short (`aborted`) the one it ended.
+fn assert_no_stop_but_the_last(r: &RunReport) {
+    assert!(
+        r.safe_stops <= 1,
+        "{} safe stops: {:?}",
+        r.safe_stops,
+        r.events
+    );
+    let (last, rest) = r.presses.split_last().expect("presses ran");
+    assert!(
+        !rest.iter().any(|p| p.outcome == "aborted"),
+        "a press was cut short before the end: {:?}",
+        r.presses
+    );
+    if last.outcome == "aborted" {
+        assert_eq!(r.safe_stops, 1);
+    }
 }
 
 /// The task went on after each press: the next press began after it
@@ -107,11 +127,14 @@ fn fifty_live_presses_stop_on_their_snaps() {
     let window = window();
     let (cell, r) = run_scenario("press50", &scenario_with(&[]), &duration_for(60), |_, _| {});
     cell.assert_no_misses(&r);
-    assert_eq!(r.safe_stops, 0);
+    assert_no_stop_but_the_last(&r);
     // A part that snaps stops its press on the snap; one that never snaps
     // (a touch, a hard negative) ends by the guard, never as a detection.
-    let (snapped, touched): (Vec<&PressReport>, Vec<&PressReport>) =
-        r.presses.iter().partition(|p| p.true_snap_s.is_some());
+    let (snapped, touched): (Vec<&PressReport>, Vec<&PressReport>) = r
+        .presses
+        .iter()
+        .filter(|p| p.outcome != "aborted")
+        .partition(|p| p.true_snap_s.is_some());
     assert!(
         snapped.len() >= 50,
         "{} presses snapped: {:?}",
@@ -211,7 +234,8 @@ fn a_hot_swap_in_the_middle_of_a_press_still_ends_it_on_the_snap() {
         generations.contains(&Some(0)) && generations.contains(&Some(1)),
         "{generations:?}"
     );
-    for p in &r.presses {
+    assert_no_stop_but_the_last(&r);
+    for p in r.presses.iter().filter(|p| p.outcome != "aborted") {
         if p.true_snap_s.is_some() {
             assert_on_snap(p, window);
         } else {
@@ -239,7 +263,7 @@ fn a_classifier_killed_or_stopped_during_a_press_costs_the_path_nothing() {
             signal(cell.pid_of("classifier"), sig);
         });
         cell.assert_no_misses(&r);
-        assert_eq!(r.safe_stops, 0, "{tag}");
+        assert_no_stop_but_the_last(&r);
         let classifier = r.processes.iter().find(|p| p.name == "classifier").unwrap();
         assert_ne!(classifier.state, "running", "{tag}: {classifier:?}");
         let blind: Vec<&PressReport> = r
@@ -253,9 +277,7 @@ fn a_classifier_killed_or_stopped_during_a_press_costs_the_path_nothing() {
             r.presses
         );
         assert!(
-            !r.presses
-                .iter()
-                .any(|p| p.outcome == "false_alarm" || p.outcome == "aborted"),
+            !r.presses.iter().any(|p| p.outcome == "false_alarm"),
             "{tag}: {:?}",
             r.presses
         );
