@@ -226,6 +226,7 @@ fn a_forged_heartbeat_does_not_keep_a_hung_process_alive() {
             n_outputs: 0,
             reserved2: 0,
             outputs: Default::default(),
+            memory: Default::default(),
         });
         let p = cell.process("classifier");
         if p.pid != classifier.pid && p.pid != 0 {

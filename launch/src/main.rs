@@ -21,6 +21,12 @@ use clap::Parser;
 use cli::{Cli, Cmd, ConfigCmd};
 use config_cmd::Source;
 
+/// The allocator of every process of the cell (they all run this
+/// executable): the system's, counting what the 250 Hz thread allocates
+/// after its start-up (`runtime::path_memory`; the heartbeats report it).
+#[global_allocator]
+static ALLOC: runtime::path_memory::CountingAlloc = runtime::path_memory::CountingAlloc;
+
 /// Exit status of usage and config errors.
 const EXIT_USAGE: u8 = runtime::process::EXIT_USAGE;
 

@@ -381,15 +381,15 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
     /// (`None` when it could not be sent): a command that reached nobody
     /// was not taken.
     pub fn send_reaching(&self, value: &T) -> Option<usize> {
-        let reached = match self.publisher.loan_uninit() {
+        let reached = crate::path_memory::ipc(|| match self.publisher.loan_uninit() {
             Ok(sample) => sample.write_payload(*value).send().ok(),
             Err(_) => None,
-        };
+        });
         if reached.is_some() {
             self.counts.on_sent();
             if let Some(n) = &self.notifier {
                 // A full event buffer means the listener is already woken.
-                let _ = n.notify();
+                let _ = crate::path_memory::ipc(|| n.notify());
             }
         } else {
             self.counts.on_failed();
@@ -402,10 +402,12 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
     /// but setting up a connection costs hundreds of microseconds; a cycle
     /// calls this where it has slack, so its sends stay fast.
     pub fn update_connections(&self) {
-        let _ = self.publisher.update_connections();
-        if let Some(n) = &self.notifier {
-            let _ = n.update_connections();
-        }
+        crate::path_memory::ipc(|| {
+            let _ = self.publisher.update_connections();
+            if let Some(n) = &self.notifier {
+                let _ = n.update_connections();
+            }
+        });
     }
 
     /// Samples sent.
@@ -519,7 +521,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
     /// receive failed, which is logged).
     fn next(&self) -> Option<(u32, T)> {
         loop {
-            let sample = match self.subscriber.receive() {
+            let sample = match crate::path_memory::ipc(|| self.subscriber.receive()) {
                 Ok(Some(s)) => s,
                 Ok(None) => return None,
                 Err(e) => {
@@ -585,7 +587,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
     /// Consumes pending wake-ups without blocking; returns how many there were.
     pub fn clear_wakeups(&self) -> u64 {
         match &self.listener {
-            Some(l) => l.try_wait(|_| {}).unwrap_or(0),
+            Some(l) => crate::path_memory::ipc(|| l.try_wait(|_| {})).unwrap_or(0),
             None => 0,
         }
     }
@@ -616,7 +618,16 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
         };
         // SAFETY: one valid pollfd, a valid timespec, no signal mask.
         let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
-        ready > 0 && l.try_wait(|_| {}).is_ok_and(|n| n > 0)
+        ready > 0 && crate::path_memory::ipc(|| l.try_wait(|_| {})).is_ok_and(|n| n > 0)
+    }
+
+    /// The descriptor a poll waits on for this topic's wake-ups.
+    pub fn wakeup_fd(&self) -> Option<i32> {
+        // SAFETY: the descriptor of a listener this subscriber owns; the
+        // caller only polls it.
+        self.listener
+            .as_ref()
+            .map(|l| unsafe { l.file_descriptor().native_handle() })
     }
 
     /// Samples received (admitted or not).
@@ -629,6 +640,12 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Sub<T> {
 pub trait Trigger {
     /// The listener to wait on.
     fn listener(&self) -> Option<&Listener<Svc>>;
+    /// The descriptor a poll waits on for the topic's wake-ups.
+    fn wakeup_fd(&self) -> Option<i32> {
+        // SAFETY: the descriptor of a listener the trigger owns; only polled.
+        self.listener()
+            .map(|l| unsafe { l.file_descriptor().native_handle() })
+    }
     /// Consumes pending wake-ups without blocking; returns how many there were.
     fn clear_wakeups(&self) -> u64;
 }

@@ -19,6 +19,7 @@ pub mod handover;
 pub mod instance_lock;
 pub mod ipc;
 pub mod log_output;
+pub mod path_memory;
 pub mod process;
 pub mod rt;
 pub mod signals;

@@ -33,13 +33,15 @@ use std::rc::Rc;
 
 use shared_types::services::{CELL_STATUS, HEARTBEAT};
 use shared_types::{
-    FixedStr, Heartbeat, InputCount, MAX_INPUTS, MAX_OUTPUTS, OutputCount, ProcessState, Topic,
+    CellMode, FixedStr, Heartbeat, InputCount, MAX_INPUTS, MAX_OUTPUTS, MemoryWatch, OutputCount,
+    ProcessState, Topic,
 };
 
 use crate::clock::monotonic_ns;
 use crate::config::{CellConfig, ConfigError};
 use crate::handover::Handover;
-use crate::ipc::{CellNode, IpcError, Pub, Sub, Svc, Trigger};
+use crate::ipc::{CellNode, IpcError, Pub, Sub, Trigger};
+use crate::path_memory;
 use crate::rt::{self, RealtimeGrant};
 use crate::signals;
 use crate::trust::{self, InputCounters, OutputCounters, Peers, Source};
@@ -51,6 +53,12 @@ pub const CONFIG_ENV: &str = "SNAPCELL_CONFIG_TOML";
 
 /// Exit status for usage and config errors.
 pub const EXIT_USAGE: u8 = 2;
+
+/// Work items a process processes after the cell's start-up ended (the
+/// launcher's status says the cell is no longer starting) before the
+/// allocation watch is armed on its cycle thread: 1 s of the 250 Hz path,
+/// time for every connection of the start-up to be set up.
+pub const WATCH_ARM_AFTER: u64 = 250;
 
 /// The environment variable that names a descriptor (a pipe the launcher
 /// reads once the process has been reaped) on which a process that ends
@@ -232,6 +240,22 @@ pub struct ProcessContext {
     peers: Rc<Peers>,
     inputs: Vec<Rc<InputCounters>>,
     outputs: Vec<Rc<OutputCounters>>,
+    watch: Watch,
+}
+
+/// The allocation watch of the cycle thread (see [`crate::path_memory`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct Watch {
+    /// `processed` when the cell's start-up was first seen to be over.
+    startup_over_at: Option<u64>,
+    /// `processed` when the watch was armed.
+    armed_at: Option<u64>,
+    /// The cycles are over (the loop ended, or the process is stopping):
+    /// the counts were taken and the watch disarmed, so that the shutdown's
+    /// own allocations (ports dropped, the final log lines) are not counted.
+    frozen: bool,
+    /// What the heartbeats report.
+    wire: MemoryWatch,
 }
 
 impl core::fmt::Debug for ProcessContext {
@@ -313,11 +337,52 @@ impl ProcessContext {
     /// process (if any) as its detail, for whoever watches heartbeats (the
     /// launcher takes the reason from the exit note, which cannot be lost).
     pub fn farewell(&mut self, error: Option<&ProcessError>) {
+        self.say_watch();
         self.set_state(ProcessState::Stopping);
         if let Some(e) = error {
             self.set_detail(&e.to_string());
         }
         self.send_heartbeat();
+    }
+
+    /// Logs, once at the end, what the cycle thread allocated and faulted
+    /// after its start-up (the watch is disarmed first: the line allocates).
+    fn say_watch(&mut self) {
+        self.freeze_watch();
+        if self.watch.armed_at.take().is_none() {
+            return;
+        }
+        let w = self.watch.wire;
+        let faults = path_memory::thread_faults().map_or_else(
+            || "page faults unknown".to_string(),
+            |(minor, major)| {
+                format!(
+                    "{} minor and {} major page faults",
+                    minor.saturating_sub(w.minor_faults_at_arm),
+                    major.saturating_sub(w.major_faults_at_arm)
+                )
+            },
+        );
+        tracing::info!(
+            "{}: after start-up, over {} cycles, its cycle thread made {} allocations ({} bytes) \
+             and {} frees{} besides the IPC's own {}, {faults} (memory {})",
+            self.name,
+            w.cycles,
+            w.allocs,
+            w.alloc_bytes,
+            w.frees,
+            if w.has(MemoryWatch::COUNTING) {
+                ""
+            } else {
+                " (NOT counted: the executable's allocator does not count)"
+            },
+            w.ipc_allocs,
+            if w.has(MemoryWatch::LOCKED) {
+                "locked"
+            } else {
+                "not locked"
+            },
+        );
     }
 
     /// Builds the context for `name` with an explicit config.
@@ -359,7 +424,14 @@ impl ProcessContext {
             peers,
             inputs: vec![status_counts],
             outputs: vec![heartbeat_counts],
+            watch: Watch::default(),
         };
+        if ctx.grant.memory_locked {
+            ctx.watch.wire.flags |= MemoryWatch::LOCKED;
+        }
+        if ctx.grant.stack_prefaulted {
+            ctx.watch.wire.flags |= MemoryWatch::STACK_PREFAULTED;
+        }
         ctx.send_heartbeat();
         tracing::info!(
             "{} started in instance '{}' ({})",
@@ -452,9 +524,22 @@ impl ProcessContext {
         self.send_heartbeat();
     }
 
-    /// Sets the state reported in the next heartbeat.
+    /// Sets the state reported in the next heartbeat. Stopping ends the
+    /// cycles the allocation watch counts.
     pub fn set_state(&mut self, state: ProcessState) {
         self.state = state;
+        if state == ProcessState::Stopping {
+            self.freeze_watch();
+        }
+    }
+
+    /// Takes the watch's counts for the last time and disarms it.
+    fn freeze_watch(&mut self) {
+        if self.watch.armed_at.is_some() && !self.watch.frozen {
+            self.watch.wire = self.memory_watch();
+            self.watch.frozen = true;
+            path_memory::disarm();
+        }
     }
 
     /// The state reported in heartbeats.
@@ -463,11 +548,68 @@ impl ProcessContext {
     }
 
     /// Counts processed work items (and moves a ready process to running).
+    ///
+    /// The thread that calls it is the process's cycle thread: once the
+    /// cell's start-up is over and [`WATCH_ARM_AFTER`] more items are
+    /// processed, the allocation watch is armed on it, and every heartbeat
+    /// reports what it allocated since ([`MemoryWatch`]).
     pub fn processed(&mut self, n: u64) {
         self.processed += n;
         if self.state == ProcessState::Ready {
             self.state = ProcessState::Running;
         }
+        if self.watch.armed_at.is_none() {
+            self.maybe_arm();
+        }
+    }
+
+    fn maybe_arm(&mut self) {
+        let at = match self.watch.startup_over_at {
+            Some(at) => at,
+            None => {
+                let over = self
+                    .peers
+                    .newest_mode()
+                    .is_some_and(|m| m != CellMode::Starting);
+                if !over {
+                    return;
+                }
+                self.watch.startup_over_at = Some(self.processed);
+                self.processed
+            }
+        };
+        if self.processed < at + WATCH_ARM_AFTER {
+            return;
+        }
+        let w = &mut self.watch.wire;
+        w.tid = path_memory::gettid();
+        if let Some((minor, major)) = path_memory::thread_faults() {
+            w.minor_faults_at_arm = minor;
+            w.major_faults_at_arm = major;
+        }
+        w.flags |= MemoryWatch::ARMED;
+        // Last: the probe and the counting start from here.
+        if path_memory::arm() {
+            w.flags |= MemoryWatch::COUNTING;
+        }
+        self.watch.armed_at = Some(self.processed);
+    }
+
+    /// What the next heartbeat says of the memory and of the cycle
+    /// thread's allocations since the watch was armed.
+    pub fn memory_watch(&self) -> MemoryWatch {
+        let mut w = self.watch.wire;
+        if let Some(at) = self.watch.armed_at
+            && !self.watch.frozen
+        {
+            let c = path_memory::counts();
+            w.cycles = self.processed - at;
+            w.allocs = c.allocs;
+            w.frees = c.frees;
+            w.alloc_bytes = c.bytes;
+            w.ipc_allocs = c.ipc_allocs;
+        }
+        w
     }
 
     /// Counts a fault.
@@ -510,6 +652,7 @@ impl ProcessContext {
             n_outputs: self.outputs.len().min(MAX_OUTPUTS) as u32,
             reserved2: 0,
             outputs: [OutputCount::default(); MAX_OUTPUTS],
+            memory: self.memory_watch(),
         };
         for (slot, c) in hb.inputs.iter_mut().zip(&self.inputs) {
             *slot = c.to_wire();
@@ -554,40 +697,73 @@ impl ProcessContext {
             process: process.clone(),
             reason,
         };
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(|e| loop_err(format!("{e:?}")))?;
-        let mut guards = Vec::new();
+        // The triggers' event sockets, polled with `ppoll` (a
+        // high-resolution timeout, no allocation; iceoryx2's WaitSet
+        // allocates two vectors per wake-up), and the tick as an absolute
+        // deadline on the monotonic clock.
+        let mut fds = Vec::with_capacity(triggers.len());
         for t in triggers {
-            let l = t
-                .listener()
+            let fd = t
+                .wakeup_fd()
                 .ok_or_else(|| loop_err("a trigger topic has no event".into()))?;
-            guards.push(
-                waitset
-                    .attach_notification(l)
-                    .map_err(|e| loop_err(format!("{e:?}")))?,
-            );
+            fds.push(libc::pollfd {
+                fd,
+                events: libc::POLLIN,
+                revents: 0,
+            });
         }
-        let tick = waitset
-            .attach_interval(self.tick_period())
-            .map_err(|e| loop_err(format!("{e:?}")))?;
-        let heartbeat_every = self.heartbeat_period();
-        let mut last_heartbeat = std::time::Instant::now();
+        let tick_ns = (self.tick_period().as_nanos() as u64).max(1);
+        let heartbeat_every = self.heartbeat_period().as_nanos() as u64;
+        let mut next_tick = monotonic_ns() + tick_ns;
+        let mut last_heartbeat = monotonic_ns();
         let mut stop = false;
         while !stop && !signals::stop_requested() {
-            let mut woke_tick = false;
+            let now = monotonic_ns();
             let mut woke_input = false;
-            let res = waitset.wait_and_process_once(|id| {
-                if id.has_event_from(&tick) {
-                    woke_tick = true;
-                } else {
-                    woke_input = true;
+            if now < next_tick {
+                let wait = next_tick - now;
+                let ts = libc::timespec {
+                    tv_sec: (wait / 1_000_000_000) as libc::time_t,
+                    tv_nsec: (wait % 1_000_000_000) as libc::c_long,
+                };
+                for p in &mut fds {
+                    p.revents = 0;
                 }
-                CallbackProgression::Continue
-            });
-            if let Err(e) = res {
-                return Err(loop_err(format!("{e:?}")));
+                // SAFETY: valid pollfds owned here, a valid timespec, no signal mask.
+                let n = unsafe {
+                    libc::ppoll(
+                        fds.as_mut_ptr(),
+                        fds.len() as libc::nfds_t,
+                        &ts,
+                        core::ptr::null(),
+                    )
+                };
+                if n < 0 {
+                    let e = std::io::Error::last_os_error();
+                    if e.kind() == std::io::ErrorKind::Interrupted {
+                        continue; // a signal: check the stop flag
+                    }
+                    return Err(loop_err(format!("ppoll: {e}")));
+                }
+                if let Some(p) = fds
+                    .iter()
+                    .find(|p| p.revents & (libc::POLLERR | libc::POLLNVAL) != 0)
+                {
+                    return Err(loop_err(format!(
+                        "a trigger's event socket failed (revents {:#x})",
+                        p.revents
+                    )));
+                }
+                woke_input = n > 0;
+            }
+            let now = monotonic_ns();
+            let woke_tick = now >= next_tick;
+            if woke_tick {
+                next_tick += tick_ns;
+                if next_tick <= now {
+                    // Behind by a whole period (a stall): no burst of ticks.
+                    next_tick = now + tick_ns;
+                }
             }
             if woke_input {
                 for t in triggers {
@@ -602,13 +778,13 @@ impl ProcessContext {
                 if handler(self, Wake::Tick) == Flow::Stop {
                     stop = true;
                 }
-                if last_heartbeat.elapsed() + self.tick_period() / 2 >= heartbeat_every {
-                    last_heartbeat = std::time::Instant::now();
+                if now - last_heartbeat + tick_ns / 2 >= heartbeat_every {
+                    last_heartbeat = now;
                     self.send_heartbeat();
                 }
             }
         }
-        drop(guards);
+        self.freeze_watch();
         Ok(())
     }
 

@@ -1,4 +1,5 @@
-//! Real-time options: memory locking, SCHED_FIFO, CPU affinity.
+//! Real-time options: memory locking (and the calling thread's stack
+//! pre-faulted), SCHED_FIFO, CPU affinity.
 //!
 //! Each option is tried once at start-up; where the OS refuses one, the
 //! process says so once and carries on with normal scheduling.
@@ -10,6 +11,8 @@ use crate::config::RealtimeConfig;
 pub struct RealtimeGrant {
     /// Memory locked.
     pub memory_locked: bool,
+    /// The calling thread's stack touched ([`crate::path_memory::prefault_stack`]).
+    pub stack_prefaulted: bool,
     /// SCHED_FIFO priority granted.
     pub fifo_priority: Option<u32>,
     /// CPUs pinned to.
@@ -26,6 +29,12 @@ impl RealtimeGrant {
         let mut parts = Vec::new();
         if self.memory_locked {
             parts.push("memory locked".to_string());
+        }
+        if self.stack_prefaulted {
+            parts.push(format!(
+                "stack pre-faulted {} KiB",
+                crate::path_memory::STACK_PREFAULT / 1024
+            ));
         }
         if let Some(p) = self.fifo_priority {
             parts.push(format!("SCHED_FIFO {p}"));
@@ -68,12 +77,16 @@ pub fn apply(cfg: &RealtimeConfig) -> RealtimeGrant {
         }
     }
     if cfg.lock_memory {
-        // SAFETY: plain syscall with constant flags.
-        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
-            grant.memory_locked = true;
-        } else {
-            grant.refused.push(format!("mlockall: {}", os_error()));
+        // Where it is not granted, not even tried (`lock_refusal` says why):
+        // never a failure.
+        match crate::path_memory::lock_all() {
+            Ok(()) => grant.memory_locked = true,
+            Err(why) => grant.refused.push(format!("mlockall: {why}")),
         }
+        // The cycles run on this thread: its stack's pages are mapped (and
+        // locked, if granted) now, not in a cycle.
+        crate::path_memory::prefault_stack(crate::path_memory::STACK_PREFAULT);
+        grant.stack_prefaulted = true;
     }
     if !cfg.cpu_affinity.is_empty() {
         match CpuSet::of(&cfg.cpu_affinity).pin_calling_thread() {

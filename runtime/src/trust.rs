@@ -301,6 +301,11 @@ impl Peers {
         self.newest.borrow().as_deref().copied()
     }
 
+    /// The cell's mode in the newest status taken so far (no copy of it).
+    pub fn newest_mode(&self) -> Option<shared_types::CellMode> {
+        self.newest.borrow().as_ref().and_then(|s| s.cell_mode())
+    }
+
     /// The newest status taken so far.
     pub fn newest(&self) -> Option<CellStatus> {
         self.newest.borrow().as_deref().copied()

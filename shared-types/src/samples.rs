@@ -540,7 +540,7 @@ pub struct PathMiss {
 /// A liveness and readiness report, sent by every process a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.Heartbeat.v3")]
+#[type_name("snapcell.Heartbeat.v4")]
 pub struct Heartbeat {
     /// The process's name in the cell config.
     pub process: FixedStr<32>,
@@ -573,6 +573,54 @@ pub struct Heartbeat {
     pub reserved2: u32,
     /// What this process sent, and failed to send, of each topic it writes.
     pub outputs: [OutputCount; MAX_OUTPUTS],
+    /// Its memory and the allocations of its cycle thread after start-up.
+    pub memory: MemoryWatch,
+}
+
+/// A process's memory as its heartbeat reports it: whether it is locked,
+/// and what its cycle thread (the one that counts its work, the 250 Hz
+/// thread of a path process) allocated since its start-up ended
+/// (`runtime::path_memory`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct MemoryWatch {
+    /// [`MemoryWatch::LOCKED`], [`MemoryWatch::STACK_PREFAULTED`],
+    /// [`MemoryWatch::ARMED`], [`MemoryWatch::COUNTING`].
+    pub flags: u32,
+    /// The cycle thread's id (`/proc/PID/task/TID`; 0: not armed yet).
+    pub tid: u32,
+    /// Work items processed since the watch was armed.
+    pub cycles: u64,
+    /// Allocations (and reallocations) on the cycle thread since then.
+    pub allocs: u64,
+    /// Frees on the cycle thread since then.
+    pub frees: u64,
+    /// Bytes those allocations asked for.
+    pub alloc_bytes: u64,
+    /// Allocations inside the IPC's own calls (iceoryx2's: a reference
+    /// count per sample it loans), counted apart from `allocs`.
+    pub ipc_allocs: u64,
+    /// The cycle thread's minor page faults when the watch was armed.
+    pub minor_faults_at_arm: u64,
+    /// Its major page faults then.
+    pub major_faults_at_arm: u64,
+}
+
+impl MemoryWatch {
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` was granted.
+    pub const LOCKED: u32 = 1;
+    /// The cycle thread's stack was touched at start-up.
+    pub const STACK_PREFAULTED: u32 = 2;
+    /// The allocation watch is armed on the cycle thread.
+    pub const ARMED: u32 = 4;
+    /// The process's allocator counts (a probe allocation made when the
+    /// watch was armed was counted): zero allocations mean none.
+    pub const COUNTING: u32 = 8;
+
+    /// Whether `flag` is set.
+    pub fn has(&self, flag: u32) -> bool {
+        self.flags & flag != 0
+    }
 }
 
 /// The most topics a process reports in [`Heartbeat::inputs`].

@@ -295,7 +295,7 @@ mod tests {
     #[test]
     fn an_unpinned_path_process_watches_every_cpu() {
         let text = include_str!("../../config/cell.toml").replace(
-            "realtime = { fifo_priority = 60, cpu_affinity = [1] }\n\n[processes.dmp]",
+            "realtime = { fifo_priority = 60, cpu_affinity = [1], lock_memory = true }\n\n[processes.dmp]",
             "realtime = { fifo_priority = 60 }\n\n[processes.dmp]",
         );
         let cfg = CellConfig::parse(&text, "cell.toml").unwrap();

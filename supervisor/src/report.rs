@@ -180,6 +180,73 @@ pub struct ProcessReport {
     /// last heartbeat.
     #[serde(default)]
     pub outputs: Vec<runtime::trust::OutputSummary>,
+    /// Its memory (locked?) and what its cycle thread allocated and
+    /// faulted after start-up; `None` if no heartbeat said.
+    #[serde(default)]
+    pub memory: Option<MemoryReport>,
+}
+
+/// A process's memory and its cycle thread after start-up (notes §NN):
+/// from its last heartbeat, and the page faults the launcher read from
+/// `/proc/PID/task/TID/stat` while it ran.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MemoryReport {
+    /// `mlockall` granted.
+    pub locked: bool,
+    /// Its cycle thread's stack touched at start-up.
+    pub stack_prefaulted: bool,
+    /// The allocation watch was armed on the cycle thread (the start-up
+    /// was over).
+    pub watched: bool,
+    /// Its allocator counts (a probe allocation was counted when armed):
+    /// without it, zero allocations prove nothing.
+    pub counting: bool,
+    /// The cycle thread's id.
+    pub cycle_thread: u32,
+    /// Work items (cycles) processed since the watch was armed.
+    pub cycles_watched: u64,
+    /// Allocations on the cycle thread since then.
+    pub allocs: u64,
+    /// Frees on the cycle thread since then.
+    pub frees: u64,
+    /// Bytes those allocations asked for.
+    pub alloc_bytes: u64,
+    /// Allocations inside the IPC's own calls (iceoryx2 0.10 allocates a
+    /// reference count for every sample it loans), counted apart.
+    #[serde(default)]
+    pub ipc_allocs: u64,
+    /// Minor page faults of the cycle thread since then (at the launcher's
+    /// last reading; `None`: never read).
+    pub minor_faults: Option<u64>,
+    /// Major page faults of the cycle thread since then.
+    pub major_faults: Option<u64>,
+}
+
+impl MemoryReport {
+    /// From a heartbeat's watch and the launcher's newest (minor, major)
+    /// reading of the thread's faults; `None` for a watch never reported.
+    pub fn of(w: &shared_types::MemoryWatch, faults: Option<(u64, u64)>) -> Option<Self> {
+        use shared_types::MemoryWatch as W;
+        if w.flags == 0 {
+            return None;
+        }
+        let watched = w.has(W::ARMED);
+        let faults = faults.filter(|_| watched);
+        Some(Self {
+            locked: w.has(W::LOCKED),
+            stack_prefaulted: w.has(W::STACK_PREFAULTED),
+            watched,
+            counting: w.has(W::COUNTING),
+            cycle_thread: w.tid,
+            cycles_watched: w.cycles,
+            allocs: w.allocs,
+            frees: w.frees,
+            alloc_bytes: w.alloc_bytes,
+            ipc_allocs: w.ipc_allocs,
+            minor_faults: faults.map(|(m, _)| m.saturating_sub(w.minor_faults_at_arm)),
+            major_faults: faults.map(|(_, m)| m.saturating_sub(w.major_faults_at_arm)),
+        })
+    }
 }
 
 /// One bucket of the canary's wake-up lateness.

@@ -130,6 +130,9 @@ pub struct Supervisor {
     last_histogram: Option<LatencyHistogram>,
     scheduling: Vec<String>,
     cpu_sampled: Instant,
+    /// The newest (minor, major) page faults of each armed cycle thread:
+    /// by process name, (thread id, faults).
+    thread_faults: HashMap<String, (u32, (u64, u64))>,
     steal_start_ms: f64,
     steal_end_ms: Option<f64>,
     /// Samples refused for their publisher so far.
@@ -277,6 +280,7 @@ impl Supervisor {
             last_histogram: None,
             scheduling: Vec::new(),
             cpu_sampled: Instant::now(),
+            thread_faults: HashMap::new(),
             steal_start_ms: 0.0,
             steal_end_ms: None,
             foreign_samples: 0,
@@ -487,6 +491,7 @@ impl Supervisor {
                 inputs: hb.inputs(),
                 outputs: hb.outputs(),
                 log_dropped: hb.log_dropped,
+                memory: hb.memory,
             }));
         }
         self.on_foreign(&foreign);
@@ -712,6 +717,18 @@ impl Supervisor {
                 self.dispatch(Event::Cpu { pid, cpu_s });
             }
         }
+        // The page faults of each cycle thread whose watch is armed, read
+        // here (not by the thread: no system call in its cycles).
+        // Kept by name, with the thread's id: the report (made once the
+        // processes are gone) takes the last reading of the last instance.
+        for p in self.core.procs() {
+            if let Some(pid) = p.pid
+                && p.memory.has(shared_types::MemoryWatch::ARMED)
+                && let Some(f) = runtime::path_memory::faults_of(pid as u32, p.memory.tid)
+            {
+                self.thread_faults.insert(p.name.clone(), (p.memory.tid, f));
+            }
+        }
     }
 
     fn sleep_tick(&mut self) {
@@ -931,6 +948,13 @@ impl Supervisor {
                 model: p.model.as_ref().map(|m| m.path.clone()),
                 inputs: runtime::trust::summaries(&p.inputs[..p.n_inputs as usize]),
                 outputs: runtime::trust::output_summaries(&p.outputs[..p.n_outputs as usize]),
+                memory: crate::report::MemoryReport::of(
+                    &p.memory,
+                    self.thread_faults
+                        .get(&p.name)
+                        .filter(|(tid, _)| *tid == p.memory.tid)
+                        .map(|(_, f)| *f),
+                ),
             });
         }
         r.cpu_percent_total = r.processes.iter().map(|p| p.cpu_percent).sum();

@@ -1,5 +1,6 @@
 //! dmp: wakes on every joint state and answers it with a motion reference.
 
+use std::fmt::Write as _;
 use std::process::ExitCode;
 
 use crate::generator::{Generator, Mode};
@@ -85,15 +86,19 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     Err(e) => tracing::error!("{e}; the current primitive goes on"),
                 }
             }
-            let detail = match generator.progress() {
-                Some((i, name, n)) => format!(
+            // Formatted in place: the tick runs on the 250 Hz thread, which
+            // allocates nothing after its start-up.
+            let detail = ctx.detail_mut();
+            detail.clear();
+            let _ = match generator.progress() {
+                Some((i, name, n)) => write!(
+                    detail,
                     "primitive {}/{n} '{name}'{}",
                     i + 1,
                     if generator.is_done() { " done" } else { "" }
                 ),
-                None => format!("mode {}", cell.dmp.mode),
+                None => write!(detail, "mode {}", cell.dmp.mode),
             };
-            ctx.set_detail(&detail);
         }
         Flow::Continue
     })

@@ -50,6 +50,8 @@ pub struct Beat<'a> {
     pub outputs: &'a [OutputCount],
     /// Log lines it dropped because its output did not take them.
     pub log_dropped: u64,
+    /// Its memory and its cycle thread's allocations after start-up.
+    pub memory: shared_types::MemoryWatch,
 }
 
 /// What happened in the world.

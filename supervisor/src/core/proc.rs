@@ -80,6 +80,9 @@ pub struct Proc {
     pub faults: u64,
     /// Log lines it reported dropped (its output did not take them).
     pub log_dropped: u64,
+    /// What its last heartbeat said of its memory and its cycle thread's
+    /// allocations after start-up.
+    pub memory: shared_types::MemoryWatch,
     /// Its last status line.
     pub detail: FixedStr<160>,
     /// Valid entries of `inputs`.
@@ -126,6 +129,7 @@ impl Proc {
             processed: 0,
             faults: 0,
             log_dropped: 0,
+            memory: Default::default(),
             detail: FixedStr::empty(),
             n_inputs: 0,
             inputs: [InputCount::default(); MAX_INPUTS],
