@@ -92,9 +92,9 @@ impl Generator {
     }
 
     /// The active primitive (index, name) and how many there are.
-    pub fn progress(&self) -> Option<(usize, String, usize)> {
+    pub fn progress(&self) -> Option<(usize, &str, usize)> {
         match &self.mode {
-            Mode::Tasks(s) => s.active().map(|(i, n)| (i, n.to_string(), s.len())),
+            Mode::Tasks(s) => s.active().map(|(i, n)| (i, n, s.len())),
             _ => None,
         }
     }

@@ -148,10 +148,7 @@ mod tests {
         let (mode, _) = initial_mode(&cfg, None).unwrap();
         let mut g = Generator::new(mode);
         let r = g.step(&state(1, HOME));
-        assert_eq!(
-            (r.primitive, g.progress().unwrap().1.as_str()),
-            (0, "there")
-        );
+        assert_eq!((r.primitive, g.progress().unwrap().1), (0, "there"));
         // Resumed at 1 with the arm at the first goal: "back", starting there.
         let resume = Resume {
             primitive: 1,
@@ -161,7 +158,7 @@ mod tests {
         assert!(warning.is_none());
         let mut g = Generator::new(mode);
         let r = g.step(&state(1, GOAL));
-        assert_eq!((r.primitive, g.progress().unwrap().1.as_str()), (1, "back"));
+        assert_eq!((r.primitive, g.progress().unwrap().1), (1, "back"));
         for j in 0..7 {
             assert!((r.y[j] - GOAL[j]).abs() < 1e-3, "no jump on joint {j}");
         }
@@ -205,7 +202,7 @@ mod tests {
         let mut g = Generator::new(mode);
         g.step(&state(1, GOAL));
         let (i, name, n) = g.progress().unwrap();
-        assert_eq!((i, name.as_str(), n), (1, "reach7", 2));
+        assert_eq!((i, name, n), (1, "reach7", 2));
         // A list cut before the running primitive holds, never goes back.
         let past = Resume {
             primitive: 3,
