@@ -123,6 +123,47 @@ fn a_short_bench_gives_a_complete_consistent_report() {
     assert!(ordered(&r["in_process_us"]));
     assert_eq!(r["in_process_us"]["count"], 500);
 
+    // The limit rows: same run, same scheduling as the raw hop, every sample.
+    let limit = &r["limit"];
+    assert_eq!(limit["scheduling"], r["baseline_scheduling"]);
+    for row in ["timer_wake_us", "event_wake_us", "event_round_trip_us"] {
+        assert!(ordered(&limit[row]), "{row}");
+        assert_eq!(limit[row]["count"], 500, "{row}");
+    }
+    assert!(
+        limit["event_wake_us"]["p50"].as_f64().unwrap()
+            <= limit["event_round_trip_us"]["p50"].as_f64().unwrap()
+    );
+    assert!(
+        limit["event_primitive"]
+            .as_str()
+            .unwrap()
+            .contains("AF_UNIX")
+    );
+    assert!(
+        out.contains("limit (") && out.contains("hop over the limit"),
+        "{out}"
+    );
+    // Each run's hops against the limit and the raw hop follow from the figures.
+    for run in runs {
+        let ex = run["hop_excess"].as_array().unwrap();
+        assert_eq!(ex.len(), 3);
+        for (e, hop) in ex.iter().zip([
+            "robot_io_to_dmp",
+            "dmp_to_controller",
+            "controller_to_robot_io",
+        ]) {
+            let h = &run["report"]["hops_us"][hop];
+            let f = |v: &serde_json::Value| v.as_f64().unwrap();
+            assert_eq!(f(&e["p50_us"]), f(&h["p50"]), "{hop}");
+            assert_eq!(f(&e["p99_us"]), f(&h["p99"]), "{hop}");
+            let wake = &limit["event_wake_us"];
+            assert!((f(&e["excess_p50_us"]) - (f(&h["p50"]) - f(&wake["p50"]))).abs() < 1e-9);
+            assert!((f(&e["excess_p99_us"]) - (f(&h["p99"]) - f(&wake["p99"]))).abs() < 1e-9);
+            assert!((f(&e["over_raw_p50"]) - f(&h["p50"]) / f(&raw["p50"])).abs() < 1e-9);
+        }
+    }
+
     // ratios and targets follow from the figures
     let first = &runs[0]["report"];
     let hop0 =

@@ -89,6 +89,17 @@ fn soak(a: BenchArgs, duration: std::time::Duration) -> ExitCode {
     }
 }
 
+/// The echo side of the event wake-up limit, started by `bench` itself.
+pub fn wake_pong(fd: i32) -> ExitCode {
+    match tools::limit::pong_main(fd) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("snapcell bench-wake-pong: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
 /// The echo side of the raw-hop baseline, started by `bench` itself.
 pub fn pong(service: &str, busy: bool) -> ExitCode {
     match tools::raw_hop::pong_main(service, busy) {

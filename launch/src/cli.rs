@@ -46,6 +46,13 @@ pub enum Cmd {
         #[arg(long)]
         busy: bool,
     },
+    /// (internal) The echo side of the bench's event wake-up limit.
+    #[command(hide = true)]
+    BenchWakePong {
+        /// The inherited socket's descriptor.
+        #[arg(long)]
+        fd: i32,
+    },
     /// The DMP library (Paper I): fit a DMP to a demonstration, roll one
     /// out, list, show and remove entries, form one from a recorded run.
     ///

@@ -44,6 +44,7 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::Sim(args) => sim_cmd::run(args),
         Cmd::Bench(args) => bench_cmd::run(args),
         Cmd::BenchPong { service, busy } => bench_cmd::pong(&service, busy),
+        Cmd::BenchWakePong { fd } => bench_cmd::wake_pong(fd),
         Cmd::Train(args) => train_cmd::run(args),
         Cmd::Dmp { cmd } => dmp_cmd::run(cmd),
         Cmd::EgmRobot(args) => egm_cmd::run(args),

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 use shared_types::CellMode;
 
 use crate::egm_bench::{self, RobotSource, SimController};
+use crate::limit;
 use crate::raw_hop;
 use supervisor::report::{PercentilesUs, RobotLinkReport, RunReport};
 use supervisor::{Supervisor, UpOptions};
@@ -111,6 +112,49 @@ pub struct LoadRun {
     /// report's `robot_link`).
     #[serde(default)]
     pub egm_robot: Option<EgmRobotRun>,
+    /// Each hop of the run against the limit (the cross-process event
+    /// wake-up) and the raw iceoryx2 hop: robot-io→dmp, dmp→controller,
+    /// controller→robot-io.
+    #[serde(default)]
+    pub hop_excess: Vec<HopExcess>,
+}
+
+/// One hop of the cell against the limit and the raw iceoryx2 hop.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct HopExcess {
+    /// Which hop ("robot-io->dmp", ...).
+    pub hop: String,
+    /// The hop's p50 (µs).
+    pub p50_us: f64,
+    /// The hop's p99 (µs).
+    pub p99_us: f64,
+    /// Its p50 minus the event wake-up limit's one-way p50 (µs): what the
+    /// sample path and the process's own work add to the kernel's wake-up.
+    pub excess_p50_us: f64,
+    /// Its p99 minus the limit's one-way p99 (µs).
+    pub excess_p99_us: f64,
+    /// Its p50 over the raw iceoryx2 hop's one-way p50.
+    pub over_raw_p50: f64,
+}
+
+/// The limit rows: what the kernel does at best with the path's
+/// scheduling, measured in the same bench run as the raw hop
+/// ([`crate::limit`]).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Limit {
+    /// The scheduling they ran with (robot-io's, as granted; the same as
+    /// `baseline_scheduling`).
+    pub scheduling: String,
+    /// A bare timer loop at the path's period (`clock_nanosleep`
+    /// TIMER_ABSTIME): how late each wake-up is, as `cyclictest` measures.
+    pub timer_wake_us: PercentilesUs,
+    /// What the event wake-up goes over.
+    pub event_primitive: String,
+    /// A cross-process wake-up without iceoryx2's sample path, one way:
+    /// the sender's stamp → the woken receiver's clock.
+    pub event_wake_us: PercentilesUs,
+    /// Its round trip.
+    pub event_round_trip_us: PercentilesUs,
 }
 
 /// The robot of one run over EGM.
@@ -218,6 +262,9 @@ pub struct BenchReport {
     /// Over EGM (`robot.backend = "egm"`): the link's part.
     #[serde(default)]
     pub egm: Option<EgmBench>,
+    /// The limit rows (timer and event wake-ups with the path's scheduling).
+    #[serde(default)]
+    pub limit: Option<Limit>,
 }
 
 /// CPUs online (not limited by this thread's affinity, which the baseline changes).
@@ -503,6 +550,7 @@ fn run_load(opts: &BenchOptions, load: Load, index: usize) -> Result<LoadRun, St
         p99_change_percent: None,
         histogram_us,
         egm_robot,
+        hop_excess: Vec::new(),
     })
 }
 
@@ -551,8 +599,23 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         busy: opts.busy_poll,
         ..raw_hop::RawHopOptions::default()
     });
+    // The limit rows, back to back with the raw hop, with its scheduling.
+    let timer = limit::timer_wake(Duration::from_nanos(cfg.period_ns()), samples);
+    let wake = limit::event_wake(&limit::EventWakeOptions {
+        samples,
+        pace: Duration::from_nanos(cfg.period_ns()),
+        ..limit::EventWakeOptions::default()
+    });
     restore_normal_scheduling();
     let raw = raw?;
+    let wake = wake?;
+    let limit = Limit {
+        scheduling: grant.summary(),
+        timer_wake_us: timer.percentiles().into(),
+        event_primitive: limit::EVENT_PRIMITIVE.to_string(),
+        event_wake_us: wake.one_way,
+        event_round_trip_us: wake.round_trip,
+    };
     let inproc: PercentilesUs = in_process(cfg, samples.min(1000))?.percentiles().into();
     let codec: Option<PercentilesUs> = match &link {
         Some(_) => Some(
@@ -582,8 +645,11 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
             r.p99_change_percent = Some(100.0 * (r.report.state_to_command_us.p99 - base) / base);
         }
     }
-    let first = &runs.first().ok_or("no load to run")?.report;
     let raw_p50 = raw.one_way.p50.max(1e-3);
+    for r in &mut runs {
+        r.hop_excess = hop_excess(&r.report.hops_us, &limit, raw_p50);
+    }
+    let first = &runs.first().ok_or("no load to run")?.report;
     let hops = [
         first.hops_us.robot_io_to_dmp.p50 / raw_p50,
         first.hops_us.dmp_to_controller.p50 / raw_p50,
@@ -651,7 +717,28 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         ratios,
         targets,
         egm,
+        limit: Some(limit),
     })
+}
+
+/// The three hops of a run against the limit and the raw hop.
+pub fn hop_excess(hops: &supervisor::report::Hops, limit: &Limit, raw_p50: f64) -> Vec<HopExcess> {
+    let w = &limit.event_wake_us;
+    [
+        ("robot-io->dmp", &hops.robot_io_to_dmp),
+        ("dmp->controller", &hops.dmp_to_controller),
+        ("controller->robot-io", &hops.controller_to_robot_io),
+    ]
+    .into_iter()
+    .map(|(hop, h)| HopExcess {
+        hop: hop.to_string(),
+        p50_us: h.p50,
+        p99_us: h.p99,
+        excess_p50_us: h.p50 - w.p50,
+        excess_p99_us: h.p99 - w.p99,
+        over_raw_p50: h.p50 / raw_p50.max(1e-3),
+    })
+    .collect()
 }
 
 fn restore_normal_scheduling() {
@@ -775,6 +862,17 @@ pub fn summary(r: &BenchReport) -> String {
         "raw iceoryx2 hop, one way ({}): p50 {:.0} µs p99 {:.0} µs; three cores in one process: p50 {:.1} µs p99 {:.1} µs\n",
         r.baseline_scheduling, r.raw_hop_us.p50, r.raw_hop_us.p99, r.in_process_us.p50, r.in_process_us.p99
     ));
+    if let Some(l) = &r.limit {
+        out.push_str(&format!(
+            "limit ({}): timer wake-up late p50 {:.0} µs p99 {:.0} µs; cross-process event wake-up, one way ({}): p50 {:.0} µs p99 {:.0} µs\n",
+            l.scheduling,
+            l.timer_wake_us.p50,
+            l.timer_wake_us.p99,
+            l.event_primitive,
+            l.event_wake_us.p50,
+            l.event_wake_us.p99
+        ));
+    }
     out.push_str("load              cycles  misses overruns  e2e p50   p99  p99.9    max   hops p50 (µs)     p99 Δ\n");
     for run in &r.runs {
         let p = &run.report;
@@ -794,6 +892,24 @@ pub fn summary(r: &BenchReport) -> String {
             run.p99_change_percent
                 .map_or_else(|| "-".to_string(), |c| format!("{c:+.0} %"))
         ));
+    }
+    if r.limit.is_some() {
+        out.push_str(
+            "hop over the limit: p50 / p99 (µs), + excess over the event wake-up's p50 / p99, x the raw iceoryx2 hop's p50\n",
+        );
+        for run in &r.runs {
+            let cells: Vec<String> = run
+                .hop_excess
+                .iter()
+                .map(|h| {
+                    format!(
+                        "{} {:.0}/{:.0} ({:+.0}/{:+.0}, {:.2}x)",
+                        h.hop, h.p50_us, h.p99_us, h.excess_p50_us, h.excess_p99_us, h.over_raw_p50
+                    )
+                })
+                .collect();
+            out.push_str(&format!("{:<16} {}\n", run.load.name(), cells.join("  ")));
+        }
     }
     let t = &r.targets;
     let mark = |ok: bool| if ok { "met" } else { "NOT met" };

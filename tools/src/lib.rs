@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod egm_bench;
 pub mod fixtures;
+pub mod limit;
 pub mod paper1;
 pub mod plot;
 pub mod raw_hop;
