@@ -1112,14 +1112,14 @@ mod tests {
     }
 
     #[test]
-    fn the_default_config_asks_cpu_1_and_fifo_61() {
+    fn the_default_config_asks_cpu_1_fifo_61_and_locked_memory() {
         let cfg = Source::BuiltIn.load().unwrap();
         assert_eq!(
             PathNeeds::of(&cfg),
             PathNeeds {
                 cpus: vec![1],
                 fifo_priority: Some(61),
-                lock_memory: false,
+                lock_memory: true,
             }
         );
     }

@@ -491,7 +491,7 @@ impl Supervisor {
                 inputs: hb.inputs(),
                 outputs: hb.outputs(),
                 log_dropped: hb.log_dropped,
-                memory: hb.memory,
+                memory: &hb.memory,
             }));
         }
         self.on_foreign(&foreign);

@@ -51,7 +51,7 @@ pub struct Beat<'a> {
     /// Log lines it dropped because its output did not take them.
     pub log_dropped: u64,
     /// Its memory and its cycle thread's allocations after start-up.
-    pub memory: shared_types::MemoryWatch,
+    pub memory: &'a shared_types::MemoryWatch,
 }
 
 /// What happened in the world.

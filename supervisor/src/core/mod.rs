@@ -497,7 +497,7 @@ impl Core {
         p.processed = b.processed;
         p.faults = b.faults;
         p.log_dropped = b.log_dropped;
-        p.memory = b.memory;
+        p.memory = *b.memory;
         p.detail = b.detail;
         let ready = matches!(
             b.state,

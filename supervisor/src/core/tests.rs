@@ -161,7 +161,7 @@ impl Cell {
             inputs: &[],
             outputs: &[],
             log_dropped: processed / 10,
-            memory: Default::default(),
+            memory: &Default::default(),
         }));
     }
 
@@ -1486,7 +1486,7 @@ fn a_process_running_in_a_fault_is_an_event_and_so_is_its_end() {
             inputs: &[],
             outputs: &[],
             log_dropped: 0,
-            memory: Default::default(),
+            memory: &Default::default(),
         }));
     };
     beat(&mut c, ProcessState::Faulted, "disk-full part=1");
