@@ -22,6 +22,12 @@ use clap::Parser;
 use cli::{Cli, Cmd, ConfigCmd, DatasetCmd};
 use config_cmd::Source;
 
+/// The allocator of every process of the cell (they all run this
+/// executable): the system's, counting what the 250 Hz thread allocates
+/// after its start-up (`runtime::path_memory`; the heartbeats report it).
+#[global_allocator]
+static ALLOC: runtime::path_memory::CountingAlloc = runtime::path_memory::CountingAlloc;
+
 /// Exit status of usage and config errors.
 const EXIT_USAGE: u8 = runtime::process::EXIT_USAGE;
 
@@ -39,6 +45,7 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::Sim(args) => sim_cmd::run(args),
         Cmd::Bench(args) => bench_cmd::run(args),
         Cmd::BenchPong { service, busy } => bench_cmd::pong(&service, busy),
+        Cmd::BenchWakePong { fd } => bench_cmd::wake_pong(fd),
         Cmd::Train(args) => train_cmd::run(args),
         Cmd::Dataset {
             cmd: DatasetCmd::FromMcap(args),
