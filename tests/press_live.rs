@@ -294,3 +294,127 @@ fn a_classifier_killed_or_stopped_during_a_press_costs_the_path_nothing() {
         );
     }
 }
+
+/// `snapcell ctl --instance INST WORDS...`.
+fn ctl(inst: &str, words: &[&str]) -> (i32, String, String) {
+    let mut args = vec!["ctl", "--instance", inst];
+    args.extend_from_slice(words);
+    snapcell(&args, None)
+}
+
+impl PressWatch {
+    /// Waits for `n` more presses to end; returns them.
+    fn presses(&self, n: usize, within: Duration) -> Vec<PressResult> {
+        let t = Instant::now();
+        let mut seen = Vec::new();
+        while seen.len() < n {
+            self.sub.for_each(|r| seen.push(*r));
+            assert!(
+                t.elapsed() < within,
+                "{} of {n} presses ended in {within:?}",
+                seen.len()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        seen
+    }
+}
+
+#[test]
+fn the_detectors_life_cycle_from_a_live_recording_to_a_swapped_in_model() {
+    let window = window();
+    let dir = tempfile::tempdir().unwrap();
+    let rec_dir = dir.path().join("rec");
+    let config = scenario_with(&[(
+        "[logger]\n",
+        &format!(
+            "[logger]\ndirectory = \"{}\"\nrecord = \"command\"\n",
+            rec_dir.display()
+        ),
+    )]);
+    let model = dir.path().join("from-the-cell.toml");
+    let mut swapped_at = None;
+    let (cell, r) = run_scenario("presslife", &config, "240s", |cell, watch| {
+        let inst = &cell.instance;
+        // Record presses of this cell.
+        let (code, out, err) = ctl(inst, &["record", "start", "presses"]);
+        assert_eq!(code, 0, "{out}{err}");
+        let recorded = watch.presses(12, Duration::from_secs(90));
+        let (code, out, err) = ctl(inst, &["record", "stop"]);
+        assert_eq!(code, 0, "{out}{err}");
+        let mcap = rec_dir.join("presses.mcap");
+        let t = Instant::now();
+        while !mcap.exists() {
+            assert!(
+                t.elapsed() < Duration::from_secs(10),
+                "no {}",
+                mcap.display()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        // Its presses, labelled by the simulator's ground truth.
+        let csv = dir.path().join("presses.csv");
+        let (code, out, err) = snapcell(
+            &[
+                "dataset",
+                "from-mcap",
+                mcap.to_str().unwrap(),
+                "--out",
+                csv.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert_eq!(code, 0, "dataset from-mcap: {out}{err}");
+        assert!(out.contains("from the ground truth"), "{out}");
+        // A model of this cell's presses.
+        let (code, out, err) = snapcell(
+            &[
+                "train",
+                "--data",
+                csv.to_str().unwrap(),
+                "--out",
+                model.to_str().unwrap(),
+                "--window",
+                "5,3",
+                "--epochs",
+                "150",
+            ],
+            None,
+        );
+        assert_eq!(code, 0, "train: {out}{err}");
+        let (code, out, err) =
+            snapcell(&["swap", "--instance", inst, model.to_str().unwrap()], None);
+        assert_eq!(code, 0, "swap: {out}{err}");
+        assert!(out.contains("(generation 1)"), "{out}");
+        swapped_at = Some(recorded.len());
+        // The new generation at work on the next parts.
+        watch.presses(8, Duration::from_secs(60));
+        let (code, out, err) = ctl(inst, &["stop"]);
+        assert_eq!(code, 0, "{out}{err}");
+    });
+    cell.assert_no_misses(&r);
+    assert!(swapped_at.is_some());
+    let snaps: Vec<&PressReport> = r
+        .presses
+        .iter()
+        .filter(|p| p.true_snap_s.is_some() && p.outcome != "aborted")
+        .collect();
+    let by_new: Vec<&&PressReport> = snaps.iter().filter(|p| p.generation == Some(1)).collect();
+    assert!(
+        by_new.len() >= 3,
+        "generation 1 ended {} presses: {:?}",
+        by_new.len(),
+        r.presses
+    );
+    for p in &snaps {
+        assert_on_snap(p, window);
+    }
+    assert!(
+        !r.presses.iter().any(|p| p.outcome == "false_alarm"),
+        "{:?}",
+        r.presses
+    );
+    // Once generation 1 decided, it ended every snapping press.
+    let first = snaps.iter().position(|p| p.generation == Some(1)).unwrap();
+    assert!(snaps[first..].iter().all(|p| p.generation == Some(1)));
+}

@@ -29,6 +29,61 @@ pub struct PressSim {
     pub safe_stops: usize,
     /// Positive decisions of the detector.
     pub detections: u64,
+    /// The torque-rate detector (`[classifier]`'s threshold and
+    /// refractory time) run beside, over the same states, deciding nothing
+    /// of the task: per press, its first positive from the press's start
+    /// to its stop + n_post (state seq).
+    pub shadow: Vec<Option<u64>>,
+}
+
+/// How a detector did over the presses of a run, against the truth.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct DetectorScore {
+    /// Presses whose part snapped.
+    pub snaps: usize,
+    /// Of those, detected inside the positive window.
+    pub detected: usize,
+    /// Detections more than n_pre before the true snap, or in a press
+    /// whose part did not snap.
+    pub false_alarms: usize,
+    /// Detection − true snap of the detected ones (samples), sorted.
+    pub delays: Vec<i64>,
+}
+
+impl DetectorScore {
+    /// Scores first detections `first` (one per press) against `presses`.
+    pub fn of(
+        results: &[PressResult],
+        truths: &[SnapTruth],
+        first: &[Option<u64>],
+        (n_pre, n_post): (i64, i64),
+    ) -> Self {
+        let mut s = Self::default();
+        for (i, r) in results.iter().enumerate() {
+            let until = results.get(i + 1).map_or(u64::MAX, |n| n.start_seq);
+            let truth = truths.iter().find(|t| {
+                t.event == SnapTruth::SNAP && (r.start_seq..until).contains(&t.state_seq)
+            });
+            if truth.is_some() {
+                s.snaps += 1;
+            }
+            match (first.get(i).copied().flatten(), truth) {
+                (Some(d), Some(t)) => {
+                    let delay = d as i64 - t.state_seq as i64;
+                    if delay < -n_pre {
+                        s.false_alarms += 1;
+                    } else if delay <= n_post {
+                        s.detected += 1;
+                        s.delays.push(delay);
+                    }
+                }
+                (Some(_), None) => s.false_alarms += 1,
+                _ => {}
+            }
+        }
+        s.delays.sort_unstable();
+        s
+    }
 }
 
 /// Runs the task of `cfg` (mode `tasks`, with its press steps) for `cycles`
@@ -44,6 +99,16 @@ pub fn run(cfg: &CellConfig, cycles: usize) -> Result<PressSim, String> {
         Detector::Rnn(d) => d.model().n_pre,
         _ => 0,
     };
+    let mut shadow_detector = classifier::torque_rate::TorqueRateDetector::new(
+        cfg.classifier.torque_rate_threshold,
+        cfg.dt(),
+        cfg.classifier.refractory_samples,
+    );
+    let n_post = match &detector {
+        Detector::Rnn(d) => d.model().n_post as u64,
+        _ => 0,
+    };
+    let mut shadow_hits = Vec::new();
     let mut results = Vec::new();
     let mut truths = Vec::new();
     let mut pending = None;
@@ -62,7 +127,19 @@ pub fn run(cfg: &CellConfig, cycles: usize) -> Result<PressSim, String> {
         results.extend(generator.take_press_result());
         truths.extend(std::iter::from_fn(|| robot.take_truth()));
         pending = Some(detector.step(&state));
+        if shadow_detector.step(&state).decision == 1 {
+            shadow_hits.push(state.seq);
+        }
     }
+    let shadow = results
+        .iter()
+        .map(|r: &PressResult| {
+            shadow_hits
+                .iter()
+                .copied()
+                .find(|&k| (r.start_seq..=r.stop_seq + n_post).contains(&k))
+        })
+        .collect();
     Ok(PressSim {
         presses: presses(&results, &truths, cfg.dt(), n_pre),
         results,
@@ -70,6 +147,7 @@ pub fn run(cfg: &CellConfig, cycles: usize) -> Result<PressSim, String> {
         cycles,
         safe_stops,
         detections: detector.detections(),
+        shadow,
     })
 }
 
@@ -109,6 +187,22 @@ mod tests {
             sim.presses.len()
         );
         assert_eq!(sim.safe_stops, 0);
+        // The RNN that ended the presses against the torque-rate detector
+        // run beside it over the same states.
+        let rnn: Vec<Option<u64>> = sim
+            .results
+            .iter()
+            .map(|r| (r.outcome == PressResult::SNAP).then_some(r.detection_seq))
+            .collect();
+        let w = (n_pre, n_post);
+        let rnn = DetectorScore::of(&sim.results, &sim.truths, &rnn, w);
+        let rate = DetectorScore::of(&sim.results, &sim.truths, &sim.shadow, w);
+        println!("rnn {rnn:?}\ntorque-rate {rate:?}");
+        assert_eq!((rnn.detected, rnn.false_alarms), (rnn.snaps, 0));
+        assert!(
+            rate.detected < rnn.detected || rate.false_alarms > 0,
+            "{rate:?}"
+        );
         // Deterministic.
         let again = run(&cfg, 250 * 20).unwrap();
         assert_eq!(again.results[..], sim.results[..again.results.len()]);
