@@ -122,12 +122,91 @@ fn run_scenario(
     (cell, r)
 }
 
+/// Presses per scenario before the swap: 50 and more snap (about one part
+/// in six never does).
+const RECORDED: usize = 62;
+
+/// The first and fourth demonstrations in one run: 50 live presses
+/// stopped on their snaps by the shipped model, recorded; then the
+/// detector's life cycle on that recording — `dataset from-mcap` (labels
+/// from the simulator's truth) → `train` → `swap` — and the new generation
+/// ends the next snapping presses on their snaps.
 #[test]
-fn fifty_live_presses_stop_on_their_snaps() {
+fn fifty_live_presses_then_a_model_trained_on_them_takes_over() {
     let window = window();
-    let (cell, r) = run_scenario("press50", &scenario_with(&[]), &duration_for(60), |_, _| {});
+    let dir = tempfile::tempdir().unwrap();
+    let rec_dir = dir.path().join("rec");
+    let config = scenario_with(&[(
+        "[logger]\n",
+        &format!(
+            "[logger]\ndirectory = \"{}\"\nrecord = \"command\"\n",
+            rec_dir.display()
+        ),
+    )]);
+    let model = dir.path().join("from-the-cell.toml");
+    let (cell, r) = run_scenario("press50", &config, "600s", |cell, watch| {
+        let inst = &cell.instance;
+        let (code, out, err) = ctl(inst, &["record", "start", "presses"]);
+        assert_eq!(code, 0, "{out}{err}");
+        watch.presses(RECORDED, Duration::from_secs(300));
+        let (code, out, err) = ctl(inst, &["record", "stop"]);
+        assert_eq!(code, 0, "{out}{err}");
+        let mcap = rec_dir.join("presses.mcap");
+        let t = Instant::now();
+        while !mcap.exists() {
+            assert!(
+                t.elapsed() < Duration::from_secs(10),
+                "no {}",
+                mcap.display()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        // The recorded presses, labelled by the simulator's ground truth.
+        let csv = dir.path().join("presses.csv");
+        let (code, out, err) = snapcell(
+            &[
+                "dataset",
+                "from-mcap",
+                mcap.to_str().unwrap(),
+                "--out",
+                csv.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert_eq!(code, 0, "dataset from-mcap: {out}{err}");
+        assert!(out.contains("from the ground truth"), "{out}");
+        println!("{out}");
+        // A model of this cell's presses, swapped in while the cell runs.
+        let (code, out, err) = snapcell(
+            &[
+                "train",
+                "--data",
+                csv.to_str().unwrap(),
+                "--out",
+                model.to_str().unwrap(),
+                "--window",
+                "5,3",
+            ],
+            None,
+        );
+        assert_eq!(code, 0, "train: {out}{err}");
+        println!("{out}");
+        let (code, out, err) =
+            snapcell(&["swap", "--instance", inst, model.to_str().unwrap()], None);
+        assert_eq!(code, 0, "swap: {out}{err}");
+        assert!(out.contains("(generation 1)"), "{out}");
+        watch.presses(10, Duration::from_secs(120));
+        let (code, out, err) = ctl(inst, &["stop"]);
+        assert_eq!(code, 0, "{out}{err}");
+    });
     cell.assert_no_misses(&r);
     assert_no_stop_but_the_last(&r);
+    assert!(
+        !r.presses.iter().any(|p| p.outcome == "false_alarm"),
+        "{:?}",
+        r.presses
+    );
+    assert_went_on(&r.presses);
     // A part that snaps stops its press on the snap; one that never snaps
     // (a touch, a hard negative) ends by the guard, never as a detection.
     let (snapped, touched): (Vec<&PressReport>, Vec<&PressReport>) = r
@@ -135,33 +214,44 @@ fn fifty_live_presses_stop_on_their_snaps() {
         .iter()
         .filter(|p| p.outcome != "aborted")
         .partition(|p| p.true_snap_s.is_some());
-    assert!(
-        snapped.len() >= 50,
-        "{} presses snapped: {:?}",
-        snapped.len(),
-        r.presses
-    );
     for p in &snapped {
         assert_on_snap(p, window);
-        assert_eq!(p.generation, Some(0));
     }
     for p in &touched {
         assert!(p.outcome == "guard" || p.outcome == "timeout", "{p:?}");
     }
-    assert_went_on(&r.presses);
-    let mut delays: Vec<i64> = snapped
-        .iter()
-        .map(|p| p.stop_delay_samples.unwrap())
-        .collect();
-    delays.sort_unstable();
-    println!(
-        "{} presses, {} snapped: stop delay (samples from the true snap) p50 {} max {}, {} touches",
-        r.presses.len(),
-        snapped.len(),
-        delays[delays.len() / 2],
-        delays[delays.len() - 1],
-        touched.len()
+    let shipped: Vec<&&PressReport> = snapped.iter().filter(|p| p.generation == Some(0)).collect();
+    let retrained: Vec<&&PressReport> =
+        snapped.iter().filter(|p| p.generation == Some(1)).collect();
+    assert!(
+        shipped.len() >= 50,
+        "{} snaps by the shipped model",
+        shipped.len()
     );
+    assert!(
+        retrained.len() >= 5,
+        "{} snaps by the new model: {:?}",
+        retrained.len(),
+        r.presses
+    );
+    // Once generation 1 decided, it ended every snapping press.
+    let first = snapped
+        .iter()
+        .position(|p| p.generation == Some(1))
+        .unwrap();
+    assert!(snapped[first..].iter().all(|p| p.generation == Some(1)));
+    for (name, set) in [("shipped", &shipped), ("retrained", &retrained)] {
+        let mut d: Vec<i64> = set.iter().map(|p| p.stop_delay_samples.unwrap()).collect();
+        d.sort_unstable();
+        println!(
+            "{name}: {} snaps, stop after the true snap (samples) min {} p50 {} max {}",
+            d.len(),
+            d[0],
+            d[d.len() / 2],
+            d[d.len() - 1]
+        );
+    }
+    println!("{} touches, all ended by the guard", touched.len());
 }
 
 /// dmp's press results of a cell, subscribed before the cell starts (a
@@ -318,103 +408,4 @@ impl PressWatch {
         }
         seen
     }
-}
-
-#[test]
-fn the_detectors_life_cycle_from_a_live_recording_to_a_swapped_in_model() {
-    let window = window();
-    let dir = tempfile::tempdir().unwrap();
-    let rec_dir = dir.path().join("rec");
-    let config = scenario_with(&[(
-        "[logger]\n",
-        &format!(
-            "[logger]\ndirectory = \"{}\"\nrecord = \"command\"\n",
-            rec_dir.display()
-        ),
-    )]);
-    let model = dir.path().join("from-the-cell.toml");
-    let mut swapped_at = None;
-    let (cell, r) = run_scenario("presslife", &config, "240s", |cell, watch| {
-        let inst = &cell.instance;
-        // Record presses of this cell.
-        let (code, out, err) = ctl(inst, &["record", "start", "presses"]);
-        assert_eq!(code, 0, "{out}{err}");
-        let recorded = watch.presses(12, Duration::from_secs(90));
-        let (code, out, err) = ctl(inst, &["record", "stop"]);
-        assert_eq!(code, 0, "{out}{err}");
-        let mcap = rec_dir.join("presses.mcap");
-        let t = Instant::now();
-        while !mcap.exists() {
-            assert!(
-                t.elapsed() < Duration::from_secs(10),
-                "no {}",
-                mcap.display()
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        // Its presses, labelled by the simulator's ground truth.
-        let csv = dir.path().join("presses.csv");
-        let (code, out, err) = snapcell(
-            &[
-                "dataset",
-                "from-mcap",
-                mcap.to_str().unwrap(),
-                "--out",
-                csv.to_str().unwrap(),
-            ],
-            None,
-        );
-        assert_eq!(code, 0, "dataset from-mcap: {out}{err}");
-        assert!(out.contains("from the ground truth"), "{out}");
-        // A model of this cell's presses.
-        let (code, out, err) = snapcell(
-            &[
-                "train",
-                "--data",
-                csv.to_str().unwrap(),
-                "--out",
-                model.to_str().unwrap(),
-                "--window",
-                "5,3",
-                "--epochs",
-                "150",
-            ],
-            None,
-        );
-        assert_eq!(code, 0, "train: {out}{err}");
-        let (code, out, err) =
-            snapcell(&["swap", "--instance", inst, model.to_str().unwrap()], None);
-        assert_eq!(code, 0, "swap: {out}{err}");
-        assert!(out.contains("(generation 1)"), "{out}");
-        swapped_at = Some(recorded.len());
-        // The new generation at work on the next parts.
-        watch.presses(8, Duration::from_secs(60));
-        let (code, out, err) = ctl(inst, &["stop"]);
-        assert_eq!(code, 0, "{out}{err}");
-    });
-    cell.assert_no_misses(&r);
-    assert!(swapped_at.is_some());
-    let snaps: Vec<&PressReport> = r
-        .presses
-        .iter()
-        .filter(|p| p.true_snap_s.is_some() && p.outcome != "aborted")
-        .collect();
-    let by_new: Vec<&&PressReport> = snaps.iter().filter(|p| p.generation == Some(1)).collect();
-    assert!(
-        by_new.len() >= 3,
-        "generation 1 ended {} presses: {:?}",
-        by_new.len(),
-        r.presses
-    );
-    for p in &snaps {
-        assert_on_snap(p, window);
-    }
-    assert!(
-        !r.presses.iter().any(|p| p.outcome == "false_alarm"),
-        "{:?}",
-        r.presses
-    );
-    // Once generation 1 decided, it ended every snapping press.
-    let first = snaps.iter().position(|p| p.generation == Some(1)).unwrap();
-    assert!(snaps[first..].iter().all(|p| p.generation == Some(1)));
 }
