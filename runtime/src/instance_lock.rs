@@ -124,24 +124,45 @@ impl AsRawFd for InstanceLock {
 }
 
 /// The holder's pid from the lock file, waiting a little for the holder to
-/// write it (it truncates, then writes, right after it locked).
+/// write it (it truncates, then writes, right after it locked). Until it
+/// has, the file may still name the previous holder, which has ended (the
+/// lock is free only once it has): a pid that names no live process is
+/// not the holder's, and the wait goes on; after [`PID_WAIT`] the last
+/// pid read is the answer.
 fn read_holder(file: &File) -> Option<u32> {
     let t = Instant::now();
+    let mut last = None;
     loop {
         let mut buf = [0u8; 32];
         if let Ok(n) = file.read_at(&mut buf, 0)
             && let Some(pid) = std::str::from_utf8(&buf[..n])
                 .ok()
                 .filter(|s| s.ends_with('\n'))
-                .and_then(|s| s.trim().parse().ok())
+                .and_then(|s| s.trim().parse::<u32>().ok())
         {
-            return Some(pid);
+            if alive(pid) {
+                return Some(pid);
+            }
+            last = Some(pid);
         }
         if t.elapsed() >= PID_WAIT {
-            return None;
+            return last;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
+}
+
+/// Whether `pid` names a live process (one we may not signal counts).
+fn alive(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    if pid <= 0 {
+        return false;
+    }
+    // SAFETY: signal 0 only checks that the process exists.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
 }
 
 #[cfg(test)]
@@ -153,6 +174,32 @@ mod tests {
         let _ = std::fs::remove_dir_all(&p);
         std::fs::create_dir(&p).unwrap();
         p
+    }
+
+    #[test]
+    fn a_stale_pid_of_the_previous_holder_is_not_taken_for_the_new_one() {
+        let d = scratch("previous-holder");
+        let path = d.join("cell.lock");
+        // The previous holder has ended; its pid is still in the file when
+        // the new holder has locked but not yet written its own.
+        let mut gone = std::process::Command::new("true").spawn().unwrap();
+        let dead = gone.id();
+        gone.wait().unwrap();
+        std::fs::write(&path, format!("{dead}\n")).unwrap();
+        let writer = {
+            let path = path.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(60));
+                std::fs::write(&path, format!("{}\n", std::process::id())).unwrap();
+            })
+        };
+        let file = File::open(&path).unwrap();
+        assert_eq!(read_holder(&file), Some(std::process::id()));
+        writer.join().unwrap();
+        // Nobody ever writes: after the wait, the pid that was there.
+        std::fs::write(&path, format!("{dead}\n")).unwrap();
+        assert_eq!(read_holder(&file), Some(dead));
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
