@@ -384,14 +384,6 @@ fn a_classifier_killed_or_stopped_during_a_press_costs_the_path_nothing() {
         );
     }
 }
-
-/// `snapcell ctl --instance INST WORDS...`.
-fn ctl(inst: &str, words: &[&str]) -> (i32, String, String) {
-    let mut args = vec!["ctl", "--instance", inst];
-    args.extend_from_slice(words);
-    snapcell(&args, None)
-}
-
 impl PressWatch {
     /// Waits for `n` more presses to end; returns them.
     fn presses(&self, n: usize, within: Duration) -> Vec<PressResult> {

@@ -21,14 +21,6 @@ fn state_is(s: SupervisedState) -> impl Fn(&shared_types::ProcessStatus) -> bool
 fn mode(cell: &Cell) -> Option<CellMode> {
     cell.status().and_then(|s| s.cell_mode())
 }
-
-/// `snapcell ctl --instance INST WORDS...`.
-fn ctl(inst: &str, words: &[&str]) -> (i32, String, String) {
-    let mut args = vec!["ctl", "--instance", inst];
-    args.extend_from_slice(words);
-    snapcell(&args, None)
-}
-
 /// reach7 with its time constant set to `tau` (s), written to `path`.
 fn write_reach(path: &Path, tau: f64) -> String {
     let mut doc: serde_json::Value = serde_json::from_str(

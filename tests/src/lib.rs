@@ -485,3 +485,27 @@ pub fn assert_smooth(states: &[shared_types::JointState], joints: usize, amax: f
         }
     }
 }
+
+/// Runs the independent reader on `file`; its JSON summary.
+pub fn read_mcap(file: &Path, lenient: bool) -> serde_json::Value {
+    let mut cmd = std::process::Command::new("python3");
+    cmd.arg(repo_file("tests/read_mcap.py"));
+    if lenient {
+        cmd.arg("--lenient");
+    }
+    let out = cmd.arg(file).output().expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "read_mcap.py {}: {}",
+        file.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("the reader prints JSON")
+}
+
+/// `snapcell ctl --instance INST WORDS...`.
+pub fn ctl(inst: &str, words: &[&str]) -> (i32, String, String) {
+    let mut args = vec!["ctl", "--instance", inst];
+    args.extend_from_slice(words);
+    snapcell(&args, None)
+}
