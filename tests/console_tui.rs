@@ -1,97 +1,12 @@
 //! The terminal console in a real terminal (tmux): it shows the running
 //! cell and sends commands to it.
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
+use snapcell_e2e::tmux::Tmux;
 use snapcell_e2e::*;
 
 const RUN: Duration = Duration::from_secs(60);
-
-/// A tmux server of this test alone, killed when dropped.
-struct Tmux {
-    socket: String,
-    session: String,
-}
-
-impl Tmux {
-    fn new(tag: &str, program: &str) -> Self {
-        let t = Tmux {
-            socket: format!("snapcell-{tag}"),
-            session: "console".into(),
-        };
-        let ok = t
-            .cmd(&[
-                "new-session",
-                "-d",
-                "-s",
-                &t.session,
-                "-x",
-                "160",
-                "-y",
-                "40",
-                program,
-            ])
-            .status()
-            .expect("tmux runs (install it: apt-get install tmux)")
-            .success();
-        assert!(ok, "tmux new-session");
-        t
-    }
-
-    fn cmd(&self, args: &[&str]) -> Command {
-        let mut c = Command::new("tmux");
-        c.args(["-L", &self.socket]).args(args);
-        c
-    }
-
-    fn screen(&self) -> String {
-        let out = self
-            .cmd(&["capture-pane", "-p", "-t", &self.session])
-            .output()
-            .unwrap();
-        String::from_utf8_lossy(&out.stdout).into_owned()
-    }
-
-    fn keys(&self, keys: &[&str]) {
-        let mut args = vec!["send-keys", "-t", self.session.as_str()];
-        args.extend_from_slice(keys);
-        assert!(self.cmd(&args).status().unwrap().success());
-    }
-
-    /// Waits until the screen shows every one of `what`.
-    fn wait_for(&self, what: &[&str]) -> String {
-        let t = Instant::now();
-        loop {
-            let s = self.screen();
-            if what.iter().all(|w| s.contains(w)) {
-                return s;
-            }
-            assert!(
-                t.elapsed() < Duration::from_secs(15),
-                "the console never showed {what:?}:\n{s}"
-            );
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-
-    fn alive(&self) -> bool {
-        self.cmd(&["has-session", "-t", &self.session])
-            .stderr(std::process::Stdio::null())
-            .status()
-            .unwrap()
-            .success()
-    }
-}
-
-impl Drop for Tmux {
-    fn drop(&mut self) {
-        let _ = self
-            .cmd(&["kill-server"])
-            .stderr(std::process::Stdio::null())
-            .status();
-    }
-}
 
 #[test]
 fn the_console_shows_the_cell_in_a_terminal_and_commands_it() {

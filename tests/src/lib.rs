@@ -11,6 +11,7 @@ pub use supervisor::misses::MissReport;
 use supervisor::report::RunReport;
 
 pub mod egm_robot;
+pub mod tmux;
 
 /// The default cell config, as shipped.
 pub const DEFAULT_CONFIG: &str = include_str!("../../config/cell.toml");
