@@ -429,3 +429,82 @@ fn a_bench_over_egm_without_a_robot_says_no_robot_message_came() {
         t0.elapsed()
     );
 }
+
+/// With press steps, the bench measures the detection latency end to end:
+/// from the part's true snap to the press step's stop, live and in one
+/// process, beside the torque-rate detector, and the classifier's CPU.
+#[test]
+fn a_bench_of_the_press_task_measures_the_detection_latency() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let config = repo_file("config/scenarios/press.toml");
+    let (code, out, err) = snapcell(
+        &[
+            "bench",
+            "--config",
+            config.to_str().unwrap(),
+            "--duration",
+            "25s",
+            "--load",
+            "none",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("detection, true snap -> press stop (samples of 4 ms; window -5..+3"),
+        "{out}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let d = &r["detection"];
+    assert_eq!(d["window"], serde_json::json!([5, 3]));
+    assert_eq!(d["paper_delay_samples"], 3);
+    // Live: the presses of the bench's run, each true snap stopped on
+    // within the window and n_post + 1 after it, no false alarm.
+    let live = &d["live"];
+    let n = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap();
+    assert!(n(live, "true_snaps") >= 2, "{live}");
+    assert_eq!(n(live, "snap"), n(live, "true_snaps"), "{live}");
+    assert_eq!(
+        (n(live, "missed_snaps"), n(live, "false_alarm")),
+        (0, 0),
+        "{live}"
+    );
+    let stop = &live["stop_delay_samples"];
+    assert!(stop["min"].as_i64().unwrap() >= -5, "{live}");
+    assert!(stop["max"].as_i64().unwrap() <= 4, "{live}");
+    // The same figures in the run's own report.
+    let rep = &r["runs"][0]["report"];
+    assert_eq!(&rep["press_summary"], live);
+    assert_eq!(
+        rep["presses"].as_array().unwrap().len() as u64,
+        n(live, "presses")
+    );
+    assert_eq!(r["targets"]["snaps_stopped_within_n_post_plus_1"], true);
+    let cpu = d["classifier_cpu_percent"].as_f64().unwrap();
+    assert!(cpu > 0.0 && cpu < 50.0, "classifier CPU {cpu} %");
+    // In one process over 200 s of cycles: every snap, no false alarm;
+    // the torque-rate detector over the same states does worse.
+    let inp = &d["in_process"];
+    assert!(n(inp, "true_snaps") >= 50, "{inp}");
+    assert_eq!(
+        (n(inp, "missed_snaps"), n(inp, "false_alarm")),
+        (0, 0),
+        "{inp}"
+    );
+    let rnn = &d["in_process_rnn"];
+    let rate = &d["in_process_torque_rate"];
+    assert_eq!(n(rnn, "detected"), n(inp, "true_snaps"));
+    assert!(
+        n(rate, "detected") < n(rnn, "detected") || n(rate, "false_alarms") > 0,
+        "{rate}"
+    );
+    assert_eq!(
+        rep["misses_judged"]["unexcused"], 0,
+        "{}",
+        rep["misses_judged"]
+    );
+}

@@ -46,8 +46,11 @@ pub fn run(a: SimArgs) -> ExitCode {
         s.max_tau_ratio,
         if s.diverged { "DIVERGED" } else { "stable" }
     );
-    if let Some(p) = &presses {
-        println!("{}", press_line(p));
+    if let Some(s) = presses
+        .as_deref()
+        .and_then(supervisor::report::PressSummary::of)
+    {
+        println!("{}", s.line());
     }
     let written = a
         .out
@@ -131,27 +134,4 @@ fn setup(a: &SimArgs) -> Result<Setup, ExitCode> {
         ))),
         _ => Err(crate::usage("name a scenario (paper2) or --config FILE")),
     }
-}
-
-/// One line on the presses of a run: how many ended how, and the stop's
-/// delay after the true snap (samples).
-pub fn press_line(p: &[supervisor::report::PressReport]) -> String {
-    let count = |o: &str| p.iter().filter(|x| x.outcome == o).count();
-    let mut d: Vec<i64> = p.iter().filter_map(|x| x.stop_delay_samples).collect();
-    d.sort_unstable();
-    let delay = match (d.first(), d.get(d.len() / 2), d.last()) {
-        (Some(lo), Some(mid), Some(hi)) => {
-            format!("; stop after the true snap (samples) min {lo} p50 {mid} max {hi}")
-        }
-        _ => String::new(),
-    };
-    format!(
-        "presses: {} (snap {}, guard {}, timeout {}, aborted {}, false alarm {}){delay}",
-        p.len(),
-        count("snap"),
-        count("guard"),
-        count("timeout"),
-        count("aborted"),
-        count("false_alarm"),
-    )
 }

@@ -52,8 +52,8 @@ pub fn run(args: UpArgs) -> ExitCode {
                     l.answer_latency_us.max
                 );
             }
-            if !r.presses.is_empty() {
-                println!("{}", crate::sim_cmd::press_line(&r.presses));
+            if let Some(s) = &r.press_summary {
+                println!("{}", s.line());
             }
             if r.ok {
                 ExitCode::SUCCESS

@@ -344,6 +344,9 @@ pub struct RunReport {
     /// part's true snap.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub presses: Vec<PressReport>,
+    /// The presses in figures (absent without press steps).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub press_summary: Option<PressSummary>,
     /// Processes in start order.
     pub processes: Vec<ProcessReport>,
     /// Total CPU of the cell's processes, share of one core (%).
@@ -485,6 +488,114 @@ pub struct PressReport {
     /// For a guard: the joint and its torque change (Nm).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub guard: Option<(u32, f64)>,
+}
+
+/// Min, median and max of a set of sample counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SampleSpread {
+    /// Smallest.
+    pub min: i64,
+    /// Median (the upper one of an even count).
+    pub p50: i64,
+    /// Largest.
+    pub max: i64,
+}
+
+impl SampleSpread {
+    /// The spread of `v` (any order); `None` when it is empty.
+    pub fn of(v: impl IntoIterator<Item = i64>) -> Option<Self> {
+        let mut v: Vec<i64> = v.into_iter().collect();
+        v.sort_unstable();
+        Some(Self {
+            min: *v.first()?,
+            p50: v[v.len() / 2],
+            max: *v.last()?,
+        })
+    }
+}
+
+/// The presses of a run in figures (`press_summary` in the report): how
+/// they ended, and the detection latency end to end against the simulated
+/// part's true snap.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PressSummary {
+    /// Press steps.
+    pub presses: usize,
+    /// Ended on a snap detection inside its positive window.
+    pub snap: usize,
+    /// Ended by the torque guard.
+    pub guard: usize,
+    /// Ended by their timeout.
+    pub timeout: usize,
+    /// Ended because the arm stopped following (a safe stop, the run's end).
+    pub aborted: usize,
+    /// Ended on a detection outside every positive window.
+    pub false_alarm: usize,
+    /// Presses whose part truly snapped (simulated arm only).
+    pub true_snaps: usize,
+    /// Of those, the presses that did not end on their snap (by guard,
+    /// timeout, abort or a false alarm before it).
+    pub missed_snaps: usize,
+    /// The ending detection − the true snap (samples): which state the
+    /// classifier first called positive.
+    pub detection_delay_samples: Option<SampleSpread>,
+    /// The press's stop − the true snap (samples): the detection latency
+    /// end to end (classifier, its topic, dmp's next cycle).
+    pub stop_delay_samples: Option<SampleSpread>,
+}
+
+impl PressSummary {
+    /// The summary of `presses`; `None` for a run without press steps.
+    pub fn of(presses: &[PressReport]) -> Option<Self> {
+        if presses.is_empty() {
+            return None;
+        }
+        let count = |o: &str| presses.iter().filter(|p| p.outcome == o).count();
+        let true_snaps = presses.iter().filter(|p| p.true_snap_s.is_some()).count();
+        let snap = count("snap");
+        Some(Self {
+            presses: presses.len(),
+            snap,
+            guard: count("guard"),
+            timeout: count("timeout"),
+            aborted: count("aborted"),
+            false_alarm: count("false_alarm"),
+            true_snaps,
+            missed_snaps: presses
+                .iter()
+                .filter(|p| p.true_snap_s.is_some() && p.outcome != "snap")
+                .count(),
+            detection_delay_samples: SampleSpread::of(
+                presses.iter().filter_map(|p| p.delay_samples),
+            ),
+            stop_delay_samples: SampleSpread::of(
+                presses.iter().filter_map(|p| p.stop_delay_samples),
+            ),
+        })
+    }
+
+    /// One line for a terminal (`presses: ...`).
+    pub fn line(&self) -> String {
+        let delay = match self.stop_delay_samples {
+            Some(d) => format!(
+                "; stop after the true snap (samples) min {} p50 {} max {}",
+                d.min, d.p50, d.max
+            ),
+            None => String::new(),
+        };
+        let missed = if self.true_snaps > 0 {
+            format!(
+                "; true snaps {}, missed {}",
+                self.true_snaps, self.missed_snaps
+            )
+        } else {
+            String::new()
+        };
+        format!(
+            "presses: {} (snap {}, guard {}, timeout {}, aborted {}, false alarm {}){missed}{delay}",
+            self.presses, self.snap, self.guard, self.timeout, self.aborted, self.false_alarm,
+        )
+    }
 }
 
 /// The presses of a run from dmp's [`PressResult`]s and the simulated

@@ -1026,6 +1026,7 @@ impl Supervisor {
             self.cfg.dt(),
             self.detector_n_pre,
         );
+        r.press_summary = crate::report::PressSummary::of(&r.presses);
         r
     }
 }

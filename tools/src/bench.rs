@@ -215,6 +215,10 @@ pub struct Targets {
     /// Over EGM: the answer latency's p99 under 0.5 ms in every run.
     #[serde(default)]
     pub egm_answer_p99_under_0_5_ms: Option<bool>,
+    /// With press steps: every live snap stopped within n_post + 1 samples
+    /// after the true snap, no false alarm, none missed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub snaps_stopped_within_n_post_plus_1: Option<bool>,
 }
 
 /// The machine the numbers come from.
@@ -265,6 +269,10 @@ pub struct BenchReport {
     /// The limit rows (timer and event wake-ups with the path's scheduling).
     #[serde(default)]
     pub limit: Option<Limit>,
+    /// For a config with press steps: the detection latency from the true
+    /// snap to the press's stop, live and in one process.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detection: Option<crate::detection_bench::DetectionBench>,
 }
 
 /// CPUs online (not limited by this thread's affinity, which the baseline changes).
@@ -677,6 +685,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         ),
         zero_misses: runs.iter().all(|r| r.report.misses == 0),
         egm_answer_p99_under_0_5_ms: None,
+        snaps_stopped_within_n_post_plus_1: None,
     };
     let mut targets = targets;
     let egm = match (&link, codec) {
@@ -701,6 +710,16 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         }
         _ => None,
     };
+    // The press task's detection latency: the first run live, and the
+    // same task in one process over 200 s of cycles (about 60 presses).
+    let detection = if crate::detection_bench::has_presses(cfg) {
+        let cycles = cfg.cell.rate_hz as usize * 200;
+        let d = crate::detection_bench::measure(cfg, cycles, Some(first))?;
+        targets.snaps_stopped_within_n_post_plus_1 = d.target_met();
+        Some(d)
+    } else {
+        None
+    };
     Ok(BenchReport {
         baseline_scheduling: grant.summary(),
         started_unix_s,
@@ -718,6 +737,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         targets,
         egm,
         limit: Some(limit),
+        detection,
     })
 }
 
@@ -915,6 +935,9 @@ pub fn summary(r: &BenchReport) -> String {
     let mark = |ok: bool| if ok { "met" } else { "NOT met" };
     if let Some(e) = &r.egm {
         out.push_str(&egm_summary(r, e, mark));
+    }
+    if let Some(d) = &r.detection {
+        out.push_str(&crate::detection_bench::summary(d));
     }
     out.push_str(&format!(
         "per hop over the raw hop: {:.2}x / {:.2}x / {:.2}x (target < 1.5x: {})\n",

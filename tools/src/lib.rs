@@ -3,6 +3,7 @@
 //! training the snap-fit detector, and the shipped DMP fixtures.
 
 pub mod bench;
+pub mod detection_bench;
 pub mod egm_bench;
 pub mod fixtures;
 pub mod limit;

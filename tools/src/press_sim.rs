@@ -34,10 +34,13 @@ pub struct PressSim {
     /// of the task: per press, its first positive from the press's start
     /// to its stop + n_post (state seq).
     pub shadow: Vec<Option<u64>>,
+    /// The detector's positive window (n_pre, n_post samples); (0, 0) for
+    /// a detector without one.
+    pub window: (i64, i64),
 }
 
 /// How a detector did over the presses of a run, against the truth.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DetectorScore {
     /// Presses whose part snapped.
     pub snaps: usize,
@@ -148,6 +151,7 @@ pub fn run(cfg: &CellConfig, cycles: usize) -> Result<PressSim, String> {
         safe_stops,
         detections: detector.detections(),
         shadow,
+        window: (n_pre as i64, n_post as i64),
     })
 }
 
@@ -167,7 +171,8 @@ mod tests {
     fn the_press_task_stops_each_snapping_part_on_its_snap() {
         let cfg = scenario();
         let sim = run(&cfg, 250 * 160).unwrap();
-        let (n_pre, n_post) = (5, 3);
+        let (n_pre, n_post) = sim.window;
+        assert_eq!(sim.window, (5, 3));
         let mut snapped = 0;
         for p in &sim.presses {
             match p.true_snap_s {
