@@ -163,17 +163,9 @@ pub fn summary(d: &DetectionBench) -> String {
 mod tests {
     use super::*;
 
-    fn scenario() -> CellConfig {
-        let path = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../config/scenarios/press.toml"
-        );
-        CellConfig::load(std::path::Path::new(path)).unwrap()
-    }
-
     #[test]
     fn the_in_process_detection_matches_the_press_runs_figures() {
-        let cfg = scenario();
+        let cfg = crate::fixtures::press_scenario();
         assert!(has_presses(&cfg));
         let d = measure(&cfg, 250 * 40, None).unwrap();
         assert_eq!(d.window, (5, 3));
@@ -191,7 +183,7 @@ mod tests {
 
     #[test]
     fn the_target_needs_every_live_snap_in_time_and_no_false_alarm() {
-        let cfg = scenario();
+        let cfg = crate::fixtures::press_scenario();
         let mut d = measure(&cfg, 250 * 10, None).unwrap();
         let good = d.in_process.clone();
         d.live = Some(good.clone());

@@ -1,6 +1,7 @@
 //! The DMP files shipped in `config/dmp/`, and how they are made: tests
 //! check that the shipped files are exactly what this code produces
 //! (`SNAPCELL_WRITE_FIXTURES=1 cargo test -p snapcell fixtures` rewrites them).
+//! And the shipped scenarios that tests of the tools start from.
 
 use motion::dmp::{Dmp, DmpParams};
 use motion::file::DmpFile;
@@ -86,4 +87,14 @@ mod tests {
             assert!((last[j] - REACH7_GOAL[j]).abs() < 1e-4);
         }
     }
+}
+
+/// The press task's scenario as shipped (`config/scenarios/press.toml`).
+pub fn press_scenario() -> runtime::config::CellConfig {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/scenarios/press.toml"
+    );
+    runtime::config::CellConfig::load(std::path::Path::new(path))
+        .expect("the shipped press scenario loads")
 }

@@ -159,17 +159,9 @@ pub fn run(cfg: &CellConfig, cycles: usize) -> Result<PressSim, String> {
 mod tests {
     use super::*;
 
-    fn scenario() -> CellConfig {
-        let path = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../config/scenarios/press.toml"
-        );
-        CellConfig::load(std::path::Path::new(path)).unwrap()
-    }
-
     #[test]
     fn the_press_task_stops_each_snapping_part_on_its_snap() {
-        let cfg = scenario();
+        let cfg = crate::fixtures::press_scenario();
         let sim = run(&cfg, 250 * 160).unwrap();
         let (n_pre, n_post) = sim.window;
         assert_eq!(sim.window, (5, 3));
