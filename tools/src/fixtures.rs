@@ -58,6 +58,16 @@ pub fn reach7() -> DmpFile {
     ))
 }
 
+/// The press task's scenario as shipped (`config/scenarios/press.toml`).
+pub fn press_scenario() -> runtime::config::CellConfig {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/scenarios/press.toml"
+    );
+    runtime::config::CellConfig::load(std::path::Path::new(path))
+        .expect("the shipped press scenario loads")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -87,14 +97,4 @@ mod tests {
             assert!((last[j] - REACH7_GOAL[j]).abs() < 1e-4);
         }
     }
-}
-
-/// The press task's scenario as shipped (`config/scenarios/press.toml`).
-pub fn press_scenario() -> runtime::config::CellConfig {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../config/scenarios/press.toml"
-    );
-    runtime::config::CellConfig::load(std::path::Path::new(path))
-        .expect("the shipped press scenario loads")
 }
