@@ -77,3 +77,26 @@ fn a_task_sequence_s_path_allocates_nothing_after_start_up() {
     );
     run(&mut cell, "paper2");
 }
+
+/// The press task: approach, press through the Jacobian until the snap
+/// (the detector's decisions read by dmp), retract, the next part; every
+/// kind of step starts and ends after the watch is armed.
+#[test]
+fn the_press_task_s_path_allocates_nothing_after_start_up() {
+    let inst = unique_instance("mem-press");
+    let mut cell = Cell::start_file(
+        &inst,
+        &repo_file("config/scenarios/press.toml"),
+        Some("12s"),
+    );
+    cell.wait_running(Duration::from_secs(20));
+    assert!(
+        cell.wait_exit(Duration::from_secs(60)).success(),
+        "{}",
+        cell.stderr()
+    );
+    let report = cell.report();
+    let p = report.press_summary.as_ref().expect("presses ran");
+    assert!(p.snap >= 1 && p.guard + p.snap >= 3, "{p:?}");
+    check(&report, "press");
+}

@@ -78,6 +78,11 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             // A new subscriber (a restarted logger, say) is connected now,
             // after the answer went out, not inside the next state's send.
             references.update_connections();
+            // A press's result goes out seconds apart: its connections are
+            // made here too, not inside the first press's send.
+            if let Some(p) = &press_results {
+                p.update_connections();
+            }
             if let Some(mut r) = generator.take_press_result() {
                 r.stamp_ns = monotonic_ns();
                 if let Some(p) = &press_results {

@@ -212,6 +212,11 @@ fn run_with<B: RobotBackend>(
         // New or departed subscribers (a restarted classifier, say) are
         // connected here, before the state's stamp, not inside its send.
         states.update_connections();
+        // The truth is sent only at a part's events, seconds apart: its
+        // connections too are made here, not at the first contact's send.
+        if let Some(p) = &truth_pub {
+            p.update_connections();
+        }
         let mut state = robot.begin_cycle(cell_mode);
         let seq = state.seq;
         state.stamp_ns = monotonic_ns();
