@@ -16,5 +16,6 @@ pub mod model;
 pub mod physics;
 pub mod rnn;
 pub mod search;
+pub mod suggest;
 pub mod synth;
 pub mod train;
