@@ -23,170 +23,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::ExitCode;
 
-use serde::Deserialize;
 use snapfit::dataset::Episode;
 use snapfit::labels::Label;
 use snapfit::rnn::MAX_CH;
 
 use crate::cli::FromMcapArgs;
-
-/// Input that cannot be used: the message names the file and where.
-#[derive(Debug, PartialEq)]
-pub struct Bad(pub String);
-
-fn bad(path: &Path, msg: impl std::fmt::Display) -> Bad {
-    Bad(format!("{}: {msg}", path.display()))
-}
-
-const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
-
-#[derive(Deserialize)]
-struct StateMsg {
-    seq: u64,
-    tau: Vec<f64>,
-}
-
-/// A `/press_result` message (the fields used here).
-#[derive(Debug, Clone, Deserialize)]
-pub struct PressMsg {
-    /// The press's index.
-    pub index: u32,
-    /// How it ended (`snap`, `timeout`, `guard`, `aborted`).
-    pub outcome: String,
-    /// The state it started at.
-    pub start_seq: u64,
-    /// The state whose reference first stopped it.
-    pub stop_seq: u64,
-}
-
-#[derive(Deserialize)]
-struct TruthMsg {
-    event: String,
-    state_seq: u64,
-}
-
-/// What a recording holds for training.
-#[derive(Debug, Default)]
-pub struct Recorded {
-    /// Joint states: `seq` and torques, in increasing `seq`.
-    pub states: Vec<(u64, Vec<f64>)>,
-    /// The presses, in press order.
-    pub presses: Vec<PressMsg>,
-    /// Whether it has ground truth (any `/snap_truth` message).
-    pub truth: bool,
-    /// The `state_seq` of every SNAP event of the truth.
-    pub snaps: Vec<u64>,
-    /// Whether its end was torn (a killed logger's `.part`).
-    pub torn: bool,
-}
-
-/// Reads the recording at `path`: not an MCAP file, a damaged or truncated
-/// one (a `.mcap.part` is read up to its tear), states out of order, or
-/// messages that do not decode are refused.
-pub fn read(path: &Path) -> Result<Recorded, Bad> {
-    use mcap::read::{ChunkFlattener, Options};
-    use mcap::records::Record;
-    let bytes = std::fs::read(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
-    if !bytes.starts_with(MCAP_MAGIC) {
-        return Err(bad(
-            path,
-            "not an MCAP file (it does not begin with the MCAP magic)",
-        ));
-    }
-    let partial = path.to_string_lossy().ends_with(".part");
-    let reader = ChunkFlattener::new_with_options(&bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| bad(path, format!("not a readable MCAP file: {e}")))?;
-    let mut topics: BTreeMap<u16, String> = BTreeMap::new();
-    let mut rec = Recorded::default();
-    let mut count = 0usize;
-    let mut ended = false;
-    for r in reader {
-        let r = match r {
-            Ok(r) => r,
-            // A killed logger's part ends mid-record: keep what came before.
-            Err(_) if partial => {
-                rec.torn = true;
-                break;
-            }
-            Err(e) => {
-                return Err(bad(
-                    path,
-                    format!(
-                        "damaged or truncated after {count} messages: {e} (a finished recording must be whole; a .mcap.part is read up to its end)"
-                    ),
-                ));
-            }
-        };
-        match r {
-            Record::Channel(c) => {
-                topics.insert(c.id, c.topic);
-            }
-            Record::Footer(_) => ended = true,
-            Record::Message { header, data } => {
-                count += 1;
-                let what = |topic: &str, e: serde_json::Error| {
-                    bad(path, format!("{topic} message {}: {e}", header.sequence))
-                };
-                match topics.get(&header.channel_id).map(String::as_str) {
-                    Some(t @ "/joint_state") => {
-                        let s: StateMsg = serde_json::from_slice(&data).map_err(|e| what(t, e))?;
-                        if let Some((prev, _)) = rec.states.last()
-                            && s.seq <= *prev
-                        {
-                            return Err(bad(
-                                path,
-                                format!(
-                                    "/joint_state seq {} after seq {prev}: the states are out of order",
-                                    s.seq
-                                ),
-                            ));
-                        }
-                        rec.states.push((s.seq, s.tau));
-                    }
-                    Some(t @ "/press_result") => {
-                        let p: PressMsg = serde_json::from_slice(&data).map_err(|e| what(t, e))?;
-                        if p.start_seq > p.stop_seq {
-                            return Err(bad(
-                                path,
-                                format!(
-                                    "/press_result of press {}: start_seq {} is after stop_seq {}",
-                                    p.index, p.start_seq, p.stop_seq
-                                ),
-                            ));
-                        }
-                        rec.presses.push(p);
-                    }
-                    Some(t @ "/snap_truth") => {
-                        let m: TruthMsg = serde_json::from_slice(&data).map_err(|e| what(t, e))?;
-                        rec.truth = true;
-                        if m.event == "snap" {
-                            rec.snaps.push(m.state_seq);
-                        }
-                    }
-                    _ => {}
-                }
-            }
-            _ => {}
-        }
-    }
-    // A file cut at a record boundary reads without error but has no end.
-    if !ended && !partial {
-        return Err(bad(
-            path,
-            format!(
-                "truncated after {count} messages: it has no MCAP footer (a finished recording must be whole; a .mcap.part is read up to its end)"
-            ),
-        ));
-    }
-    rec.presses.sort_by_key(|p| p.index);
-    if let Some(w) = rec.presses.windows(2).find(|w| w[0].index == w[1].index) {
-        return Err(bad(
-            path,
-            format!("/press_result: press {} is there twice", w[0].index),
-        ));
-    }
-    Ok(rec)
-}
+pub use crate::recording::{Bad, Recorded, read};
+use crate::recording::{Bounds, bad};
 
 /// Where the labels came from, and what was made.
 #[derive(Debug, Default)]
@@ -269,58 +112,72 @@ pub fn extract(
     let mut out = Extracted::default();
     for p in &rec.presses {
         let label = by_press.get(&p.index).copied();
-        let (a, mut b) = match label {
-            Some(l) => (l.start_seq, l.end_seq),
-            None => (p.start_seq, p.stop_seq.saturating_add(tail)),
-        };
         let name = |l: Option<&Label>| match (l, labels) {
             (Some(_), Some(f)) => format!("press {} (the row in {})", p.index, f.file.display()),
             _ => format!("press {}", p.index),
         };
-        if a < first {
-            if label.is_some() {
-                return Err(bad(
-                    path,
-                    format!(
-                        "{}: its states {a}..={b} begin before the recording's first state {first}",
-                        name(label)
-                    ),
-                ));
+        let (a, b) = match label {
+            Some(l) => {
+                let (a, b) = (l.start_seq, l.end_seq);
+                if a < first {
+                    return Err(bad(
+                        path,
+                        format!(
+                            "{}: its states {a}..={b} begin before the recording's first state {first}",
+                            name(label)
+                        ),
+                    ));
+                }
+                if b > last {
+                    return Err(bad(
+                        path,
+                        format!(
+                            "{}: its states {a}..={b} reach past the recording's last state {last}",
+                            name(label)
+                        ),
+                    ));
+                }
+                (a, b)
             }
-            out.left_out.push(format!(
-                "press {} began at state {a}, before the recording's first state {first}",
-                p.index
-            ));
-            continue;
-        }
-        if b > last {
-            if label.is_some() || p.stop_seq > last {
-                return Err(bad(
-                    path,
-                    format!(
-                        "{}: its states {a}..={b} reach past the recording's last state {last}",
-                        name(label)
-                    ),
-                ));
-            }
-            b = last;
-            out.tails_cut += 1;
-        }
-        let i = rec.states.partition_point(|s| s.0 < a);
-        let want = (b - a + 1) as usize;
-        let got = &rec.states[i..(i + want).min(rec.states.len())];
-        if let Some(k) = (0..want).find(|&k| got.get(k).is_none_or(|s| s.0 != a + k as u64)) {
-            let missing_from = a + k as u64;
-            let next = got.get(k).map_or(b + 1, |s| s.0);
-            return Err(bad(
+            None => match rec.bounds(p, tail) {
+                Bounds::Inside {
+                    start,
+                    end,
+                    tail_cut,
+                } => {
+                    out.tails_cut += usize::from(tail_cut);
+                    (start, end)
+                }
+                Bounds::BeforeRecording => {
+                    out.left_out.push(format!(
+                        "press {} began at state {}, before the recording's first state {first}",
+                        p.index, p.start_seq
+                    ));
+                    continue;
+                }
+                Bounds::PastEnd => {
+                    return Err(bad(
+                        path,
+                        format!(
+                            "{}: its states {}..={} reach past the recording's last state {last}",
+                            name(label),
+                            p.start_seq,
+                            p.stop_seq.saturating_add(tail)
+                        ),
+                    ));
+                }
+            },
+        };
+        let got = rec.span(a, b).map_err(|(from, to)| {
+            bad(
                 path,
                 format!(
-                    "{}: /joint_state seqs {missing_from}..={} are missing inside its episode {a}..={b} (a gap: the logger lost them)",
-                    name(label),
-                    next.min(b + 1) - 1
+                    "{}: /joint_state seqs {from}..={to} are missing inside its episode {a}..={b} (a gap: the logger lost them)",
+                    name(label)
                 ),
-            ));
-        }
+            )
+        })?;
+        let want = got.len();
         let mut tau = Vec::with_capacity(want);
         for (seq, t) in got {
             if t.len() != n {
@@ -336,13 +193,7 @@ pub fn extract(
             v[..n].copy_from_slice(t);
             tau.push(v);
         }
-        let truth = if rec.truth {
-            let inside: Vec<u64> = rec
-                .snaps
-                .iter()
-                .copied()
-                .filter(|s| (a..=b).contains(s))
-                .collect();
+        let truth = if let Some(inside) = rec.truth_in(a, b) {
             if inside.len() > 1 {
                 return Err(bad(
                     path,

@@ -11,6 +11,7 @@ mod egm_cmd;
 mod from_run;
 mod host_cmd;
 mod process_cmd;
+mod recording;
 mod sim_cmd;
 mod train_cmd;
 mod up;
