@@ -80,6 +80,16 @@ pub enum Cmd {
         #[command(subcommand)]
         cmd: DatasetCmd,
     },
+    /// Label the snaps of a recording's presses in the terminal and write
+    /// the labels file `dataset from-mcap --labels` reads.
+    ///
+    /// One press at a time: its joint torques with a cursor; mark the
+    /// snap's peak (Space) or no snap (n). After --suggest-after labels by
+    /// hand the model suggests the rest (a accepts, r rejects). The labels
+    /// file is written atomically at every change and loaded again to go
+    /// on. Exit status: 0, 2 for a bad input (the file and where named), 1
+    /// for no terminal or a labels file that could not be written.
+    Label(LabelArgs),
     /// Validate a config and print the start order (without CONFIG: the built-in default cell).
     ///
     /// With --host: report what this machine gives the config's 250 Hz path
@@ -347,6 +357,40 @@ pub struct FromMcapArgs {
     /// detector's n_post after a snap that stopped it).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=100_000))]
     pub tail: u32,
+}
+
+/// `snapcell label`.
+#[derive(Args)]
+pub struct LabelArgs {
+    /// The recording (.mcap, or a .mcap.part a killed logger left).
+    pub recording: PathBuf,
+    /// The labels file (`# snapcell labels v1`), written atomically at every
+    /// change; an existing one is loaded to go on labelling. Default:
+    /// NAME.labels.csv beside the recording NAME.mcap.
+    #[arg(long, value_name = "FILE")]
+    pub labels: Option<PathBuf>,
+    /// The model whose suggestions to show (a `snapcell train` model file).
+    /// Default: the --config's `[classifier] model`.
+    #[arg(long, value_name = "MODEL_TOML")]
+    pub model: Option<PathBuf>,
+    /// The cell config whose `[classifier] model` suggests (without
+    /// --model). Default: the built-in default cell, which names none.
+    #[arg(long, value_name = "CELL_TOML")]
+    pub config: Option<PathBuf>,
+    /// Labels by hand (loaded ones count) before the first suggestion.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub suggest_after: usize,
+    /// No suggestions.
+    #[arg(long)]
+    pub no_suggest: bool,
+    /// Joint states after a press's stop_seq that its episode keeps (as
+    /// `dataset from-mcap --tail`).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(0..=100_000))]
+    pub tail: u32,
+    /// Write the session's summary (counts, time and keys per press, the
+    /// agreement with the ground truth) as JSON here on exit.
+    #[arg(long, value_name = "FILE")]
+    pub summary: Option<PathBuf>,
 }
 
 /// `snapcell train`.

@@ -10,6 +10,7 @@ mod dmp_cmd;
 mod egm_cmd;
 mod from_run;
 mod host_cmd;
+mod label;
 mod process_cmd;
 mod recording;
 mod sim_cmd;
@@ -51,6 +52,7 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::Dataset {
             cmd: DatasetCmd::FromMcap(args),
         } => dataset_cmd::run(&args),
+        Cmd::Label(args) => label::run(&args),
         Cmd::Dmp { cmd } => dmp_cmd::run(cmd),
         Cmd::EgmRobot(args) => egm_cmd::run(args),
         Cmd::Check {

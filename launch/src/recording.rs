@@ -44,11 +44,14 @@ struct TruthMsg {
     state_seq: u64,
 }
 
+/// A joint state as recorded: its `seq` and torques.
+pub type State = (u64, Vec<f64>);
+
 /// What a recording holds for training.
 #[derive(Debug, Default)]
 pub struct Recorded {
     /// Joint states: `seq` and torques, in increasing `seq`.
-    pub states: Vec<(u64, Vec<f64>)>,
+    pub states: Vec<State>,
     /// The presses, in press order.
     pub presses: Vec<PressMsg>,
     /// Whether it has ground truth (any `/snap_truth` message).
@@ -214,7 +217,7 @@ impl Recorded {
 
     /// The states `a..=b`, every one of them; or the first missing run
     /// (`from..=to`, `to` at most `b`) when the logger lost some.
-    pub fn span(&self, a: u64, b: u64) -> Result<&[(u64, Vec<f64>)], (u64, u64)> {
+    pub fn span(&self, a: u64, b: u64) -> Result<&[State], (u64, u64)> {
         let i = self.states.partition_point(|s| s.0 < a);
         let want = (b - a + 1) as usize;
         let got = &self.states[i..(i + want).min(self.states.len())];
