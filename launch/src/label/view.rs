@@ -622,7 +622,7 @@ impl View {
         let [head, chart, info, help] = Layout::vertical([
             Constraint::Length(1),
             Constraint::Min(8),
-            Constraint::Length(6),
+            Constraint::Length(7),
             Constraint::Length(2),
         ])
         .areas(f.area());
@@ -842,11 +842,7 @@ impl View {
             } else {
                 Style::default().fg(Color::LightRed)
             };
-            out[3] = Line::from(vec![
-                Span::raw(out[3].to_string()),
-                Span::raw(" · "),
-                Span::styled(m.clone(), style),
-            ]);
+            out.push(Line::from(Span::styled(m.clone(), style)));
         }
         out
     }
