@@ -1,6 +1,6 @@
 //! The labelling tool (issue 9, item 5) in a real terminal (tmux) on a real
 //! recording: a press cell of a new task (no detector yet: every press ends
-//! by its torque guard, some 100 states after a snap) records its presses;
+//! by its torque guard, 70–160 states after a snap) records its presses;
 //! `snapcell label` is driven
 //! by a scripted operator who labels the first three presses by hand and
 //! then accepts every suggestion of the shipped model blindly; the written
