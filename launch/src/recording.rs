@@ -60,6 +60,9 @@ pub struct Recorded {
     pub snaps: Vec<u64>,
     /// Whether its end was torn (a killed logger's `.part`).
     pub torn: bool,
+    /// The cell's rate (Hz), from the logger's `snapcell` metadata record
+    /// (None: the record or its `rate_hz` is missing).
+    pub rate_hz: Option<u32>,
 }
 
 /// Reads the recording at `path`: not an MCAP file, a damaged or truncated
@@ -104,6 +107,9 @@ pub fn read(path: &Path) -> Result<Recorded, Bad> {
                 topics.insert(c.id, c.topic);
             }
             Record::Footer(_) => ended = true,
+            Record::Metadata(m) if m.name == "snapcell" => {
+                rec.rate_hz = m.metadata.get("rate_hz").and_then(|r| r.parse().ok());
+            }
             Record::Message { header, data } => {
                 count += 1;
                 let what = |topic: &str, e: serde_json::Error| {

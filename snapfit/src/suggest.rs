@@ -46,11 +46,10 @@ pub fn first_positive(
 ) -> (Option<usize>, f64) {
     let t = model.window();
     let mut max = 0.0_f64;
-    let last = to.min(tau.len().saturating_sub(1));
-    for k in from.max(t - 1)..=last {
-        if tau.is_empty() {
-            break;
-        }
+    if tau.len() < t {
+        return (None, max);
+    }
+    for k in from.max(t - 1)..=to.min(tau.len() - 1) {
         let p = model.probability(tau[k + 1 - t..=k].iter().copied());
         max = max.max(p);
         if p > model.threshold {

@@ -309,6 +309,15 @@ pub fn prepare(a: &LabelArgs) -> Result<Prepared, Bad> {
                     ),
                 ));
             }
+            if let Some(hz) = rec.rate_hz.filter(|&hz| hz != m.rate_hz) {
+                return Err(bad(
+                    &path,
+                    format!(
+                        "a model of {} Hz, but the recording's cell ran at {hz} Hz: its windows would span other times",
+                        m.rate_hz
+                    ),
+                ));
+            }
             let name = path.display().to_string();
             (
                 Some(Suggester {
@@ -898,6 +907,24 @@ mod tests {
         );
         assert_eq!(p.out, dir.path().join("rec.labels.csv"));
         assert!(!p.out.exists(), "nothing written before a label");
+        // A recording of a 100 Hz cell for the 250 Hz shipped model.
+        let meta = BTreeMap::from([("rate_hz".to_string(), "100".to_string())]);
+        let mut log = McapLog::create(&dir.path().join("h"), "slow", meta, 0).unwrap();
+        for seq in 1..=100 {
+            log.joint_state(&state(seq)).unwrap();
+        }
+        log.press_result(&press(0, 20, 40, PressResult::GUARD))
+            .unwrap();
+        let slow = log.finish().unwrap();
+        assert_eq!(read(&slow).unwrap().rate_hz, Some(100));
+        let m = err(&LabelArgs {
+            model: Some(shipped()),
+            ..args(&slow)
+        });
+        assert!(
+            m.ends_with("a model of 250 Hz, but the recording's cell ran at 100 Hz: its windows would span other times"),
+            "{m}"
+        );
         // A 3-joint recording for the 7-channel shipped model.
         let mut log = McapLog::create(&dir.path().join("3"), "three", BTreeMap::new(), 0).unwrap();
         for seq in 1..=100 {
