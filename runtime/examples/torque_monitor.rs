@@ -60,6 +60,8 @@ fn main() -> ExitCode {
                         state_seq: s.seq,
                         stamp_ns: runtime::clock::monotonic_ns(),
                         probability: (rms / limit_nm).min(1.0),
+                        // It decides where the score saturates.
+                        threshold: 1.0,
                         decision: u32::from(rms > limit_nm),
                         model_generation: 0,
                         detections: 0,

@@ -265,6 +265,28 @@ impl CellNode {
         topic: Topic<T>,
         buffer: usize,
     ) -> Result<Sub<T>, IpcError> {
+        self.subscriber_inner(topic, buffer, true)
+    }
+
+    /// A subscriber of `topic` that buffers up to `buffer` samples (at most
+    /// the topic's `max_buffer`) and has no listener, even where the topic
+    /// notifies: for a client that reads at its own pace (the console), so
+    /// that the publisher has no one more to wake in its cycle. What the
+    /// buffer cannot hold is overwritten, oldest first, never waited for.
+    pub fn subscriber_polled<T: ZeroCopySend + Debug + Copy + 'static>(
+        &self,
+        topic: Topic<T>,
+        buffer: usize,
+    ) -> Result<Sub<T>, IpcError> {
+        self.subscriber_inner(topic, buffer, false)
+    }
+
+    fn subscriber_inner<T: ZeroCopySend + Debug + Copy + 'static>(
+        &self,
+        topic: Topic<T>,
+        buffer: usize,
+        listen: bool,
+    ) -> Result<Sub<T>, IpcError> {
         let (full, service) = self.pubsub(topic)?;
         let subscriber = service
             .subscriber_builder()
@@ -275,7 +297,7 @@ impl CellNode {
                 service: full.clone(),
                 reason: format!("{e:?}"),
             })?;
-        let listener = if topic.qos.notify {
+        let listener = if topic.qos.notify && listen {
             let (_, event) = self.event(topic.name)?;
             Some(
                 event
@@ -782,6 +804,55 @@ mod tests {
             total += l;
         }
         total
+    }
+
+    #[test]
+    fn a_polled_subscriber_has_no_listener_and_loses_the_oldest_when_full() {
+        use shared_types::JointState;
+        use shared_types::services::JOINT_STATE;
+        let instance = format!("rt-polled-{}", std::process::id());
+        let dir = std::env::temp_dir().join(&instance);
+        std::fs::create_dir_all(&dir).unwrap();
+        {
+            let node = super::CellNode::new_in(&instance, "t", &dir).unwrap();
+            let states = node.publisher(JOINT_STATE).unwrap();
+            let polled = node
+                .subscriber_polled(JOINT_STATE, 4)
+                .unwrap()
+                .count_gaps(|s| s.seq);
+            let woken = node.subscriber_with_buffer(JOINT_STATE, 4).unwrap();
+            assert!(polled.listener().is_none(), "no one to wake");
+            assert!(woken.listener().is_some(), "the topic notifies");
+            states.update_connections();
+            let send = |seqs: core::ops::RangeInclusive<u64>| {
+                for seq in seqs {
+                    assert!(states.send(&JointState {
+                        seq,
+                        ..JointState::zeroed(7)
+                    }));
+                }
+            };
+            let mut got = Vec::new();
+            send(1..=2);
+            polled.for_each(|s| got.push(s.seq));
+            // Eight more than the buffer holds: the newest four remain.
+            send(3..=10);
+            polled.for_each(|s| got.push(s.seq));
+            assert_eq!(got, [1, 2, 7, 8, 9, 10], "in order, the oldest lost");
+            assert_eq!(polled.counters().dropped(), 4, "3..=6 counted as lost");
+        }
+        let _ = crate::cleanup::remove_stale_in(&instance, &dir);
+        let _ = std::fs::remove_dir_all(&dir);
+        let prefix = shared_types::services::file_prefix(&instance);
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
     }
 
     #[test]

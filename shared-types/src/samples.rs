@@ -284,14 +284,19 @@ pub const NO_TORQUE_INPUT: &str = "no torque input";
 /// A snap-fit decision, published by the classifier (off the 250 Hz path).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.SnapDetection.v1")]
+#[type_name("snapcell.SnapDetection.v2")]
 pub struct SnapDetection {
     /// The `seq` of the newest state in the classified window.
     pub state_seq: u64,
     /// When the decision was published (CLOCK_MONOTONIC, ns).
     pub stamp_ns: u64,
-    /// Probability of a snap in the window (0..1).
+    /// Probability of a snap in the window (0..1), ŷ₁.
     pub probability: f64,
+    /// The probability above which the detector decides "snap" (the
+    /// model's `threshold`; 0.5 for the torque-rate detector, whose
+    /// probability is rate / (rate + its threshold)); 0 when the detector
+    /// does not say.
+    pub threshold: f64,
     /// 1 when the detector decided "snap".
     pub decision: u32,
     /// Generation of the model that decided (increments on every swap).
@@ -304,15 +309,17 @@ pub struct SnapDetection {
 
 impl SnapDetection {
     /// A "no snap" decision about state `state_seq`, before the detector
-    /// has looked: probability 0, not yet stamped.
+    /// has looked: probability 0 (against `threshold`), not yet stamped.
     pub fn undecided(
         state_seq: u64,
         model_generation: u32,
         detections: u64,
         detector: &str,
+        threshold: f64,
     ) -> Self {
         Self {
             state_seq,
+            threshold,
             model_generation,
             detections,
             detector: FixedStr::new(detector),
@@ -410,6 +417,76 @@ impl PressResult {
             Self::ABORTED => "aborted",
             _ => "unknown",
         }
+    }
+}
+
+code_enum! {
+    /// The kind of a task step ([`TaskStep::kind`]).
+    StepKind {
+        /// Run a movement primitive.
+        Dmp = 1 => "dmp",
+        /// Press the tool along a direction until an event.
+        Press = 2 => "press",
+        /// Back to where the last press began.
+        Retract = 3 => "retract",
+    }
+}
+
+/// The task sequence's current step, published by dmp when it changes (on
+/// its tick, off the 250 Hz cycle; history 1 for late joiners). Only a dmp
+/// that runs a task list publishes it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("snapcell.TaskStep.v1")]
+pub struct TaskStep {
+    /// Changes published since dmp started (1 = the first).
+    pub seq: u64,
+    /// Steps begun since dmp started (a repeated list counts on).
+    pub started: u64,
+    /// The step's index in the task list (0 = the first).
+    pub index: u32,
+    /// Steps in the list (queued primitives included).
+    pub count: u32,
+    /// [`StepKind`] code.
+    pub kind: u32,
+    /// 1 when the sequence has ended (its last step finished, or an
+    /// event's action was `stop`): `index` is the step it ended on.
+    pub done: u32,
+    /// Press steps ended since dmp started (a running press is number
+    /// `presses + 1`).
+    pub presses: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// The step's name (cut to 64 bytes).
+    pub name: FixedStr<64>,
+    /// When published (CLOCK_MONOTONIC, ns).
+    pub stamp_ns: u64,
+}
+
+impl TaskStep {
+    /// The decoded kind (`None` for a code this build does not know).
+    pub fn step_kind(&self) -> Option<StepKind> {
+        StepKind::from_code(self.kind)
+    }
+
+    /// Whether `other` says the same (all but `seq` and `stamp_ns`): dmp
+    /// publishes only a change.
+    pub fn same_step(&self, other: &TaskStep) -> bool {
+        (
+            self.started,
+            self.index,
+            self.count,
+            self.kind,
+            self.done,
+            self.presses,
+        ) == (
+            other.started,
+            other.index,
+            other.count,
+            other.kind,
+            other.done,
+            other.presses,
+        ) && self.name == other.name
     }
 }
 

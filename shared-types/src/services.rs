@@ -150,6 +150,9 @@ pub const SNAP_TRUTH: Topic<SnapTruth> =
 /// How each press step ended (dmp; rare events).
 pub const PRESS_RESULT: Topic<PressResult> =
     Topic::new("press_result", Qos::stream(64).with_notify(false));
+/// The task sequence's current step (dmp, at a change; history 1 for
+/// late joiners).
+pub const TASK_STEP: Topic<TaskStep> = Topic::new("task_step", Qos::latest().with_notify(false));
 /// robot-io's cycle statistics, a few times a second (history 1 for late joiners).
 pub const CYCLE_STATS: Topic<CycleStats> =
     Topic::new("cycle_stats", Qos::latest().with_notify(false));

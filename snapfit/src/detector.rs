@@ -83,7 +83,13 @@ impl RnnDetector {
     /// (a window is always contiguous); an invalid state (NaN, wrong joint
     /// count) is rejected, counted, never decides, and starts it again too.
     pub fn step(&mut self, s: &JointState) -> SnapDetection {
-        let mut d = SnapDetection::undecided(s.seq, self.generation, self.detections, "rnn");
+        let mut d = SnapDetection::undecided(
+            s.seq,
+            self.generation,
+            self.detections,
+            "rnn",
+            self.model.threshold,
+        );
         if !s.is_valid() || s.n_joints as usize != self.model.channels() {
             self.rejected += 1;
             self.len = 0;

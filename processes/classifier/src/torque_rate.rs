@@ -43,7 +43,7 @@ impl TorqueRateDetector {
     /// estimate instead of differencing across it; an invalid state is
     /// rejected (counted) and never decides.
     pub fn step(&mut self, s: &JointState) -> SnapDetection {
-        let mut d = SnapDetection::undecided(s.seq, 0, self.detections, "torque-rate");
+        let mut d = SnapDetection::undecided(s.seq, 0, self.detections, "torque-rate", 0.5);
         if !s.is_valid() {
             self.rejected += 1;
             self.prev = None;

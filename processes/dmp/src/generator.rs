@@ -105,6 +105,15 @@ impl Generator {
         }
     }
 
+    /// The task sequence's active step ([`Sequencer::task_step`]); `None`
+    /// in the other modes and before the first state.
+    pub fn task_step(&self) -> Option<shared_types::TaskStep> {
+        match &self.mode {
+            Mode::Tasks(s) => s.task_step(),
+            _ => None,
+        }
+    }
+
     /// Whether a task sequence ran to its end.
     pub fn is_done(&self) -> bool {
         matches!(&self.mode, Mode::Tasks(s) if s.is_done())

@@ -12,10 +12,10 @@ use runtime::config::Role;
 use runtime::config::TaskKind;
 use runtime::trust::Source;
 use runtime::{Flow, ProcessContext, ProcessError, Wake};
-use shared_types::CommandKind;
 use shared_types::services::{
-    CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE, PRESS_RESULT, SNAP_DETECTION,
+    CELL_COMMAND, JOINT_STATE, MOTION_REFERENCE, PRESS_RESULT, SNAP_DETECTION, TASK_STEP,
 };
+use shared_types::{CommandKind, TaskStep};
 
 /// The process's entry point (its own executable, or `snapcell` started by
 /// the launcher for this role).
@@ -37,6 +37,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             seq.len()
         );
     }
+    let tasks = matches!(mode, Mode::Tasks(_));
     let mut generator = Generator::new(mode);
     let states = ctx.subscriber_from(JOINT_STATE, Source::Role(Role::RobotIo))?;
     let references = ctx.publisher(MOTION_REFERENCE)?;
@@ -56,6 +57,14 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
     } else {
         None
     };
+    // The current step, for the console: published at a change, on the
+    // tick (never inside a state's answer), only by a task sequence.
+    let task_steps = if tasks {
+        Some(ctx.publisher(TASK_STEP)?)
+    } else {
+        None
+    };
+    let mut last_step = TaskStep::default();
     let (to_loader, from_loader) = spawn_loader(cell.robot.joints as usize);
     let coupling = CouplingParams::from_config(&cell.dmp);
     let mut press_log = None;
@@ -112,6 +121,25 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     r.stop_seq,
                     r.start_seq
                 );
+            }
+            // Subscribers that joined (a console) are connected here, on
+            // the tick: a press result's send in a cycle then finds them
+            // connected, and the step's own send is on the tick anyway.
+            if let Some(p) = &press_results {
+                p.update_connections();
+            }
+            if let Some(p) = &task_steps {
+                p.update_connections();
+                if let Some(mut step) = generator.task_step()
+                    && !step.same_step(&last_step)
+                {
+                    step.seq = last_step.seq + 1;
+                    step.stamp_ns = monotonic_ns();
+                    // Not sent (counted): the next tick tries again.
+                    if p.send(&step) {
+                        last_step = step;
+                    }
+                }
             }
             commands.for_each(|c| {
                 if c.command_kind() == Some(CommandKind::DmpRun) {

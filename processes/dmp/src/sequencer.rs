@@ -5,8 +5,8 @@
 use motion::coupled::{CoupledDmp, CouplingParams};
 use motion::dmp::Dmp;
 use shared_types::{
-    JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus, PressResult, RobotMode,
-    SnapDetection,
+    FixedStr, JointState, Joints, MAX_JOINTS, MotionReference, MotionStatus, PressResult,
+    RobotMode, SnapDetection, StepKind, TaskStep,
 };
 
 use crate::press::{Action, Detection, PressRun, PressSpec, RetractRun, RetractSpec};
@@ -73,6 +73,15 @@ impl Step {
         }
     }
 
+    /// The step's kind.
+    pub fn kind(&self) -> StepKind {
+        match self {
+            Step::Dmp(_) => StepKind::Dmp,
+            Step::Press { .. } => StepKind::Press,
+            Step::Retract { .. } => StepKind::Retract,
+        }
+    }
+
     /// The primitive of a `dmp` step.
     pub fn primitive(&self) -> Option<&Primitive> {
         match self {
@@ -133,6 +142,8 @@ pub struct Sequencer {
     detection: Option<Detection>,
     presses: u32,
     result: Option<PressResult>,
+    /// Steps begun so far.
+    started: u64,
 }
 
 impl Sequencer {
@@ -154,6 +165,7 @@ impl Sequencer {
             detection: None,
             presses: 0,
             result: None,
+            started: 0,
         }
     }
 
@@ -187,6 +199,24 @@ impl Sequencer {
         self.active
             .as_ref()
             .map(|(i, _)| (*i, self.steps[*i].name()))
+    }
+
+    /// The active step as dmp publishes it on `task_step` (`seq` and
+    /// `stamp_ns` left to the publisher); `None` before the first state.
+    /// Allocation-free: it is built on the 250 Hz thread.
+    pub fn task_step(&self) -> Option<TaskStep> {
+        let (i, _) = self.active.as_ref()?;
+        let step = &self.steps[*i];
+        Some(TaskStep {
+            started: self.started,
+            index: *i as u32,
+            count: self.steps.len() as u32,
+            kind: step.kind().code(),
+            done: u32::from(self.done),
+            presses: self.presses,
+            name: FixedStr::new(step.name()),
+            ..TaskStep::default()
+        })
     }
 
     /// The coupling error e of the active primitive (zeros before the
@@ -253,6 +283,7 @@ impl Sequencer {
             }
         };
         self.active = Some((i, run));
+        self.started += 1;
     }
 
     /// The step after `i` for `action`, or `None`: the sequence ends.
@@ -496,6 +527,50 @@ mod tests {
         assert_eq!(results[1].outcome, PressResult::SNAP);
         assert!(!steps.contains(&1), "the retract never ran");
         assert!(s.is_done());
+    }
+
+    #[test]
+    fn the_task_step_names_the_active_step_its_kind_and_the_presses() {
+        let mut s = seq(vec![press(Action::Next, Action::Next), retract()], true);
+        assert_eq!(s.task_step(), None, "nothing before the first state");
+        let mut seen: Vec<TaskStep> = Vec::new();
+        drive(&mut s, 1, 400, |s, k| {
+            if k == 150 {
+                s.observe_detection(&detection(149, 1, 1));
+            }
+            if let Some(t) = s.task_step()
+                && !seen.last().is_some_and(|l| l.same_step(&t))
+            {
+                seen.push(t);
+            }
+        });
+        // Press 1 (snap at 150), the retract (50 states), press 2 (running).
+        let brief: Vec<_> = seen
+            .iter()
+            .map(|t| {
+                (
+                    t.started,
+                    t.index,
+                    t.step_kind(),
+                    t.name.as_str().to_string(),
+                    t.presses,
+                )
+            })
+            .collect();
+        assert_eq!(
+            brief,
+            [
+                (1, 0, Some(StepKind::Press), "press".to_string(), 0),
+                (2, 1, Some(StepKind::Retract), "retract".to_string(), 1),
+                (3, 0, Some(StepKind::Press), "press".to_string(), 1),
+            ]
+        );
+        assert!(seen.iter().all(|t| t.count == 2 && t.done == 0));
+        // A sequence that ends says so, on the step it ended on.
+        let mut s = seq(vec![press(Action::Stop, Action::Stop)], false);
+        drive(&mut s, 1, 300, |_, _| {});
+        let t = s.task_step().unwrap();
+        assert_eq!((t.index, t.done, t.presses), (0, 1, 1));
     }
 
     #[test]

@@ -171,6 +171,7 @@ pub fn encode_snap_detection(d: &SnapDetection) -> Value {
         "state_seq": d.state_seq,
         "stamp_ns": d.stamp_ns,
         "probability": d.probability,
+        "threshold": d.threshold,
         "decision": d.decision != 0,
         "model_generation": d.model_generation,
         "detections": d.detections,
@@ -279,7 +280,7 @@ fn schemas() -> [(&'static str, Vec<u8>); N_TOPICS] {
             schema(
                 "snapcell.SnapDetection",
                 json!({ "state_seq": int(), "stamp_ns": int(), "probability": num(),
-                    "decision": boolean(), "model_generation": int(), "detections": int(),
+                    "threshold": num(), "decision": boolean(), "model_generation": int(), "detections": int(),
                     "detector": text() }),
             ),
         ),
