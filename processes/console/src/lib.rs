@@ -3,6 +3,8 @@
 //! [`Console`] is the client `snapcell status` and `snapcell ctl` use; the
 //! rendering functions turn a [`CellStatus`] into a table or JSON.
 
+pub mod panels;
+pub mod plots;
 pub mod tui;
 
 use std::time::Duration;
