@@ -139,3 +139,230 @@ fn the_console_keys_start_mark_and_end_a_demonstration() {
     let status = cell.wait_exit(RUN);
     assert!(status.success(), "launcher failed:\n{}", cell.stderr());
 }
+
+/// Braille cells (a chart's strokes) in the rows of `screen` from the one
+/// that holds `from` up to the one that holds `to`.
+fn chart_cells(screen: &str, from: &str, to: &str) -> usize {
+    let lines: Vec<&str> = screen.lines().collect();
+    let a = lines.iter().position(|l| l.contains(from)).unwrap();
+    let b = lines.iter().position(|l| l.contains(to)).unwrap();
+    lines[a + 1..b]
+        .iter()
+        .flat_map(|l| l.chars())
+        .filter(|c| ('\u{2801}'..='\u{28ff}').contains(c))
+        .count()
+}
+
+/// The console's panel (task, detector, recording) of `screen`, its
+/// wrapped lines joined again.
+fn panel(screen: &str) -> String {
+    let title = "┌ snap-fit detector · task · recording";
+    let Some((top, x0)) = screen
+        .lines()
+        .enumerate()
+        .find_map(|(i, l)| l.find(title).map(|b| (i, l[..b].chars().count())))
+    else {
+        return String::new();
+    };
+    screen
+        .lines()
+        .skip(top + 1)
+        .map(|l| l.chars().skip(x0).collect::<String>())
+        .take_while(|l| !l.starts_with('└'))
+        .map(|l| l.trim_matches(|c| c == '│' || c == ' ').to_string())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Waits until the console's panel shows every one of `what`: the
+/// screen and the panel.
+fn wait_panel(tmux: &Tmux, what: &[&str], limit: Duration) -> (String, String) {
+    let t = Instant::now();
+    loop {
+        let s = tmux.screen();
+        let p = panel(&s);
+        if what.iter().all(|w| p.contains(w)) {
+            return (s, p);
+        }
+        assert!(t.elapsed() < limit, "the panel never showed {what:?}:\n{s}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// CPU seconds a process has used (utime + stime).
+fn cpu_s(pid: i32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    let fields: Vec<&str> = stat
+        .rsplit_once(')')
+        .unwrap()
+        .1
+        .split_whitespace()
+        .collect();
+    // utime and stime are fields 14 and 15 of stat, 12 and 13 after the name.
+    let ticks: f64 = fields[11].parse::<f64>().unwrap() + fields[12].parse::<f64>().unwrap();
+    // SAFETY: a plain query.
+    ticks / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64
+}
+
+/// Issue 9, item 6: the console on a live press cell charts the seven
+/// torques and ŷ₁ with its threshold, shows the task step, how a press
+/// ended (with its delay from the simulator's true snap), the model
+/// generation, and starts and stops a recording with a key; the path
+/// misses nothing meanwhile.
+#[test]
+fn the_console_charts_a_press_cell_and_records_it_with_a_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let config = press_scenario(&[(
+        "[logger]\n",
+        &format!(
+            "[logger]\ndirectory = \"{}\"\nrecord = \"command\"\n",
+            rec.display()
+        ),
+    )]);
+    let inst = unique_instance("tuipress");
+    // A bound only: the test stops the cell when it has seen enough.
+    let mut cell = Cell::start(&inst, &config, Some("120s"));
+    cell.wait_running(Duration::from_secs(20));
+    let program = format!("{} console --instance {inst}", bin("snapcell").display());
+    let tmux = Tmux::new(&inst, &program);
+    let started = Instant::now();
+    let console = tmux.pid();
+    let torques = "joint torques (Nm), each minus its mean over 5 s";
+    let y1 = "ŷ₁ = p(snap), generation 0 · threshold 0.50";
+    tmux.wait_for(&[torques, " τ7 ", y1]);
+    let (_, p) = wait_panel(
+        &tmux,
+        &[
+            "rnn generation 0 · p(snap)",
+            "step 1/2 'press' (press) · press #",
+        ],
+        Duration::from_secs(15),
+    );
+    assert!(p.contains("not recording · R starts a recording"), "{p}");
+    // A press ends on the shipped model's snap: the outcome with its delay
+    // from the true snap (a touch ends by the guard first, now and then).
+    let (s, p) = wait_panel(
+        &tmux,
+        &[
+            "last press #",
+            ": snap after",
+            "samples from the true snap (detected at",
+        ],
+        Duration::from_secs(40),
+    );
+    assert!(
+        p.contains("generation 0") && p.contains("presses ended"),
+        "{p}"
+    );
+    println!("{s}");
+
+    // R starts a recording (named by the cell), R again stops it.
+    let last_press = |p: &str| -> u32 {
+        p.split("last press #")
+            .nth(1)
+            .and_then(|r| r.split(':').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no last press in {p}"))
+    };
+    tmux.keys(&["R"]);
+    tmux.wait_for(&["ok: recording '"]);
+    let (_, p) = wait_panel(&tmux, &["● REC '", "R stops it"], Duration::from_secs(15));
+    let before = cell.status().unwrap().recordings.active().copied().unwrap();
+    assert!(
+        p.contains(&format!("● REC '{}'", before.name.as_str())),
+        "{p}"
+    );
+    // Recorded while a press ends: the next result.
+    let first = last_press(&p);
+    let t0 = Instant::now();
+    while last_press(&panel(&tmux.screen())) == first {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no press ended:\n{}",
+            tmux.screen()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    tmux.keys(&["R"]);
+    tmux.wait_for(&["ok: recording '"]);
+    let (s, p) = wait_panel(
+        &tmux,
+        &["not recording · last '", "': done, "],
+        Duration::from_secs(15),
+    );
+    // The charts have data: strokes in both, across the window (5 s and
+    // more into the run by now).
+    let t = chart_cells(&s, torques, y1);
+    let y = chart_cells(&s, y1, " command ");
+    println!("{s}\nbraille cells: torques {t}, ŷ₁ {y}");
+    assert!(t > 300 && y > 100, "torques {t}, ŷ₁ {y}:\n{s}");
+    let status = cell.status().unwrap();
+    let r = status
+        .recordings
+        .list()
+        .iter()
+        .find(|r| r.name == before.name)
+        .unwrap();
+    let file = std::path::PathBuf::from(r.file.as_str());
+    assert!(
+        file.extension().is_some_and(|e| e == "mcap") && file.starts_with(&rec),
+        "{r:?}"
+    );
+    assert!(std::fs::metadata(&file).unwrap().len() > 0, "{r:?}");
+    assert!(r.messages > 0, "{r:?}");
+    assert!(
+        p.contains(&format!("last '{}': done", r.name.as_str())),
+        "{p}"
+    );
+    // Python's reader: every message the status counted, the press that
+    // ended while recording, and each decision with its threshold.
+    let mcap = read_mcap(&file, false);
+    assert_eq!(
+        mcap["statistics"]["message_count"].as_u64(),
+        Some(r.messages)
+    );
+    let presses = mcap["messages"]["/press_result"]
+        .as_array()
+        .map_or(0, Vec::len);
+    assert!(presses >= 1, "no press result recorded");
+    assert_eq!(mcap["messages"]["/snap_detection"][0]["threshold"], 0.5);
+    println!(
+        "recorded {}: {} messages, {presses} press results",
+        file.display(),
+        r.messages
+    );
+
+    // What watching cost: the console's CPU, and whether it kept up.
+    let cpu = cpu_s(console);
+    let wall = started.elapsed().as_secs_f64();
+    println!(
+        "console: {cpu:.2} s CPU in {wall:.1} s ({:.1} % of a CPU); {}",
+        100.0 * cpu / wall,
+        if tmux.screen().contains("the console fell behind") {
+            "it fell behind and said so"
+        } else {
+            "it lost no sample"
+        }
+    );
+    tmux.keys(&["q"]);
+    let (code, _, err) = ctl(&inst, &["stop"]);
+    assert_eq!(code, 0, "{err}");
+    let status = cell.wait_exit(RUN);
+    assert!(status.success(), "launcher failed:\n{}", cell.stderr());
+    let report = cell.report();
+    assert!(!report.presses.is_empty(), "no press in the report");
+    let fifo = report
+        .processes
+        .iter()
+        .filter(|p| ["robot-io", "dmp", "controller"].contains(&p.name.as_str()))
+        .all(|p| p.scheduling.starts_with("SCHED_FIFO"));
+    if fifo {
+        cell.assert_no_misses(&report);
+    } else {
+        println!(
+            "no SCHED_FIFO: {} misses while the console started and ran",
+            report.misses
+        );
+    }
+}

@@ -89,20 +89,9 @@ fn assert_went_on(presses: &[PressReport]) {
     }
 }
 
-/// The scenario's text with `edits` applied and its model named by an
-/// absolute path (the cell runs from a temporary folder).
+/// The scenario's text with `edits` applied (see [`press_scenario`]).
 fn scenario_with(edits: &[(&str, &str)]) -> String {
-    let mut text = std::fs::read_to_string(repo_file(SCENARIO)).unwrap();
-    let model = repo_file("config/models/snapfit.toml");
-    text = text.replace(
-        "\"../models/snapfit.toml\"",
-        &format!("\"{}\"", model.display()),
-    );
-    for (old, new) in edits {
-        assert!(text.contains(old), "'{old}' not in {SCENARIO}");
-        text = text.replacen(old, new, 1);
-    }
-    text
+    press_scenario(edits)
 }
 
 fn run_scenario(

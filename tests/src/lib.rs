@@ -53,6 +53,24 @@ pub fn unique_instance(tag: &str) -> String {
     format!("t-{tag}-{}-{n}", std::process::id())
 }
 
+/// The press cell (`config/scenarios/press.toml`) with `edits` applied
+/// (each `(old, new)` must be present) and its model named by an absolute
+/// path (the cell runs from a temporary folder).
+pub fn press_scenario(edits: &[(&str, &str)]) -> String {
+    const SCENARIO: &str = "config/scenarios/press.toml";
+    let mut text = std::fs::read_to_string(repo_file(SCENARIO)).unwrap();
+    let model = repo_file("config/models/snapfit.toml");
+    text = text.replace(
+        "\"../models/snapfit.toml\"",
+        &format!("\"{}\"", model.display()),
+    );
+    for (old, new) in edits {
+        assert!(text.contains(old), "'{old}' not in {SCENARIO}");
+        text = text.replacen(old, new, 1);
+    }
+    text
+}
+
 /// The default config with `edits` applied: each `(old, new)` replaces one
 /// exact line fragment, which must be present.
 pub fn config_with(edits: &[(&str, &str)]) -> String {

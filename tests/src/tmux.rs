@@ -60,8 +60,13 @@ impl Tmux {
         assert!(self.cmd(&args).status().unwrap().success());
     }
 
-    /// Waits until the screen shows every one of `what`.
+    /// Waits until the screen shows every one of `what` (at most 15 s).
     pub fn wait_for(&self, what: &[&str]) -> String {
+        self.wait_for_within(what, Duration::from_secs(15))
+    }
+
+    /// Waits until the screen shows every one of `what`, at most `limit`.
+    pub fn wait_for_within(&self, what: &[&str], limit: Duration) -> String {
         let t = Instant::now();
         loop {
             let s = self.screen();
@@ -69,11 +74,23 @@ impl Tmux {
                 return s;
             }
             assert!(
-                t.elapsed() < Duration::from_secs(15),
+                t.elapsed() < limit,
                 "the terminal never showed {what:?}:\n{s}"
             );
             std::thread::sleep(Duration::from_millis(100));
         }
+    }
+
+    /// The pid of the program in the terminal.
+    pub fn pid(&self) -> i32 {
+        let out = self
+            .cmd(&["display-message", "-p", "-t", &self.session, "#{pane_pid}"])
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stdout)
+            .trim()
+            .parse()
+            .expect("tmux names the pane's pid")
     }
 
     /// Whether the program still runs in its terminal.

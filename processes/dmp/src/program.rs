@@ -88,8 +88,13 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             // after the answer went out, not inside the next state's send.
             references.update_connections();
             // A press's result goes out seconds apart: its connections are
-            // made here too, not inside the first press's send.
+            // made here too, not inside the first press's send. So are the
+            // task step's (a console's): its send, on the tick, may come
+            // just before a state.
             if let Some(p) = &press_results {
+                p.update_connections();
+            }
+            if let Some(p) = &task_steps {
                 p.update_connections();
             }
             if let Some(mut r) = generator.take_press_result() {
@@ -122,14 +127,7 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     r.start_seq
                 );
             }
-            // Subscribers that joined (a console) are connected here, on
-            // the tick: a press result's send in a cycle then finds them
-            // connected, and the step's own send is on the tick anyway.
-            if let Some(p) = &press_results {
-                p.update_connections();
-            }
             if let Some(p) = &task_steps {
-                p.update_connections();
                 if let Some(mut step) = generator.task_step()
                     && !step.same_step(&last_step)
                 {
