@@ -127,16 +127,16 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
                     r.start_seq
                 );
             }
-            if let Some(p) = &task_steps {
-                if let Some(mut step) = generator.task_step()
-                    && !step.same_step(&last_step)
-                {
-                    step.seq = last_step.seq + 1;
-                    step.stamp_ns = monotonic_ns();
-                    // Not sent (counted): the next tick tries again.
-                    if p.send(&step) {
-                        last_step = step;
-                    }
+            // The task step, when it changed.
+            if let Some(p) = &task_steps
+                && let Some(mut step) = generator.task_step()
+                && !step.same_step(&last_step)
+            {
+                step.seq = last_step.seq + 1;
+                step.stamp_ns = monotonic_ns();
+                // Not sent (counted): the next tick tries again.
+                if p.send(&step) {
+                    last_step = step;
                 }
             }
             commands.for_each(|c| {
