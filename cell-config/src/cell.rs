@@ -51,6 +51,12 @@ pub struct CellSection {
     /// Busy-poll instead of sleeping on events (costs a whole core per process).
     #[serde(default)]
     pub busy_poll: bool,
+    /// Stamps inside robot-io's and dmp's cycles that cut the first hop
+    /// into its segments (`CycleStats.hop_segments`, the report's
+    /// `hop_segments_us`; `snapcell bench --hop-trace`). Off: no stamp is
+    /// taken. On: a few clock reads per cycle, nothing else.
+    #[serde(default)]
+    pub hop_trace: bool,
     /// Period of the launcher's canary (µs; 0 = no canary): a thread on each
     /// CPU of the 250 Hz path, at the path's priority, that records when
     /// the host did not let it run on time.

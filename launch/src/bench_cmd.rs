@@ -33,6 +33,7 @@ pub fn run(a: BenchArgs) -> ExitCode {
         loads,
         busy_poll: a.busy_poll,
         pin: a.pin,
+        hop_trace: a.hop_trace,
         robot,
         egm_robot_exe: None,
     };
@@ -101,8 +102,8 @@ pub fn wake_pong(fd: i32) -> ExitCode {
 }
 
 /// The echo side of the raw-hop baseline, started by `bench` itself.
-pub fn pong(service: &str, busy: bool) -> ExitCode {
-    match tools::raw_hop::pong_main(service, busy) {
+pub fn pong(service: &str, busy: bool, hop_trace: bool) -> ExitCode {
+    match tools::raw_hop::pong_main(service, busy, hop_trace) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("snapcell bench-pong: {e}");

@@ -45,6 +45,9 @@ pub enum Cmd {
         /// Busy-poll instead of waiting on events.
         #[arg(long)]
         busy: bool,
+        /// Echo the wait's stamps (the bench's `--hop-trace`).
+        #[arg(long)]
+        hop_trace: bool,
     },
     /// (internal) The echo side of the bench's event wake-up limit.
     #[command(hide = true)]
@@ -247,6 +250,11 @@ pub struct BenchArgs {
     /// Pin the path processes to the last CPU, the others to the rest.
     #[arg(long)]
     pub pin: bool,
+    /// Cut the first hop (robot-io -> dmp) and the raw iceoryx2 hop into
+    /// their segments with stamps inside the cycles (`cell.hop_trace`):
+    /// each run's `hop_segments_us`, the raw hop's `segments`.
+    #[arg(long)]
+    pub hop_trace: bool,
     /// For a config on the EGM backend: `simulated` (the bench starts
     /// `snapcell egm-robot` beside the path for each run) or `external`
     /// (a real controller, or one you run: the bench starts none).

@@ -44,7 +44,11 @@ fn run(command: Cmd) -> ExitCode {
         Cmd::Up(args) => up::run(args),
         Cmd::Sim(args) => sim_cmd::run(args),
         Cmd::Bench(args) => bench_cmd::run(args),
-        Cmd::BenchPong { service, busy } => bench_cmd::pong(&service, busy),
+        Cmd::BenchPong {
+            service,
+            busy,
+            hop_trace,
+        } => bench_cmd::pong(&service, busy, hop_trace),
         Cmd::BenchWakePong { fd } => bench_cmd::wake_pong(fd),
         Cmd::Train(args) => train_cmd::run(args),
         Cmd::Dataset {

@@ -10,6 +10,7 @@ use core::cell::Cell;
 use core::fmt::Debug;
 use std::rc::Rc;
 
+use iceoryx2::identifiers::UniqueListenerId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -246,6 +247,8 @@ impl CellNode {
             publisher,
             notifier,
             counts: Rc::new(OutputCounters::new(topic.name)),
+            first: Cell::new([None; MAX_FIRST]),
+            rest_pending: Cell::new(false),
         })
     }
 
@@ -363,11 +366,20 @@ impl CellNode {
     }
 }
 
+/// The most listeners [`Pub::notify_first`] wakes first (the path's next
+/// process, and its successor during a restart's overlap).
+pub const MAX_FIRST: usize = 4;
+
 /// A non-blocking publisher, optionally paired with a notifier.
 pub struct Pub<T: ZeroCopySend + Debug + Copy + 'static> {
     publisher: Publisher<Svc, T, ()>,
     notifier: Option<Notifier<Svc>>,
     counts: Rc<OutputCounters>,
+    /// The listeners [`Pub::notify_first`] woke, which
+    /// [`Pub::notify_rest`] skips.
+    first: Cell<[Option<UniqueListenerId>; MAX_FIRST]>,
+    /// [`Pub::notify_first`] left listeners to [`Pub::notify_rest`].
+    rest_pending: Cell<bool>,
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
@@ -395,6 +407,89 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Pub<T> {
             self.counts.on_failed();
         }
         reached
+    }
+
+    /// Publishes `value` without waking anyone (see [`Pub::notify_first`]
+    /// and [`Pub::notify_rest`]); how many subscribers it reached, `None`
+    /// when it could not be sent (counted as failed). Never blocks.
+    pub fn publish(&self, value: &T) -> Option<usize> {
+        let reached = crate::path_memory::ipc(|| match self.publisher.loan_uninit() {
+            Ok(sample) => sample.write_payload(*value).send().ok(),
+            Err(_) => None,
+        });
+        if reached.is_some() {
+            self.counts.on_sent();
+        } else {
+            self.counts.on_failed();
+        }
+        reached
+    }
+
+    /// Wakes every listener (after [`Pub::publish`]).
+    pub fn notify(&self) -> usize {
+        match &self.notifier {
+            Some(n) => crate::path_memory::ipc(|| n.notify()).unwrap_or(0),
+            None => 0,
+        }
+    }
+
+    /// Wakes, now, only the listeners of processes `first` admits (by the
+    /// pid of the listener's node): the path's next process. The other
+    /// listeners are left to [`Pub::notify_rest`], which the caller calls
+    /// once the path's hop is over. On one CPU, everything a publisher does
+    /// after its notification until it waits is part of the hop, and the
+    /// notification of an off-path process on another, idle CPU (the
+    /// classifier's) costs an inter-processor interrupt. When no listener
+    /// is admitted (the next process is down), every listener is woken now.
+    /// Returns how many listeners were woken.
+    pub fn notify_first(&self, first: impl Fn(u32) -> bool) -> usize {
+        let Some(n) = &self.notifier else {
+            return 0;
+        };
+        let mut ids = [None; MAX_FIRST];
+        let mut woken = 0;
+        crate::path_memory::ipc(|| {
+            n.for_each_listener(|m, d| {
+                if woken < MAX_FIRST && first(origin_pid(d.node_id)) {
+                    ids[woken] = Some(d.listener_id);
+                    woken += 1;
+                    // A full event buffer means the listener is already woken.
+                    let _ = m.notify();
+                }
+                CallbackProgression::Continue
+            });
+        });
+        if woken == 0 {
+            self.first.set([None; MAX_FIRST]);
+            self.rest_pending.set(false);
+            return crate::path_memory::ipc(|| n.notify()).unwrap_or(0);
+        }
+        self.first.set(ids);
+        self.rest_pending.set(true);
+        woken
+    }
+
+    /// Wakes the listeners [`Pub::notify_first`] left (nothing when none
+    /// are left). Returns how many were woken.
+    pub fn notify_rest(&self) -> usize {
+        let Some(n) = &self.notifier else {
+            return 0;
+        };
+        if !self.rest_pending.replace(false) {
+            return 0;
+        }
+        let first = self.first.get();
+        let mut woken = 0;
+        crate::path_memory::ipc(|| {
+            n.for_each_listener(|m, d| {
+                if !first.contains(&Some(d.listener_id)) {
+                    woken += 1;
+                    let _ = m.notify();
+                }
+                CallbackProgression::Continue
+            });
+        });
+        woken
     }
 
     /// Connects to subscribers and listeners that appeared (and drops the

@@ -29,4 +29,4 @@ pub mod trust;
 
 pub use config::CellConfig;
 pub use ipc::{CellNode, IpcError, Pub, Sub};
-pub use process::{Flow, ProcessContext, ProcessError, Wake};
+pub use process::{Flow, HopStamps, ProcessContext, ProcessError, Wake};

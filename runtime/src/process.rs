@@ -241,6 +241,17 @@ pub struct ProcessContext {
     inputs: Vec<Rc<InputCounters>>,
     outputs: Vec<Rc<OutputCounters>>,
     watch: Watch,
+    hop: HopStamps,
+}
+
+/// Where the cycle loop stood when it last called the handler for an
+/// input, for `cell.hop_trace` (both 0 while it is off).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HopStamps {
+    /// The wait (`ppoll`) returned (CLOCK_MONOTONIC, ns).
+    pub woke_ns: u64,
+    /// The wake-ups were consumed and the handler called.
+    pub cleared_ns: u64,
 }
 
 /// The allocation watch of the cycle thread (see [`crate::path_memory`]).
@@ -425,6 +436,7 @@ impl ProcessContext {
             inputs: vec![status_counts],
             outputs: vec![heartbeat_counts],
             watch: Watch::default(),
+            hop: HopStamps::default(),
         };
         if ctx.grant.memory_locked {
             ctx.watch.wire.flags |= MemoryWatch::LOCKED;
@@ -663,6 +675,14 @@ impl ProcessContext {
         self.heartbeat.send(&hb);
     }
 
+    /// Where the cycle loop stood for the input the handler is called
+    /// for: when its wait returned and when the handler was called
+    /// (`cell.hop_trace`; zeros while it is off, when no clock is read for
+    /// them).
+    pub fn hop_stamps(&self) -> HopStamps {
+        self.hop
+    }
+
     /// The heartbeat period.
     pub fn heartbeat_period(&self) -> Duration {
         Duration::from_millis(u64::from(self.config.cell.heartbeat_ms))
@@ -717,6 +737,7 @@ impl ProcessContext {
         let mut next_tick = monotonic_ns() + tick_ns;
         let mut last_heartbeat = monotonic_ns();
         let mut stop = false;
+        let hop_trace = self.config.cell.hop_trace;
         while !stop && !signals::stop_requested() {
             let now = monotonic_ns();
             let mut woke_input = false;
@@ -766,8 +787,19 @@ impl ProcessContext {
                 }
             }
             if woke_input {
-                for t in triggers {
-                    t.clear_wakeups();
+                // Only the triggers that woke the poll have wake-ups to
+                // consume (each consumption is a system call).
+                for (t, p) in triggers.iter().zip(&fds) {
+                    if p.revents & libc::POLLIN != 0 {
+                        t.clear_wakeups();
+                    }
+                }
+                if hop_trace {
+                    // `now` was read right after the poll returned.
+                    self.hop = HopStamps {
+                        woke_ns: now,
+                        cleared_ns: monotonic_ns(),
+                    };
                 }
                 if handler(self, Wake::Input) == Flow::Stop {
                     stop = true;

@@ -137,9 +137,112 @@ impl Histogram {
     }
 }
 
+/// Bucket width of a [`FineHistogram`] (ns).
+const SEGMENT_NS: u64 = 100;
+/// Buckets of a [`FineHistogram`]: 0..500 µs at 100 ns.
+const SEGMENT_BUCKETS: usize = 5_000;
+
+/// A histogram of short durations (the segments of one hop): 100 ns
+/// resolution up to 500 µs, one overflow bucket above, the exact maximum
+/// and the exact sum (so its mean is exact). Recording is O(1) and never
+/// allocates.
+#[derive(Clone)]
+pub struct FineHistogram {
+    buckets: Box<[u32]>,
+    overflow: u64,
+    count: u64,
+    sum_ns: u64,
+    max_ns: u64,
+}
+
+impl Default for FineHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl core::fmt::Debug for FineHistogram {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "FineHistogram({:?})", self.segment())
+    }
+}
+
+impl FineHistogram {
+    /// An empty histogram (its one allocation).
+    pub fn new() -> Self {
+        Self {
+            buckets: vec![0; SEGMENT_BUCKETS].into_boxed_slice(),
+            overflow: 0,
+            count: 0,
+            sum_ns: 0,
+            max_ns: 0,
+        }
+    }
+
+    /// Records one duration.
+    pub fn record(&mut self, ns: u64) {
+        self.count += 1;
+        self.sum_ns = self.sum_ns.saturating_add(ns);
+        self.max_ns = self.max_ns.max(ns);
+        match self.buckets.get_mut((ns / SEGMENT_NS) as usize) {
+            Some(b) => *b = b.saturating_add(1),
+            None => self.overflow += 1,
+        }
+    }
+
+    /// The value below which a fraction `q` of observations lie: the upper
+    /// edge of its bucket, capped at the exact maximum.
+    pub fn quantile(&self, q: f64) -> u64 {
+        if self.count == 0 {
+            return 0;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (i, &c) in self.buckets.iter().enumerate() {
+            seen += u64::from(c);
+            if seen >= rank {
+                return ((i as u64 + 1) * SEGMENT_NS).min(self.max_ns);
+            }
+        }
+        self.max_ns
+    }
+
+    /// Count, mean, p50, p99 and maximum.
+    pub fn segment(&self) -> shared_types::Segment {
+        shared_types::Segment {
+            count: self.count,
+            mean_ns: self.sum_ns.checked_div(self.count).unwrap_or(0),
+            p50_ns: self.quantile(0.50),
+            p99_ns: self.quantile(0.99),
+            max_ns: self.max_ns,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_fine_histogram_has_100_ns_buckets_and_an_exact_mean() {
+        let mut h = FineHistogram::new();
+        for ns in [150u64, 250, 250, 950, 600_000] {
+            h.record(ns);
+        }
+        let s = h.segment();
+        assert_eq!(s.count, 5);
+        assert_eq!(s.mean_ns, (150 + 250 + 250 + 950 + 600_000) / 5);
+        assert_eq!(
+            s.p50_ns, 300,
+            "the third of five, 250 ns, in the 200..300 bucket"
+        );
+        assert_eq!(s.p99_ns, 600_000, "in the overflow: the exact maximum");
+        assert_eq!(s.max_ns, 600_000);
+        assert_eq!(
+            FineHistogram::new().segment(),
+            shared_types::Segment::default()
+        );
+    }
 
     #[test]
     fn percentiles_of_a_known_distribution() {

@@ -232,6 +232,12 @@ impl Peers {
             .map(|(_, p)| *p)
     }
 
+    /// Whether `pid` is an instance the launcher started for `role`, by the
+    /// table as it stands (no refresh: cheap enough for every cycle).
+    pub fn is_role(&self, role: Role, pid: u32) -> bool {
+        self.knows(Source::Role(role), pid)
+    }
+
     /// Whether `pid` may publish for `source`, by the table as it stands.
     fn knows(&self, source: Source, pid: u32) -> bool {
         match source {

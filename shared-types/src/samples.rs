@@ -126,10 +126,16 @@ code_enum! {
 /// robot-io can measure every hop of the path from the command alone.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("snapcell.PathTrace.v1")]
+#[type_name("snapcell.PathTrace.v2")]
 pub struct PathTrace {
     /// robot-io published the state.
     pub state_tx_ns: u64,
+    /// dmp's cycle loop came back from its wait (`ppoll`) for the state;
+    /// 0 unless `cell.hop_trace` is on.
+    pub dmp_woke_ns: u64,
+    /// dmp had consumed the wake-ups and called its handler; 0 unless
+    /// `cell.hop_trace` is on.
+    pub dmp_cleared_ns: u64,
     /// dmp received the state.
     pub dmp_rx_ns: u64,
     /// dmp published the reference.
@@ -196,7 +202,7 @@ impl JointState {
 /// The motion reference for one state, published by dmp.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.MotionReference.v1")]
+#[type_name("snapcell.MotionReference.v2")]
 pub struct MotionReference {
     /// The `seq` of the [`JointState`] this reference answers.
     pub state_seq: u64,
@@ -252,7 +258,7 @@ impl MotionReference {
 /// The acceleration command for one state, published by the controller.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.JointCommand.v1")]
+#[type_name("snapcell.JointCommand.v2")]
 pub struct JointCommand {
     /// The `seq` of the [`JointState`] this command answers.
     pub state_seq: u64,
@@ -430,10 +436,51 @@ pub struct Percentiles {
     pub max_ns: u64,
 }
 
+/// One segment of a hop: its distribution at 100 ns resolution and its
+/// exact mean (means add up along a hop; percentiles do not).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("snapcell.Segment.v1")]
+pub struct Segment {
+    /// Observations.
+    pub count: u64,
+    /// Mean (ns).
+    pub mean_ns: u64,
+    /// Median (ns; the upper edge of its 100 ns bucket).
+    pub p50_ns: u64,
+    /// 99th percentile (ns).
+    pub p99_ns: u64,
+    /// Largest observation (ns).
+    pub max_ns: u64,
+}
+
+/// The first hop (robot-io → dmp) cut into its segments, each from one
+/// stamp to the next (`cell.hop_trace`; all counts 0 when it is off). The
+/// six add up to the hop when the two processes share a CPU (robot-io
+/// runs first, dmp only once robot-io waits).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("snapcell.HopSegments.v1")]
+pub struct HopSegments {
+    /// robot-io: the state's stamp → the sample published (loan, copy,
+    /// delivery to every subscriber's queue), before any notification.
+    pub publish: Segment,
+    /// robot-io: published → the path's listener (dmp) notified.
+    pub notify: Segment,
+    /// robot-io: notified → it waits for the command (its own work between).
+    pub to_wait: Segment,
+    /// robot-io waits → dmp's `ppoll` returned: the kernel's switch.
+    pub wake: Segment,
+    /// dmp: woke → its wake-ups consumed, handler called.
+    pub clear: Segment,
+    /// dmp: handler called → the state taken (`latest()`, the hop's end).
+    pub take: Segment,
+}
+
 /// Cycle statistics of the 250 Hz clock, published by robot-io.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("snapcell.CycleStats.v2")]
+#[type_name("snapcell.CycleStats.v3")]
 pub struct CycleStats {
     /// Cycles executed (states published).
     pub cycles: u64,
@@ -467,6 +514,8 @@ pub struct CycleStats {
     pub hop_dmp_controller: Percentiles,
     /// controller → robot-io.
     pub hop_controller_robot: Percentiles,
+    /// The first hop's segments (`cell.hop_trace`).
+    pub hop_segments: HopSegments,
     /// [`RobotMode`] code now.
     pub mode: u32,
     /// Nominal period (ns).

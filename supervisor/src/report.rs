@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use shared_types::{CycleStats, Percentiles, PressResult, SnapTruth};
+use shared_types::{CycleStats, HopSegments, Percentiles, PressResult, Segment, SnapTruth};
 
 use crate::misses::MissJudgement;
 
@@ -113,6 +113,84 @@ impl RobotLinkReport {
             answer_errors: l.answer_errors,
             answer_latency_us: l.answer_latency.into(),
         })
+    }
+}
+
+/// One segment of a hop in microseconds (100 ns resolution; the mean is
+/// exact, so the means of a hop's segments add up to the hop's mean).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SegmentUs {
+    /// Observations.
+    pub count: u64,
+    /// Mean (µs).
+    pub mean: f64,
+    /// Median (µs).
+    pub p50: f64,
+    /// 99th percentile (µs).
+    pub p99: f64,
+    /// Maximum (µs).
+    pub max: f64,
+}
+
+impl From<Segment> for SegmentUs {
+    fn from(s: Segment) -> Self {
+        let us = |ns: u64| ns as f64 / 1e3;
+        Self {
+            count: s.count,
+            mean: us(s.mean_ns),
+            p50: us(s.p50_ns),
+            p99: us(s.p99_ns),
+            max: us(s.max_ns),
+        }
+    }
+}
+
+/// The first hop (robot-io → dmp) in its segments, from `cell.hop_trace`'s
+/// stamps: robot-io's `publish` (the state's stamp → published),
+/// `notify` (→ dmp notified), `to_wait` (→ robot-io waits for the
+/// command), the kernel's `wake` (→ dmp's `ppoll` returned), dmp's
+/// `clear` (→ wake-ups consumed, handler called) and `take` (→ the state
+/// taken, the hop's end).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct HopSegmentsUs {
+    /// The state's stamp → published.
+    pub publish: SegmentUs,
+    /// Published → dmp notified.
+    pub notify: SegmentUs,
+    /// Notified → robot-io waits.
+    pub to_wait: SegmentUs,
+    /// robot-io waits → dmp woke.
+    pub wake: SegmentUs,
+    /// dmp woke → wake-ups consumed.
+    pub clear: SegmentUs,
+    /// Consumed → the state taken.
+    pub take: SegmentUs,
+}
+
+impl HopSegmentsUs {
+    /// The segments robot-io measured; `None` when it measured none
+    /// (`cell.hop_trace` off).
+    pub fn from_wire(s: &HopSegments) -> Option<Self> {
+        (s.publish.count > 0).then(|| Self {
+            publish: s.publish.into(),
+            notify: s.notify.into(),
+            to_wait: s.to_wait.into(),
+            wake: s.wake.into(),
+            clear: s.clear.into(),
+            take: s.take.into(),
+        })
+    }
+
+    /// The segments in order, with their names.
+    pub fn named(&self) -> [(&'static str, SegmentUs); 6] {
+        [
+            ("publish", self.publish),
+            ("notify", self.notify),
+            ("to_wait", self.to_wait),
+            ("wake", self.wake),
+            ("clear", self.clear),
+            ("take", self.take),
+        ]
     }
 }
 
@@ -331,6 +409,9 @@ pub struct RunReport {
     pub state_to_command_us: PercentilesUs,
     /// Per hop.
     pub hops_us: Hops,
+    /// The first hop in its segments (`cell.hop_trace`; absent when off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hop_segments_us: Option<HopSegmentsUs>,
     /// Safe stops entered.
     pub safe_stops: u64,
     /// Largest |acceleration| applied to any joint.
@@ -394,6 +475,7 @@ impl RunReport {
             dmp_to_controller: s.hop_dmp_controller.into(),
             controller_to_robot_io: s.hop_controller_robot.into(),
         };
+        self.hop_segments_us = HopSegmentsUs::from_wire(&s.hop_segments);
         self.safe_stops = s.safe_stops;
         self.max_applied_accel = s.max_applied_accel;
         self.robot_link = RobotLinkReport::from_link(&s.link);

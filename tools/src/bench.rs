@@ -22,7 +22,7 @@ use shared_types::CellMode;
 use crate::egm_bench::{self, RobotSource, SimController};
 use crate::limit;
 use crate::raw_hop;
-use supervisor::report::{PercentilesUs, RobotLinkReport, RunReport};
+use supervisor::report::{HopSegmentsUs, PercentilesUs, RobotLinkReport, RunReport};
 use supervisor::{Supervisor, UpOptions};
 
 /// A load put on the machine while the path is measured.
@@ -90,6 +90,9 @@ pub struct BenchOptions {
     pub busy_poll: bool,
     /// Pin the path processes to the last CPU and the rest to the others.
     pub pin: bool,
+    /// Cut the first hop and the raw hop into their segments
+    /// (`cell.hop_trace`, [`raw_hop::RawHopOptions::hop_trace`]).
+    pub hop_trace: bool,
     /// For an EGM config: who plays the robot (ignored for the simulated arm).
     pub robot: RobotSource,
     /// The executable whose `egm-robot` subcommand is the simulated
@@ -265,6 +268,10 @@ pub struct BenchReport {
     /// The limit rows (timer and event wake-ups with the path's scheduling).
     #[serde(default)]
     pub limit: Option<Limit>,
+    /// With `--hop-trace`: the raw hop's one way in the segments of the
+    /// cell's first hop (each run's `report.hop_segments_us`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub raw_hop_segments_us: Option<HopSegmentsUs>,
 }
 
 /// CPUs online (not limited by this thread's affinity, which the baseline changes).
@@ -324,6 +331,7 @@ pub fn in_process(cfg: &CellConfig, cycles: usize) -> Result<Histogram, String> 
 
 fn configure(cfg: &mut CellConfig, opts: &BenchOptions, load: Load, dir: &Path) {
     cfg.cell.busy_poll = opts.busy_poll;
+    cfg.cell.hop_trace |= opts.hop_trace;
     if opts.busy_poll {
         // Spinners under SCHED_FIFO would starve each other (the config refuses it).
         for p in cfg.processes.values_mut() {
@@ -597,6 +605,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
     let raw = raw_hop::measure(&raw_hop::RawHopOptions {
         samples,
         busy: opts.busy_poll,
+        hop_trace: opts.hop_trace,
         ..raw_hop::RawHopOptions::default()
     });
     // The limit rows, back to back with the raw hop, with its scheduling.
@@ -718,7 +727,54 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, String> {
         targets,
         egm,
         limit: Some(limit),
+        raw_hop_segments_us: raw.segments,
     })
+}
+
+/// With `--hop-trace`: the first hop of each run and the raw hop in their
+/// segments, mean / p50 / p99 (µs), and each run's mean excess over the
+/// raw hop per segment (empty without it).
+pub fn segments_summary(r: &BenchReport) -> String {
+    let traced: Vec<(&str, HopSegmentsUs)> = r
+        .runs
+        .iter()
+        .filter_map(|run| run.report.hop_segments_us.map(|g| (run.load.name(), g)))
+        .collect();
+    let Some(raw) = r.raw_hop_segments_us else {
+        return String::new();
+    };
+    let mut out = String::from(
+        "first hop in segments, mean / p50 / p99 (µs); the raw hop's; the run's mean minus the raw hop's\n",
+    );
+    out.push_str(&format!("{:<9} {:>20}", "segment", "raw hop"));
+    for (load, _) in &traced {
+        out.push_str(&format!(" {:>20} {:>7}", *load, "excess"));
+    }
+    out.push('\n');
+    let cell =
+        |s: &supervisor::report::SegmentUs| format!("{:.1} / {:.1} / {:.1}", s.mean, s.p50, s.p99);
+    let mut total_raw = 0.0;
+    let mut totals = vec![0.0; traced.len()];
+    for (i, (name, raw_s)) in raw.named().into_iter().enumerate() {
+        out.push_str(&format!("{name:<9} {:>20}", cell(&raw_s)));
+        total_raw += raw_s.mean;
+        for (j, (_, g)) in traced.iter().enumerate() {
+            let s = g.named()[i].1;
+            totals[j] += s.mean;
+            out.push_str(&format!(" {:>20} {:>+7.1}", cell(&s), s.mean - raw_s.mean));
+        }
+        out.push('\n');
+    }
+    out.push_str(&format!("{:<9} {:>20}", "sum", format!("{total_raw:.1}")));
+    for t in &totals {
+        out.push_str(&format!(
+            " {:>20} {:>+7.1}",
+            format!("{t:.1}"),
+            t - total_raw
+        ));
+    }
+    out.push('\n');
+    out
 }
 
 /// The three hops of a run against the limit and the raw hop.
@@ -911,6 +967,7 @@ pub fn summary(r: &BenchReport) -> String {
             out.push_str(&format!("{:<16} {}\n", run.load.name(), cells.join("  ")));
         }
     }
+    out.push_str(&segments_summary(r));
     let t = &r.targets;
     let mark = |ok: bool| if ok { "met" } else { "NOT met" };
     if let Some(e) = &r.egm {

@@ -31,11 +31,11 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use runtime::clock::{monotonic_ns, sleep_until_ns};
-use runtime::stats::Histogram;
+use runtime::stats::{FineHistogram, Histogram};
 use serde::Serialize;
 use shared_types::JointState;
 
-use supervisor::report::PercentilesUs;
+use supervisor::report::{HopSegmentsUs, PercentilesUs};
 
 type Svc = ipc::Service;
 
@@ -80,6 +80,10 @@ pub struct RawHopOptions {
     pub pong_exe: Option<PathBuf>,
     /// Arguments placed before [`pong_args`] (e.g. for a wrapper).
     pub pong_args_prefix: Vec<String>,
+    /// Stamps inside both sides that cut the one-way hop into the
+    /// segments the cell's first hop is cut into (`cell.hop_trace`):
+    /// [`RawHopResult::segments`].
+    pub hop_trace: bool,
 }
 
 impl Default for RawHopOptions {
@@ -93,6 +97,7 @@ impl Default for RawHopOptions {
             echo_timeout: Duration::from_secs(1),
             pong_exe: None,
             pong_args_prefix: Vec::new(),
+            hop_trace: false,
         }
     }
 }
@@ -119,6 +124,12 @@ pub struct RawHopResult {
     /// The one-way histogram: (lower edge ns, upper edge ns, count) of every
     /// non-empty bucket.
     pub one_way_hist: Vec<(u64, u64, u64)>,
+    /// With [`RawHopOptions::hop_trace`]: the one-way hop in the segments
+    /// of the cell's first hop (the ping's stamp → published → notified →
+    /// waiting in its WaitSet; the pong's WaitSet returned → wake-ups
+    /// consumed → sample received).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub segments: Option<HopSegmentsUs>,
 }
 
 /// The arguments (after the executable) that run the pong side of `prefix`.
@@ -132,6 +143,24 @@ pub fn pong_args(service_prefix: &str, busy: bool) -> Vec<String> {
         args.push("--busy".to_string());
     }
     args
+}
+
+/// Where the pong's stamps of one echo ride back (bit patterns of the
+/// echo's `tau`, which the raw hop does not use otherwise): the WaitSet
+/// returned, the wake-ups consumed.
+const PONG_WOKE_SLOT: usize = 0;
+const PONG_CLEARED_SLOT: usize = 1;
+
+/// The stamps of one side's wait ([`Ends::receive_until`]): 0 where not
+/// taken (no wait, or no tracing).
+#[derive(Debug, Clone, Copy, Default)]
+struct WaitStamps {
+    /// Just before the first wait.
+    waiting_ns: u64,
+    /// The first wait returned.
+    woke_ns: u64,
+    /// Its wake-ups consumed.
+    cleared_ns: u64,
 }
 
 /// A service prefix no other run (of this or any other process) uses.
@@ -158,6 +187,7 @@ pub fn measure(opts: &RawHopOptions) -> Result<RawHopResult, String> {
     let mut cmd = Command::new(&exe);
     cmd.args(&opts.pong_args_prefix)
         .args(pong_args(&prefix, opts.busy))
+        .args(opts.hop_trace.then_some("--hop-trace"))
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::inherit());
@@ -183,7 +213,9 @@ pub fn measure(opts: &RawHopOptions) -> Result<RawHopResult, String> {
 /// The pong side: echoes every sample of `service_prefix`'s ping topic with
 /// its receive time in `stamp_ns`, until a sample with `seq ==`
 /// [`STOP_SEQ`] (`Ok`) or [`PONG_SILENCE`] without a sample (`Err`).
-pub fn pong_main(service_prefix: &str, busy: bool) -> Result<(), String> {
+/// With `hop_trace`, the echo carries the pong's wait stamps in its `tau`
+/// ([`RawHopResult::segments`]).
+pub fn pong_main(service_prefix: &str, busy: bool, hop_trace: bool) -> Result<(), String> {
     let ends = Ends::open(service_prefix, "pong", PONG, PING, !busy)?;
     let waitset = ends.waitset()?;
     let _guard = match (&waitset, &ends.listener) {
@@ -196,7 +228,13 @@ pub fn pong_main(service_prefix: &str, busy: bool) -> Result<(), String> {
     let silence = PONG_SILENCE.as_nanos() as u64;
     let mut last_heard = monotonic_ns();
     loop {
-        let got = ends.receive_until(waitset.as_ref(), last_heard + silence, |_| true)?;
+        let mut stamps = hop_trace.then(WaitStamps::default);
+        let got = ends.receive_until(
+            waitset.as_ref(),
+            last_heard + silence,
+            |_| true,
+            stamps.as_mut(),
+        )?;
         let Some((sample, rx_ns)) = got else {
             return Err(format!(
                 "raw hop pong '{service_prefix}': no ping for {} s",
@@ -208,6 +246,10 @@ pub fn pong_main(service_prefix: &str, busy: bool) -> Result<(), String> {
         }
         let mut echo = sample;
         echo.stamp_ns = rx_ns;
+        if let Some(w) = stamps {
+            echo.tau[PONG_WOKE_SLOT] = f64::from_bits(w.woke_ns);
+            echo.tau[PONG_CLEARED_SLOT] = f64::from_bits(w.cleared_ns);
+        }
         ends.send(&echo)?;
         last_heard = rx_ns;
     }
@@ -371,6 +413,12 @@ impl Ends {
 
     /// Publishes `value`, then notifies (event mode).
     fn send(&self, value: &JointState) -> Result<(), String> {
+        self.publish(value)?;
+        self.notify()
+    }
+
+    /// Publishes `value` (no notification).
+    fn publish(&self, value: &JointState) -> Result<(), String> {
         let sample = self
             .publisher
             .loan_uninit()
@@ -379,6 +427,11 @@ impl Ends {
             .write_payload(*value)
             .send()
             .map_err(|e| format!("raw hop: cannot send: {e:?}"))?;
+        Ok(())
+    }
+
+    /// Notifies (event mode).
+    fn notify(&self) -> Result<(), String> {
         if let Some(n) = &self.notifier {
             n.notify()
                 .map_err(|e| format!("raw hop: cannot notify: {e:?}"))?;
@@ -389,11 +442,13 @@ impl Ends {
     /// Receives until a sample `accept`s (returned with its receive time,
     /// taken right after `receive()`) or `deadline_ns` passes (`None`).
     /// Blocks in `waitset` between receives, or spins without one.
+    /// `stamps`: the first wait's stamps are taken into it.
     fn receive_until(
         &self,
         waitset: Option<&WaitSet<Svc>>,
         deadline_ns: u64,
         mut accept: impl FnMut(&JointState) -> bool,
+        mut stamps: Option<&mut WaitStamps>,
     ) -> Result<Option<(JointState, u64)>, String> {
         loop {
             while let Some(sample) = self
@@ -411,6 +466,10 @@ impl Ends {
             if now >= deadline_ns {
                 return Ok(None);
             }
+            let first_wait = stamps.as_ref().is_some_and(|w| w.waiting_ns == 0);
+            if first_wait && let Some(w) = stamps.as_deref_mut() {
+                w.waiting_ns = now;
+            }
             match (waitset, &self.listener) {
                 (Some(ws), Some(listener)) => {
                     ws.wait_and_process_once_with_timeout(
@@ -418,11 +477,16 @@ impl Ends {
                         Duration::from_nanos(deadline_ns - now),
                     )
                     .map_err(|e| format!("raw hop: WaitSet: {e:?}"))?;
+                    let woke = if first_wait { monotonic_ns() } else { 0 };
                     // Consume the wake-ups, as the cycle loop does, so the
                     // next wait blocks.
                     listener
                         .try_wait(|_| {})
                         .map_err(|e| format!("raw hop: listener: {e:?}"))?;
+                    if first_wait && let Some(w) = stamps.as_deref_mut() {
+                        w.woke_ns = woke;
+                        w.cleared_ns = monotonic_ns();
+                    }
                 }
                 _ => core::hint::spin_loop(),
             }
@@ -464,7 +528,7 @@ fn run_ping(
         ends.send(&sample)?;
         let now = monotonic_ns();
         if ends
-            .receive_until(ws, now + hello, |s| (1..=seq).contains(&s.seq))?
+            .receive_until(ws, now + hello, |s| (1..=seq).contains(&s.seq), None)?
             .is_some()
         {
             break;
@@ -482,6 +546,7 @@ fn run_ping(
     let mut half = Histogram::new();
     let mut back = Histogram::new();
     let mut round = Histogram::new();
+    let mut segments = opts.hop_trace.then(RawSegments::default);
     let pace = opts.pace.as_nanos() as u64;
     let echo_timeout = opts.echo_timeout.as_nanos() as u64;
     let mut next = monotonic_ns();
@@ -498,8 +563,22 @@ fn run_ping(
         let tx_ns = monotonic_ns();
         sample.seq = seq;
         sample.stamp_ns = tx_ns;
-        ends.send(&sample)?;
-        let got = ends.receive_until(ws, tx_ns + echo_timeout, |s| s.seq == seq)?;
+        let mut mine = WaitStamps::default();
+        let (mut published_ns, mut notified_ns) = (0, 0);
+        if segments.is_some() {
+            ends.publish(&sample)?;
+            published_ns = monotonic_ns();
+            ends.notify()?;
+            notified_ns = monotonic_ns();
+        } else {
+            ends.send(&sample)?;
+        }
+        let got = ends.receive_until(
+            ws,
+            tx_ns + echo_timeout,
+            |s| s.seq == seq,
+            segments.is_some().then_some(&mut mine),
+        )?;
         let Some((echo, rx_ns)) = got else {
             peer_alive()?;
             return Err(format!(
@@ -508,6 +587,17 @@ fn run_ping(
             ));
         };
         if i >= opts.warmup {
+            if let Some(g) = segments.as_mut() {
+                g.record(&[
+                    tx_ns,
+                    published_ns,
+                    notified_ns,
+                    mine.waiting_ns,
+                    echo.tau[PONG_WOKE_SLOT].to_bits(),
+                    echo.tau[PONG_CLEARED_SLOT].to_bits(),
+                    echo.stamp_ns,
+                ]);
+            }
             let rtt = rx_ns - tx_ns;
             one_way.record(echo.stamp_ns.saturating_sub(tx_ns));
             back.record(rx_ns.saturating_sub(echo.stamp_ns));
@@ -528,7 +618,38 @@ fn run_ping(
         busy: opts.busy,
         pace_us: opts.pace.as_nanos() as f64 / 1e3,
         one_way_hist: one_way.buckets().collect(),
+        segments: segments.map(|g| g.report()),
     })
+}
+
+/// The one-way hop's segments, one histogram each (as the cell's first
+/// hop's: publish, notify, to_wait, wake, clear, take).
+#[derive(Default)]
+struct RawSegments([FineHistogram; 6]);
+
+impl RawSegments {
+    /// Records the segments between seven stamps; a round trip with a
+    /// stamp missing (0) records nothing.
+    fn record(&mut self, stamps: &[u64; 7]) {
+        if stamps.contains(&0) {
+            return;
+        }
+        for (h, w) in self.0.iter_mut().zip(stamps.windows(2)) {
+            h.record(w[1].saturating_sub(w[0]));
+        }
+    }
+
+    fn report(&self) -> HopSegmentsUs {
+        let [a, b, c, d, e, f] = &self.0;
+        HopSegmentsUs {
+            publish: a.segment().into(),
+            notify: b.segment().into(),
+            to_wait: c.segment().into(),
+            wake: d.segment().into(),
+            clear: e.segment().into(),
+            take: f.segment().into(),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -542,13 +663,14 @@ mod tests {
         let prefix = unique_prefix();
         let pong = {
             let prefix = prefix.clone();
-            std::thread::spawn(move || pong_main(&prefix, busy))
+            std::thread::spawn(move || pong_main(&prefix, busy, !busy))
         };
         let opts = RawHopOptions {
             samples: 200,
             busy,
             pace: Duration::from_micros(200),
             warmup: 20,
+            hop_trace: !busy,
             ..RawHopOptions::default()
         };
         let result = run_ping(&opts, &prefix, &mut || {
@@ -584,6 +706,19 @@ mod tests {
         assert!(r.one_way_hist.iter().all(|&(lo, hi, n)| lo < hi && n > 0));
         let json = serde_json::to_string(r).expect("serializable");
         assert!(json.contains("\"one_way\"") && json.contains("\"round_trip\""));
+        // Traced in event mode (the tests ask for it there), not in busy mode.
+        assert_eq!(r.segments.is_some(), !busy, "{r:?}");
+        if let Some(g) = &r.segments {
+            let n = g.publish.count;
+            // A round trip whose side found its sample without waiting has
+            // no wait stamps and is left out.
+            assert!(n > 0 && n <= 200, "{g:?}");
+            for (name, s) in g.named() {
+                assert_eq!(s.count, n, "{name}: {g:?}");
+                assert!(s.p50 <= s.p99 && s.p99 <= s.max, "{name}: {s:?}");
+            }
+            assert!(json.contains("\"segments\""));
+        }
     }
 
     #[test]
@@ -608,7 +743,8 @@ mod tests {
             return;
         };
         let busy = args.iter().any(|a| a == "--busy");
-        pong_main(&args[i + 1], busy).expect("pong process");
+        let trace = args.iter().any(|a| a == "--hop-trace");
+        pong_main(&args[i + 1], busy, trace).expect("pong process");
     }
 
     fn in_a_process(busy: bool) {
@@ -618,6 +754,7 @@ mod tests {
             pace: Duration::from_micros(500),
             warmup: 20,
             pong_exe: Some(std::env::current_exe().expect("test binary")),
+            hop_trace: !busy,
             pong_args_prefix: [
                 "--ignored",
                 "--exact",

@@ -71,6 +71,10 @@ fn run(ctx: &mut ProcessContext) -> Result<(), ProcessError> {
             let faults = generator.faults();
             let mut reference = generator.step(&state);
             reference.trace.state_tx_ns = state.stamp_ns;
+            // Zeros unless `cell.hop_trace` is on.
+            let hop = ctx.hop_stamps();
+            reference.trace.dmp_woke_ns = hop.woke_ns;
+            reference.trace.dmp_cleared_ns = hop.cleared_ns;
             reference.trace.dmp_rx_ns = rx;
             reference.trace.dmp_tx_ns = monotonic_ns();
             references.send(&reference);

@@ -1,8 +1,8 @@
 //! Cycle statistics of the clock: period jitter, wake latency, misses,
 //! overruns, the state→command latency and each hop of the path.
 
-use runtime::stats::Histogram;
-use shared_types::{CycleStats, PathTrace};
+use runtime::stats::{FineHistogram, Histogram};
+use shared_types::{CycleStats, HopSegments, PathTrace};
 
 use crate::gate::Outcome;
 
@@ -20,6 +20,29 @@ pub enum Judged {
     Rejected,
 }
 
+/// robot-io's own stamps of one cycle's first hop (`cell.hop_trace`;
+/// CLOCK_MONOTONIC ns, 0 where not taken).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct IoStamps {
+    /// The state was published, before any notification.
+    pub published_ns: u64,
+    /// The path's listener (dmp) was notified.
+    pub notified_ns: u64,
+    /// robot-io began to wait for the command.
+    pub waiting_ns: u64,
+}
+
+/// The six segments of the first hop, one histogram each.
+#[derive(Debug, Clone, Default)]
+struct Segments {
+    publish: FineHistogram,
+    notify: FineHistogram,
+    to_wait: FineHistogram,
+    wake: FineHistogram,
+    clear: FineHistogram,
+    take: FineHistogram,
+}
+
 /// Collects the statistics of every cycle (allocation-free after `new`).
 #[derive(Debug, Clone)]
 pub struct CycleStatsCollector {
@@ -33,6 +56,7 @@ pub struct CycleStatsCollector {
     hop_dmp: Histogram,
     hop_ctl: Histogram,
     hop_robot: Histogram,
+    segments: Segments,
     plot: shared_types::LatencyHistogram,
     stats: CycleStats,
     read_timeouts: u64,
@@ -53,6 +77,7 @@ impl CycleStatsCollector {
             hop_dmp: Histogram::new(),
             hop_ctl: Histogram::new(),
             hop_robot: Histogram::new(),
+            segments: Segments::default(),
             plot: shared_types::LatencyHistogram::default(),
             stats: CycleStats {
                 period_ns: period_ns as u32,
@@ -146,6 +171,40 @@ impl CycleStatsCollector {
         }
     }
 
+    /// Records the first hop's segments of a command whose trace carries
+    /// dmp's stamps, with robot-io's own `io` stamps of its state (a cycle
+    /// without all of them, `cell.hop_trace` off, records nothing). A
+    /// segment that would be negative (dmp woke before robot-io waited:
+    /// the two on different CPUs) counts as 0.
+    pub fn on_hop_segments(&mut self, trace: &PathTrace, io: &IoStamps) {
+        let stamps = [
+            trace.state_tx_ns,
+            io.published_ns,
+            io.notified_ns,
+            io.waiting_ns,
+            trace.dmp_woke_ns,
+            trace.dmp_cleared_ns,
+            trace.dmp_rx_ns,
+        ];
+        if stamps.contains(&0) {
+            return;
+        }
+        let s = &mut self.segments;
+        for (h, w) in [
+            &mut s.publish,
+            &mut s.notify,
+            &mut s.to_wait,
+            &mut s.wake,
+            &mut s.clear,
+            &mut s.take,
+        ]
+        .into_iter()
+        .zip(stamps.windows(2))
+        {
+            h.record(w[1].saturating_sub(w[0]));
+        }
+    }
+
     /// Counts a cycle in which a command was expected.
     pub fn on_expected(&mut self) {
         self.stats.running_cycles += 1;
@@ -183,6 +242,15 @@ impl CycleStatsCollector {
         self.stats.hop_state_dmp = self.hop_dmp.percentiles();
         self.stats.hop_dmp_controller = self.hop_ctl.percentiles();
         self.stats.hop_controller_robot = self.hop_robot.percentiles();
+        let g = &self.segments;
+        self.stats.hop_segments = HopSegments {
+            publish: g.publish.segment(),
+            notify: g.notify.segment(),
+            to_wait: g.to_wait.segment(),
+            wake: g.wake.segment(),
+            clear: g.clear.segment(),
+            take: g.take.segment(),
+        };
         self.stats
     }
 
@@ -227,12 +295,62 @@ mod tests {
             dmp_tx_ns: 1_045_000,
             ctl_rx_ns: 1_085_000,
             ctl_tx_ns: 1_090_000,
+            ..PathTrace::default()
         };
         c.on_command(&t, 1_130_000);
+        // Without hop tracing (no dmp stamps, no robot-io stamps): no segments.
+        c.on_hop_segments(&t, &IoStamps::default());
         let s = c.snapshot(1, 0);
         assert_eq!(s.state_to_command.max_ns, 130_000);
         assert_eq!(s.hop_state_dmp.max_ns, 40_000);
         assert_eq!(s.hop_dmp_controller.max_ns, 40_000);
         assert_eq!(s.hop_controller_robot.max_ns, 40_000);
+        assert_eq!(s.hop_segments, HopSegments::default());
+    }
+
+    #[test]
+    fn the_first_hops_segments_add_up_to_the_hop() {
+        let mut c = CycleStatsCollector::new(4_000_000, 1_000_000);
+        let t = PathTrace {
+            state_tx_ns: 1_000_000,
+            dmp_woke_ns: 1_012_000,
+            dmp_cleared_ns: 1_013_500,
+            dmp_rx_ns: 1_014_000,
+            dmp_tx_ns: 1_015_000,
+            ctl_rx_ns: 1_020_000,
+            ctl_tx_ns: 1_021_000,
+        };
+        let io = IoStamps {
+            published_ns: 1_000_800,
+            notified_ns: 1_003_800,
+            waiting_ns: 1_010_000,
+        };
+        c.on_command(&t, 1_025_000);
+        c.on_hop_segments(&t, &io);
+        let s = c.snapshot(1, 0);
+        let g = s.hop_segments;
+        let means = [
+            g.publish.mean_ns,
+            g.notify.mean_ns,
+            g.to_wait.mean_ns,
+            g.wake.mean_ns,
+            g.clear.mean_ns,
+            g.take.mean_ns,
+        ];
+        assert_eq!(means, [800, 3_000, 6_200, 2_000, 1_500, 500]);
+        assert_eq!(
+            means.iter().sum::<u64>(),
+            14_000,
+            "the hop, state_tx -> dmp_rx"
+        );
+        assert_eq!(g.notify.count, 1);
+        // dmp woke before robot-io waited (another CPU): 0, not a wrap.
+        let early = PathTrace {
+            dmp_woke_ns: 1_009_000,
+            ..t
+        };
+        c.on_hop_segments(&early, &io);
+        let wake = c.snapshot(1, 0).hop_segments.wake;
+        assert_eq!((wake.count, wake.mean_ns), (2, 1_000), "(2000 + 0) / 2");
     }
 }

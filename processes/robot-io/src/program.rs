@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use crate::backend::{ClockSource, Lifecycle, RobotBackend};
 use crate::core::RobotCore;
-use crate::cycle_stats::{CycleStatsCollector, Judged};
+use crate::cycle_stats::{CycleStatsCollector, IoStamps, Judged};
 use crate::demo_worker::{Job, Reply, Worker};
 use crate::gate::Outcome;
 use crate::lead::{Ended, Formed, LastRun, REST_SPEED, Recorder};
@@ -70,6 +70,7 @@ fn run_with<B: RobotBackend>(
     let period = cfg.period_ns();
     let budget = u64::from(cfg.cell.command_budget_us) * 1_000;
     let busy = cfg.cell.busy_poll;
+    let hop_trace = cfg.cell.hop_trace;
     let heartbeat_every = (u64::from(cfg.cell.heartbeat_ms) * 1_000_000 / period).max(1);
 
     let states = ctx.publisher(JOINT_STATE)?;
@@ -212,6 +213,7 @@ fn run_with<B: RobotBackend>(
         // New or departed subscribers (a restarted classifier, say) are
         // connected here, before the state's stamp, not inside its send.
         states.update_connections();
+        let mut io = IoStamps::default();
         let mut state = robot.begin_cycle(cell_mode);
         let seq = state.seq;
         state.stamp_ns = monotonic_ns();
@@ -227,7 +229,14 @@ fn run_with<B: RobotBackend>(
             // the gate holds, then brakes, as for any missing command.
             _ if !fresh => {}
             None => {
-                states.send(&state);
+                states.publish(&state);
+                if hop_trace {
+                    io.published_ns = monotonic_ns();
+                }
+                states.notify();
+                if hop_trace {
+                    io.notified_ns = monotonic_ns();
+                }
                 // One line per cycle under `SNAPCELL_LOG=info,robot_io=trace`
                 // (off by default): a test's way of producing lots of output.
                 tracing::trace!("cycle {seq}: state sent, mode {cell_mode}");
@@ -276,6 +285,9 @@ fn run_with<B: RobotBackend>(
             if let Some(cmd) = newest_answer(&commands, seq, &mut late) {
                 let rx = monotonic_ns();
                 stats.on_command(&cmd.trace, rx);
+                if hop_trace {
+                    stats.on_hop_segments(&cmd.trace, &io);
+                }
                 // Judged by when the controller sent it: robot-io reading it
                 // late (its own stall) is an overrun, not the path's miss.
                 let sent = if cmd.trace.ctl_tx_ns != 0 {
@@ -304,6 +316,9 @@ fn run_with<B: RobotBackend>(
             let now = monotonic_ns();
             if now >= deadline {
                 break;
+            }
+            if hop_trace && io.waiting_ns == 0 {
+                io.waiting_ns = now;
             }
             if busy {
                 commands.clear_wakeups();
