@@ -229,11 +229,15 @@ fn run_with<B: RobotBackend>(
             // the gate holds, then brakes, as for any missing command.
             _ if !fresh => {}
             None => {
+                // dmp (the path's next process, on this CPU) is woken now;
+                // the other listeners (the classifier, on the other CPU:
+                // an inter-processor interrupt) once the command is in,
+                // after the hop (notes §NN).
                 states.publish(&state);
                 if hop_trace {
                     io.published_ns = monotonic_ns();
                 }
-                states.notify();
+                states.notify_first(|pid| peers.is_role(Role::Dmp, pid));
                 if hop_trace {
                     io.notified_ns = monotonic_ns();
                 }
@@ -268,6 +272,7 @@ fn run_with<B: RobotBackend>(
         // brake's bound is spent): exit.
         if let Some(left) = exit_brake.as_mut() {
             if robot.at_rest() || *left == 0 {
+                states.notify_rest();
                 break;
             }
             *left -= 1;
@@ -327,6 +332,8 @@ fn run_with<B: RobotBackend>(
                 commands.wait_wakeup(Duration::from_nanos(deadline - now));
             }
         }
+        // The hop is over (or its budget spent): the other listeners now.
+        states.notify_rest();
         match stats.judge(expected, &outcome) {
             Judged::Miss => {
                 // Each miss with its window, for the launcher to hold
