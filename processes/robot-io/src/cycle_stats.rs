@@ -56,7 +56,8 @@ pub struct CycleStatsCollector {
     hop_dmp: Histogram,
     hop_ctl: Histogram,
     hop_robot: Histogram,
-    segments: Segments,
+    /// Only with [`CycleStatsCollector::trace_hops`] (120 KiB).
+    segments: Option<Box<Segments>>,
     plot: shared_types::LatencyHistogram,
     stats: CycleStats,
     read_timeouts: u64,
@@ -77,7 +78,7 @@ impl CycleStatsCollector {
             hop_dmp: Histogram::new(),
             hop_ctl: Histogram::new(),
             hop_robot: Histogram::new(),
-            segments: Segments::default(),
+            segments: None,
             plot: shared_types::LatencyHistogram::default(),
             stats: CycleStats {
                 period_ns: period_ns as u32,
@@ -171,6 +172,12 @@ impl CycleStatsCollector {
         }
     }
 
+    /// Keeps the first hop's segments from now on (`cell.hop_trace`;
+    /// allocates their histograms: call it at start-up).
+    pub fn trace_hops(&mut self) {
+        self.segments.get_or_insert_with(Box::default);
+    }
+
     /// Records the first hop's segments of a command whose trace carries
     /// dmp's stamps, with robot-io's own `io` stamps of its state (a cycle
     /// without all of them, `cell.hop_trace` off, records nothing). A
@@ -186,10 +193,12 @@ impl CycleStatsCollector {
             trace.dmp_cleared_ns,
             trace.dmp_rx_ns,
         ];
+        let Some(s) = self.segments.as_deref_mut() else {
+            return;
+        };
         if stamps.contains(&0) {
             return;
         }
-        let s = &mut self.segments;
         for (h, w) in [
             &mut s.publish,
             &mut s.notify,
@@ -242,15 +251,16 @@ impl CycleStatsCollector {
         self.stats.hop_state_dmp = self.hop_dmp.percentiles();
         self.stats.hop_dmp_controller = self.hop_ctl.percentiles();
         self.stats.hop_controller_robot = self.hop_robot.percentiles();
-        let g = &self.segments;
-        self.stats.hop_segments = HopSegments {
-            publish: g.publish.segment(),
-            notify: g.notify.segment(),
-            to_wait: g.to_wait.segment(),
-            wake: g.wake.segment(),
-            clear: g.clear.segment(),
-            take: g.take.segment(),
-        };
+        if let Some(g) = self.segments.as_deref() {
+            self.stats.hop_segments = HopSegments {
+                publish: g.publish.segment(),
+                notify: g.notify.segment(),
+                to_wait: g.to_wait.segment(),
+                wake: g.wake.segment(),
+                clear: g.clear.segment(),
+                take: g.take.segment(),
+            };
+        }
         self.stats
     }
 
@@ -289,6 +299,7 @@ mod tests {
     #[test]
     fn hop_latencies_from_the_trace() {
         let mut c = CycleStatsCollector::new(4_000_000, 1_000_000);
+        c.trace_hops();
         let t = PathTrace {
             state_tx_ns: 1_000_000,
             dmp_rx_ns: 1_040_000,
@@ -311,6 +322,7 @@ mod tests {
     #[test]
     fn the_first_hops_segments_add_up_to_the_hop() {
         let mut c = CycleStatsCollector::new(4_000_000, 1_000_000);
+        c.trace_hops();
         let t = PathTrace {
             state_tx_ns: 1_000_000,
             dmp_woke_ns: 1_012_000,

@@ -113,6 +113,9 @@ fn run_with<B: RobotBackend>(
 
     let mut stats =
         CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
+    if hop_trace {
+        stats.trace_hops();
+    }
     let mut watch = StatusWatch::new(u64::from(cfg.cell.status_timeout_ms) * 1_000_000);
     let mut late = LateLog::default();
     // Rate-limited reports of refused commands and of states not published.
