@@ -109,6 +109,14 @@ fn a_short_bench_gives_a_complete_consistent_report() {
         .unwrap();
     assert!(cls["unresponsive"].as_u64().unwrap() >= 1, "{cls}");
 
+    // Without --hop-trace no stamp is taken: no segments anywhere.
+    assert!(r.get("raw_hop_segments_us").is_none(), "{r}");
+    assert!(
+        runs.iter()
+            .all(|x| x["report"].get("hop_segments_us").is_none())
+    );
+    assert!(!out.contains("first hop in segments"), "{out}");
+
     let raw = &r["raw_hop_us"];
     assert!(ordered(raw));
     assert_eq!(raw["count"], 500);
@@ -197,6 +205,69 @@ fn a_short_bench_gives_a_complete_consistent_report() {
     let (code, _, err) = snapcell(&["bench", "--load", "tornado"], None);
     assert_eq!(code, 2);
     assert!(err.contains("unknown load 'tornado'"), "{err}");
+}
+
+/// `--hop-trace`: the first hop and the raw hop in the same six segments,
+/// and the cell's add up to its hop.
+#[test]
+fn a_traced_bench_cuts_the_first_hop_and_the_raw_hop_into_segments() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let (code, out, err) = snapcell(
+        &[
+            "bench",
+            "--duration",
+            "2s",
+            "--hop-trace",
+            "--json",
+            json.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("first hop in segments"), "{out}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let names = ["publish", "notify", "to_wait", "wake", "clear", "take"];
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let segment_ok =
+        |s: &serde_json::Value| f(&s["p50"]) <= f(&s["p99"]) && f(&s["p99"]) <= f(&s["max"]);
+
+    let rep = &r["runs"][0]["report"];
+    let hop = &rep["hops_us"]["robot_io_to_dmp"];
+    let segs = &rep["hop_segments_us"];
+    let n = segs["publish"]["count"].as_u64().unwrap();
+    // A cycle has all seven stamps unless its command came before robot-io
+    // waited (the path on two CPUs): on the shipped config, every one.
+    assert!(n > 0 && n <= hop["count"].as_u64().unwrap(), "{segs} {hop}");
+    let mut sum = 0.0;
+    for name in names {
+        let s = &segs[name];
+        assert_eq!(s["count"].as_u64().unwrap(), n, "{name}");
+        assert!(segment_ok(s), "{name}: {s}");
+        assert!(f(&s["mean"]) <= f(&s["max"]), "{name}: {s}");
+        sum += f(&s["mean"]);
+    }
+    // Each cycle's segments add up to its hop (stamp to stamp), so their
+    // means add up to the hop's mean, which lies below its maximum.
+    assert!(sum > 0.0 && sum <= f(&hop["max"]), "{sum} vs {hop}");
+
+    let raw = &r["raw_hop_segments_us"];
+    let rn = raw["publish"]["count"].as_u64().unwrap();
+    assert!(
+        rn > 0 && rn <= r["raw_hop_us"]["count"].as_u64().unwrap(),
+        "{raw}"
+    );
+    let mut raw_sum = 0.0;
+    for name in names {
+        assert_eq!(raw[name]["count"].as_u64().unwrap(), rn, "{name}");
+        assert!(segment_ok(&raw[name]), "{name}: {}", raw[name]);
+        raw_sum += f(&raw[name]["mean"]);
+    }
+    assert!(
+        raw_sum > 0.0 && raw_sum <= f(&r["raw_hop_us"]["max"]),
+        "{raw_sum}"
+    );
 }
 
 #[test]
