@@ -54,8 +54,10 @@ pub struct CellSection {
     /// Stamps inside robot-io's and dmp's cycles that cut the first hop
     /// into its segments (`CycleStats.hop_segments`, the report's
     /// `hop_segments_us`; `snapcell bench --hop-trace`). Off: no stamp is
-    /// taken. On: a few clock reads per cycle, nothing else.
-    #[serde(default)]
+    /// taken. On: a few clock reads per cycle, nothing else. Written out
+    /// only when on, so a process built before the key reads the config
+    /// the launcher hands it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub hop_trace: bool,
     /// Period of the launcher's canary (µs; 0 = no canary): a thread on each
     /// CPU of the 250 Hz path, at the path's priority, that records when
@@ -241,6 +243,18 @@ pub(crate) fn validate_busy_poll(cfg: &CellConfig) -> Result<(), Invalid> {
 #[cfg(test)]
 mod tests {
     use crate::testing::{assert_rules, with};
+
+    #[test]
+    fn hop_trace_is_off_by_default_and_written_out_only_when_on() {
+        let off = crate::CellConfig::parse(&with(""), "t.toml").unwrap();
+        assert!(!off.cell.hop_trace);
+        // A process built before the key still reads what the launcher hands it.
+        assert!(!off.to_toml().contains("hop_trace"), "{}", off.to_toml());
+        let on = crate::CellConfig::parse(&with("[cell]\nhop_trace = true"), "t.toml").unwrap();
+        assert!(on.cell.hop_trace);
+        let again = crate::CellConfig::parse(&on.to_toml(), "t.toml").unwrap();
+        assert!(again.cell.hop_trace, "{}", on.to_toml());
+    }
 
     #[test]
     fn every_rule_names_its_key() {
