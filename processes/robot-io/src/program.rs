@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use crate::backend::{ClockSource, Lifecycle, RobotBackend};
 use crate::core::RobotCore;
-use crate::cycle_stats::{CycleStatsCollector, Judged};
+use crate::cycle_stats::{CycleStatsCollector, IoStamps, Judged};
 use crate::demo_worker::{Job, Reply, Worker};
 use crate::gate::Outcome;
 use crate::lead::{Ended, Formed, LastRun, REST_SPEED, Recorder};
@@ -70,6 +70,7 @@ fn run_with<B: RobotBackend>(
     let period = cfg.period_ns();
     let budget = u64::from(cfg.cell.command_budget_us) * 1_000;
     let busy = cfg.cell.busy_poll;
+    let hop_trace = cfg.cell.hop_trace;
     let heartbeat_every = (u64::from(cfg.cell.heartbeat_ms) * 1_000_000 / period).max(1);
 
     let states = ctx.publisher(JOINT_STATE)?;
@@ -112,6 +113,9 @@ fn run_with<B: RobotBackend>(
 
     let mut stats =
         CycleStatsCollector::new(period, u64::from(cfg.cell.overrun_threshold_us) * 1_000);
+    if hop_trace {
+        stats.trace_hops();
+    }
     let mut watch = StatusWatch::new(u64::from(cfg.cell.status_timeout_ms) * 1_000_000);
     let mut late = LateLog::default();
     // Rate-limited reports of refused commands and of states not published.
@@ -217,6 +221,7 @@ fn run_with<B: RobotBackend>(
         if let Some(p) = &truth_pub {
             p.update_connections();
         }
+        let mut io = IoStamps::default();
         let mut state = robot.begin_cycle(cell_mode);
         let seq = state.seq;
         state.stamp_ns = monotonic_ns();
@@ -232,7 +237,18 @@ fn run_with<B: RobotBackend>(
             // the gate holds, then brakes, as for any missing command.
             _ if !fresh => {}
             None => {
-                states.send(&state);
+                // dmp (the path's next process, on this CPU) is woken now;
+                // the other listeners (the classifier, on the other CPU:
+                // an inter-processor interrupt) once the command is in,
+                // after the hop (notes §NN).
+                states.publish(&state);
+                if hop_trace {
+                    io.published_ns = monotonic_ns();
+                }
+                states.notify_first(|pid| peers.is_role(Role::Dmp, pid));
+                if hop_trace {
+                    io.notified_ns = monotonic_ns();
+                }
                 // One line per cycle under `SNAPCELL_LOG=info,robot_io=trace`
                 // (off by default): a test's way of producing lots of output.
                 tracing::trace!("cycle {seq}: state sent, mode {cell_mode}");
@@ -264,6 +280,7 @@ fn run_with<B: RobotBackend>(
         // brake's bound is spent): exit.
         if let Some(left) = exit_brake.as_mut() {
             if robot.at_rest() || *left == 0 {
+                states.notify_rest();
                 break;
             }
             *left -= 1;
@@ -281,6 +298,9 @@ fn run_with<B: RobotBackend>(
             if let Some(cmd) = newest_answer(&commands, seq, &mut late) {
                 let rx = monotonic_ns();
                 stats.on_command(&cmd.trace, rx);
+                if hop_trace {
+                    stats.on_hop_segments(&cmd.trace, &io);
+                }
                 // Judged by when the controller sent it: robot-io reading it
                 // late (its own stall) is an overrun, not the path's miss.
                 let sent = if cmd.trace.ctl_tx_ns != 0 {
@@ -310,6 +330,9 @@ fn run_with<B: RobotBackend>(
             if now >= deadline {
                 break;
             }
+            if hop_trace && io.waiting_ns == 0 {
+                io.waiting_ns = now;
+            }
             if busy {
                 commands.clear_wakeups();
                 std::thread::yield_now();
@@ -317,6 +340,8 @@ fn run_with<B: RobotBackend>(
                 commands.wait_wakeup(Duration::from_nanos(deadline - now));
             }
         }
+        // The hop is over (or its budget spent): the other listeners now.
+        states.notify_rest();
         match stats.judge(expected, &outcome) {
             Judged::Miss => {
                 // Each miss with its window, for the launcher to hold
