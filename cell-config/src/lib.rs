@@ -9,7 +9,8 @@
 //! The crate has no IPC dependency: tools, tests and the motion core can
 //! read a cell's config without iceoryx2. Each section's type and rules
 //! live in a module of their own ([`cell`], [`robot`], [`dmp`],
-//! [`controller`], [`classifier`], [`logger`], [`library`], [`processes`],
+//! [`controller`], [`classifier`], [`logger`], [`library`], [`foxglove`],
+//! [`topics`], [`processes`],
 //! [`ext`]).
 
 use std::collections::BTreeMap;
@@ -23,18 +24,21 @@ pub mod controller;
 pub mod dmp;
 mod error;
 pub mod ext;
+pub mod foxglove;
 pub mod library;
 pub mod logger;
 pub mod processes;
 pub mod robot;
 #[cfg(test)]
 mod testing;
+pub mod topics;
 
 pub use cell::{CellSection, validate_instance};
 pub use classifier::{ClassifierSection, DetectorKind};
 pub use controller::{ControlLaw, ControllerSection};
 pub use dmp::{DmpMode, DmpSection, TaskAction, TaskConfig, TaskKind};
 pub use error::{ConfigError, Invalid};
+pub use foxglove::FoxgloveSection;
 pub use library::LibrarySection;
 pub use logger::{LoggerSection, RecordMode};
 pub use processes::{HandoverKind, ProcessConfig, RealtimeConfig, RestartPolicy, Role, SwapConfig};
@@ -76,6 +80,9 @@ pub struct CellConfig {
     /// The DMP library.
     #[serde(default, skip_serializing_if = "is_default")]
     pub library: LibrarySection,
+    /// The Foxglove live bridge.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub foxglove: FoxgloveSection,
     /// Supervised processes by name.
     pub processes: BTreeMap<String, ProcessConfig>,
     /// Users' own sections, `[ext.NAME]`, free-form: a process reads its
@@ -174,6 +181,7 @@ impl CellConfig {
         classifier::validate(self)?;
         logger::validate(self)?;
         library::validate(self)?;
+        foxglove::validate(self)?;
         processes::validate(self)?;
         cell::validate_busy_poll(self)?;
         processes::validate_cycles(self)

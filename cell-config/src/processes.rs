@@ -38,6 +38,9 @@ pub enum Role {
     Classifier,
     /// The recorder.
     Logger,
+    /// The Foxglove live bridge (`[foxglove]`): a viewer's WebSocket
+    /// server, best effort.
+    Foxglove,
     /// Any other supervised process (a user's own, built with the SDK).
     #[default]
     Custom,
@@ -46,12 +49,13 @@ pub enum Role {
 impl Role {
     /// The roles whose program is built into `snapcell` (every role but
     /// `custom`).
-    pub const BUILT_IN: [Role; 5] = [
+    pub const BUILT_IN: [Role; 6] = [
         Role::RobotIo,
         Role::Dmp,
         Role::Controller,
         Role::Classifier,
         Role::Logger,
+        Role::Foxglove,
     ];
 
     /// The built-in role named `name` (its name in the config).
@@ -67,6 +71,7 @@ impl Role {
             Role::Controller => "controller",
             Role::Classifier => "classifier",
             Role::Logger => "logger",
+            Role::Foxglove => "foxglove",
             Role::Custom => "custom",
         }
     }

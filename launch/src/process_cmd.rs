@@ -20,6 +20,7 @@ pub fn run(role: Role) -> ExitCode {
         Role::Controller => controller::program::main(),
         Role::Classifier => classifier::program::main(),
         Role::Logger => logger::program::main(),
+        Role::Foxglove => foxglove_bridge::program::main(),
         // The argument parser admits only roles with a built-in program.
         Role::Custom => crate::usage("the custom role has no built-in program"),
     }

@@ -19,23 +19,24 @@ use std::os::fd::AsRawFd;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
-use serde_json::{Value, json};
+use serde_json::Value;
 use shared_types::{
     JointCommand, JointState, MotionReference, PressResult, SnapDetection, SnapTruth,
 };
+use topic_json::{MESSAGE_ENCODING, SCHEMA_ENCODING, Sample, schemas};
 
-/// Topics a recording has.
-pub const N_TOPICS: usize = 6;
+/// The topics of a recording (every topic of the cell), in channel order,
+/// and their JSON encoding: one crate for the recordings and the Foxglove
+/// bridge.
+pub use topic_json::{
+    N_TOPICS, TOPICS, encode_joint_command, encode_joint_state, encode_motion_reference,
+    encode_press_result, encode_snap_detection, encode_snap_truth, truth_event_name,
+};
 
-/// The topics of a recording, in channel order.
-pub const TOPICS: [&str; N_TOPICS] = [
-    "/joint_state",
-    "/motion_reference",
-    "/joint_command",
-    "/snap_detection",
-    "/snap_truth",
-    "/press_result",
-];
+/// `wall − monotonic` now, in ns: adds to a monotonic stamp to date it.
+pub fn wall_offset_ns() -> i128 {
+    topic_json::wall_offset_ns(runtime::clock::monotonic_ns())
+}
 
 /// Why a recording failed.
 #[derive(Debug, thiserror::Error)]
@@ -108,210 +109,6 @@ pub struct McapLog {
     /// The same open file as the writer's sink: `mcap::Writer` hands its
     /// sink back only when finished, and syncing goes through this handle.
     sync_handle: File,
-}
-
-fn joints(v: &[f64], n: u32) -> Value {
-    json!(v[..(n as usize).min(v.len())])
-}
-
-fn trace(t: &shared_types::PathTrace) -> Value {
-    json!({
-        "state_tx_ns": t.state_tx_ns,
-        "dmp_rx_ns": t.dmp_rx_ns,
-        "dmp_tx_ns": t.dmp_tx_ns,
-        "ctl_rx_ns": t.ctl_rx_ns,
-        "ctl_tx_ns": t.ctl_tx_ns,
-    })
-}
-
-/// The JSON message of a joint state (only its `n_joints` joints).
-pub fn encode_joint_state(s: &JointState) -> Value {
-    json!({
-        "seq": s.seq,
-        "stamp_ns": s.stamp_ns,
-        "sim_time": s.sim_time,
-        "mode": s.robot_mode().map_or("unknown".to_string(), |m| m.to_string()),
-        "q": joints(&s.q, s.n_joints),
-        "qd": joints(&s.qd, s.n_joints),
-        "tau": joints(&s.tau, s.n_joints),
-    })
-}
-
-/// The JSON message of a motion reference.
-pub fn encode_motion_reference(r: &MotionReference) -> Value {
-    json!({
-        "state_seq": r.state_seq,
-        "status": r.motion_status().map_or("unknown".to_string(), |m| m.to_string()),
-        "primitive": r.primitive,
-        "phase": r.phase,
-        "tau": r.tau,
-        "tau_a": r.tau_a,
-        "y": joints(&r.y, r.n_joints),
-        "yd": joints(&r.yd, r.n_joints),
-        "ydd": joints(&r.ydd, r.n_joints),
-        "faults": r.faults,
-        "trace": trace(&r.trace),
-    })
-}
-
-/// The JSON message of a joint command.
-pub fn encode_joint_command(c: &JointCommand) -> Value {
-    json!({
-        "state_seq": c.state_seq,
-        "safe_stop": c.safe_stop != 0,
-        "qdd": joints(&c.qdd, c.n_joints),
-        "faults": c.faults,
-        "trace": trace(&c.trace),
-    })
-}
-
-/// The JSON message of a snap detection.
-pub fn encode_snap_detection(d: &SnapDetection) -> Value {
-    json!({
-        "state_seq": d.state_seq,
-        "stamp_ns": d.stamp_ns,
-        "probability": d.probability,
-        "threshold": d.threshold,
-        "decision": d.decision != 0,
-        "model_generation": d.model_generation,
-        "detections": d.detections,
-        "detector": d.detector.as_str(),
-    })
-}
-
-/// The name of a [`SnapTruth`] event: `contact`, `snap`, `released`
-/// (`unknown(N)` for a code this build does not know).
-pub fn truth_event_name(event: u32) -> String {
-    match event {
-        SnapTruth::CONTACT => "contact".into(),
-        SnapTruth::SNAP => "snap".into(),
-        SnapTruth::RELEASED => "released".into(),
-        other => format!("unknown({other})"),
-    }
-}
-
-/// The JSON message of a ground-truth event of the simulated part. A part
-/// that never snaps (infinite `snap_force`) has `snap_force: null`.
-pub fn encode_snap_truth(t: &SnapTruth) -> Value {
-    json!({
-        "part": t.part,
-        "event": truth_event_name(t.event),
-        "state_seq": t.state_seq,
-        "sim_time": t.sim_time,
-        "force": t.force,
-        "snap_force": t.snap_force.is_finite().then_some(t.snap_force),
-        "stamp_ns": t.stamp_ns,
-    })
-}
-
-/// The JSON message of a press step's end.
-pub fn encode_press_result(p: &PressResult) -> Value {
-    json!({
-        "index": p.index,
-        "outcome": p.outcome_name(),
-        "start_seq": p.start_seq,
-        "stop_seq": p.stop_seq,
-        "stop_time": p.stop_time,
-        "detection_seq": p.detection_seq,
-        "generation": p.generation,
-        "step": p.step,
-        "guard_joint": p.guard_joint,
-        "guard_torque": p.guard_torque,
-        "stamp_ns": p.stamp_ns,
-    })
-}
-
-fn array() -> Value {
-    json!({ "type": "array", "items": { "type": "number" } })
-}
-
-fn schema(title: &str, properties: Value) -> Vec<u8> {
-    let required: Vec<&String> = properties
-        .as_object()
-        .map_or(Vec::new(), |o| o.keys().collect());
-    serde_json::to_vec(&json!({
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "type": "object",
-        "properties": properties,
-        "required": required,
-    }))
-    .expect("a JSON value serialises")
-}
-
-fn schemas() -> [(&'static str, Vec<u8>); N_TOPICS] {
-    let int = || json!({ "type": "integer" });
-    let num = || json!({ "type": "number" });
-    let text = || json!({ "type": "string" });
-    let boolean = || json!({ "type": "boolean" });
-    let trace = || {
-        json!({ "type": "object", "properties": {
-            "state_tx_ns": int(), "dmp_rx_ns": int(), "dmp_tx_ns": int(),
-            "ctl_rx_ns": int(), "ctl_tx_ns": int() } })
-    };
-    [
-        (
-            "snapcell.JointState",
-            schema(
-                "snapcell.JointState",
-                json!({ "seq": int(), "stamp_ns": int(), "sim_time": num(), "mode": text(),
-                    "q": array(), "qd": array(), "tau": array() }),
-            ),
-        ),
-        (
-            "snapcell.MotionReference",
-            schema(
-                "snapcell.MotionReference",
-                json!({ "state_seq": int(), "status": text(), "primitive": int(),
-                    "phase": num(), "tau": num(), "tau_a": num(), "y": array(),
-                    "yd": array(), "ydd": array(), "faults": int(), "trace": trace() }),
-            ),
-        ),
-        (
-            "snapcell.JointCommand",
-            schema(
-                "snapcell.JointCommand",
-                json!({ "state_seq": int(), "safe_stop": boolean(), "qdd": array(),
-                    "faults": int(), "trace": trace() }),
-            ),
-        ),
-        (
-            "snapcell.SnapDetection",
-            schema(
-                "snapcell.SnapDetection",
-                json!({ "state_seq": int(), "stamp_ns": int(), "probability": num(),
-                    "threshold": num(), "decision": boolean(), "model_generation": int(), "detections": int(),
-                    "detector": text() }),
-            ),
-        ),
-        (
-            "snapcell.SnapTruth",
-            schema(
-                "snapcell.SnapTruth",
-                json!({ "part": int(), "event": text(), "state_seq": int(),
-                    "sim_time": num(), "force": num(),
-                    "snap_force": { "type": ["number", "null"] }, "stamp_ns": int() }),
-            ),
-        ),
-        (
-            "snapcell.PressResult",
-            schema(
-                "snapcell.PressResult",
-                json!({ "index": int(), "outcome": text(), "start_seq": int(),
-                    "stop_seq": int(), "stop_time": num(), "detection_seq": int(),
-                    "generation": int(), "step": int(), "guard_joint": int(),
-                    "guard_torque": num(), "stamp_ns": int() }),
-            ),
-        ),
-    ]
-}
-
-/// `wall − monotonic` now, in ns: adds to a monotonic stamp to date it.
-pub fn wall_offset_ns() -> i128 {
-    let wall = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as i128);
-    wall - i128::from(runtime::clock::monotonic_ns())
 }
 
 impl LogError {
@@ -403,9 +200,11 @@ impl McapLog {
         let mut channels = [0u16; N_TOPICS];
         let mut schema_ids = [0u16; N_TOPICS];
         for (i, (name, data)) in schemas().into_iter().enumerate() {
-            schema_ids[i] = writer.add_schema(name, "jsonschema", &data).map_err(mc)?;
+            schema_ids[i] = writer
+                .add_schema(name, SCHEMA_ENCODING, &data)
+                .map_err(mc)?;
             channels[i] = writer
-                .add_channel(schema_ids[i], TOPICS[i], "json", &BTreeMap::new())
+                .add_channel(schema_ids[i], TOPICS[i], MESSAGE_ENCODING, &BTreeMap::new())
                 .map_err(mc)?;
         }
         // The file's start (header, metadata, schemas, channels) is where a
@@ -491,7 +290,7 @@ impl McapLog {
         } else {
             stamp_ns
         };
-        let time = (i128::from(stamp) + self.wall_offset_ns).max(0) as u64;
+        let time = topic_json::wall_time_ns(stamp, self.wall_offset_ns);
         self.sequence[topic] = self.sequence[topic].wrapping_add(1);
         let data = serde_json::to_vec(message).expect("a JSON value serialises");
         let header = mcap::records::MessageHeader {
@@ -512,35 +311,40 @@ impl McapLog {
         Ok(())
     }
 
+    /// Records a sample, dated by its stamp ([`Sample::stamp_ns`]).
+    pub fn sample(&mut self, s: &Sample) -> Result<(), LogError> {
+        self.write(s.topic(), s.stamp_ns(), &s.encode())
+    }
+
     /// Records a joint state, dated by its stamp.
     pub fn joint_state(&mut self, s: &JointState) -> Result<(), LogError> {
-        self.write(0, s.stamp_ns, &encode_joint_state(s))
+        self.sample(&Sample::State(*s))
     }
 
     /// Records a motion reference, dated by dmp's send.
     pub fn motion_reference(&mut self, r: &MotionReference) -> Result<(), LogError> {
-        self.write(1, r.trace.dmp_tx_ns, &encode_motion_reference(r))
+        self.sample(&Sample::Reference(*r))
     }
 
     /// Records a joint command, dated by the controller's send.
     pub fn joint_command(&mut self, c: &JointCommand) -> Result<(), LogError> {
-        self.write(2, c.trace.ctl_tx_ns, &encode_joint_command(c))
+        self.sample(&Sample::Command(*c))
     }
 
     /// Records a snap detection, dated by its stamp.
     pub fn snap_detection(&mut self, d: &SnapDetection) -> Result<(), LogError> {
-        self.write(3, d.stamp_ns, &encode_snap_detection(d))
+        self.sample(&Sample::Detection(*d))
     }
 
     /// Records a ground-truth event of the simulated part, dated by its
     /// stamp.
     pub fn snap_truth(&mut self, t: &SnapTruth) -> Result<(), LogError> {
-        self.write(4, t.stamp_ns, &encode_snap_truth(t))
+        self.sample(&Sample::Truth(*t))
     }
 
     /// Records how a press step ended, dated by its stamp.
     pub fn press_result(&mut self, p: &PressResult) -> Result<(), LogError> {
-        self.write(5, p.stamp_ns, &encode_press_result(p))
+        self.sample(&Sample::Press(*p))
     }
 
     /// The file being written now (`NAME.mcap.part`).
@@ -677,7 +481,7 @@ impl McapLog {
         for (i, (name, data)) in schemas().into_iter().enumerate() {
             let mut b = self.schema_ids[i].to_le_bytes().to_vec();
             text(&mut b, name.as_bytes());
-            text(&mut b, b"jsonschema");
+            text(&mut b, SCHEMA_ENCODING.as_bytes());
             text(&mut b, &data);
             record(&mut out, op::SCHEMA, &b);
         }
@@ -685,7 +489,7 @@ impl McapLog {
             let mut b = self.channels[i].to_le_bytes().to_vec();
             b.extend_from_slice(&self.schema_ids[i].to_le_bytes());
             text(&mut b, topic.as_bytes());
-            text(&mut b, b"json");
+            text(&mut b, MESSAGE_ENCODING.as_bytes());
             b.extend_from_slice(&0u32.to_le_bytes()); // no channel metadata
             record(&mut out, op::CHANNEL, &b);
         }

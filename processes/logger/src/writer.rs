@@ -30,42 +30,11 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
-use shared_types::{
-    JointCommand, JointState, MotionReference, PressResult, SnapDetection, SnapTruth,
-};
 
 use crate::mcap_log::{LogError, McapLog, N_TOPICS, PartLimits, RESERVE_BYTES};
 
-/// A sample on its way to the recording.
-#[derive(Debug, Clone, Copy)]
-pub enum Sample {
-    /// `/joint_state`.
-    State(JointState),
-    /// `/motion_reference`.
-    Reference(MotionReference),
-    /// `/joint_command`.
-    Command(JointCommand),
-    /// `/snap_detection`.
-    Detection(SnapDetection),
-    /// `/snap_truth`.
-    Truth(SnapTruth),
-    /// `/press_result`.
-    Press(PressResult),
-}
-
-impl Sample {
-    /// Its topic's index in [`crate::mcap_log::TOPICS`].
-    pub fn topic(&self) -> usize {
-        match self {
-            Sample::State(_) => 0,
-            Sample::Reference(_) => 1,
-            Sample::Command(_) => 2,
-            Sample::Detection(_) => 3,
-            Sample::Truth(_) => 4,
-            Sample::Press(_) => 5,
-        }
-    }
-}
+/// A sample on its way to the recording (the shared encoding's sample).
+pub use topic_json::Sample;
 
 /// What the drain thread sends the writer.
 // By value on purpose: the bounded channel's slots are allocated once, a
@@ -423,14 +392,7 @@ impl Thread {
             self.status.lost[s.topic()].fetch_add(1, Ordering::Relaxed);
             return false;
         };
-        let r = match &s {
-            Sample::State(x) => rec.joint_state(x),
-            Sample::Reference(x) => rec.motion_reference(x),
-            Sample::Command(x) => rec.joint_command(x),
-            Sample::Detection(x) => rec.snap_detection(x),
-            Sample::Truth(x) => rec.snap_truth(x),
-            Sample::Press(x) => rec.press_result(x),
-        };
+        let r = rec.sample(&s);
         if let Err(e) = r {
             self.fail(e);
             self.status.lost[s.topic()].fetch_add(1, Ordering::Relaxed);
@@ -639,6 +601,7 @@ impl Thread {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared_types::JointState;
 
     fn state(seq: u64) -> Sample {
         let mut s = JointState::zeroed(7);
