@@ -80,6 +80,7 @@ def main():
                 "schema_encoding": schema.encoding,
                 "message_encoding": channel.message_encoding,
                 "schema_keys": sorted(json.loads(schema.data)["properties"].keys()),
+                "schema_data": schema.data.decode("utf-8"),
             }
             body = json.loads(message.data)
             body["_log_time"] = message.log_time

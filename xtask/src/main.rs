@@ -7,6 +7,9 @@
 //!   files (`python3 -m pip install mcap==1.6.0`, with
 //!   `--break-system-packages` where pip refuses an externally managed
 //!   environment);
+//! - Python's `websockets` 15.0.1, with which a test speaks the Foxglove
+//!   WebSocket protocol to the cell's Foxglove bridge (installed the same
+//!   way);
 //! - tmux, in which a test drives the terminal console (`apt-get install -y
 //!   tmux` as root; otherwise it names the package to install).
 //!
@@ -17,6 +20,10 @@ use std::process::{Command, ExitCode, Output, Stdio};
 
 /// The version of Python's `mcap` the recording tests are written against.
 const MCAP: &str = "1.6.0";
+
+/// The version of Python's `websockets` the Foxglove bridge's test client
+/// (`tests/foxglove_client.py`) is written against.
+const WEBSOCKETS: &str = "15.0.1";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -52,9 +59,10 @@ fn test(extra: &[String]) -> ExitCode {
 /// Checks (and installs what it can of) what the suite needs beyond Rust:
 /// `cargo xtask deps` alone, as `.ci/run` calls it before the test command.
 fn prerequisites() -> Result<(), ExitCode> {
-    let checks: [(&str, Check); 3] = [
+    let checks: [(&str, Check); 4] = [
         ("cargo-nextest", nextest),
         ("python mcap", mcap),
+        ("python websockets", websockets),
         ("tmux", tmux),
     ];
     let mut missing = 0;
@@ -137,9 +145,20 @@ fn nextest() -> Result<String, Missing> {
 }
 
 fn mcap() -> Result<String, Missing> {
-    let probe = "import importlib.metadata as m; print(m.version('mcap'))";
+    python_package("mcap", MCAP)
+}
+
+fn websockets() -> Result<String, Missing> {
+    python_package("websockets", WEBSOCKETS)
+}
+
+/// Python's package `name` at `want`: there, or installed with pip
+/// (retried with `--break-system-packages` where pip refuses an externally
+/// managed environment).
+fn python_package(name: &str, want: &str) -> Result<String, Missing> {
+    let probe = format!("import importlib.metadata as m; print(m.version('{name}'))");
     let version = || {
-        run("python3", &["-c", probe])
+        run("python3", &["-c", &probe])
             .filter(|o| o.status.success())
             .map(|o| first_line(&o))
     };
@@ -147,13 +166,15 @@ fn mcap() -> Result<String, Missing> {
         return Err("no python3: install Python 3 with pip (Debian: apt-get install -y python3 python3-pip)".into());
     }
     match version() {
-        Some(v) if v == MCAP => return Ok(format!("{v}, ok")),
-        Some(v) => println!("xtask: python mcap: {v} installed, the tests need {MCAP}; installing"),
+        Some(v) if v == want => return Ok(format!("{v}, ok")),
+        Some(v) => {
+            println!("xtask: python {name}: {v} installed, the tests need {want}; installing")
+        }
         None => {
-            println!("xtask: python mcap: missing; running python3 -m pip install mcap=={MCAP}")
+            println!("xtask: python {name}: missing; running python3 -m pip install {name}=={want}")
         }
     }
-    let spec = format!("mcap=={MCAP}");
+    let spec = format!("{name}=={want}");
     let pip = |extra: &[&str]| {
         let mut args = vec!["-m", "pip", "install", "--quiet", &spec];
         args.extend_from_slice(extra);
@@ -165,7 +186,7 @@ fn mcap() -> Result<String, Missing> {
     });
     if refused {
         println!(
-            "xtask: python mcap: pip refuses an externally managed environment; retrying with --break-system-packages"
+            "xtask: python {name}: pip refuses an externally managed environment; retrying with --break-system-packages"
         );
         out = pip(&["--break-system-packages"]);
     }
@@ -175,7 +196,7 @@ fn mcap() -> Result<String, Missing> {
         format!("python3 -m pip install {spec}")
     };
     match (out, version()) {
-        (Some(o), Some(v)) if o.status.success() && v == MCAP => Ok(format!("{v}, installed")),
+        (Some(o), Some(v)) if o.status.success() && v == want => Ok(format!("{v}, installed")),
         (Some(o), _) => Err(format!(
             "`{how}` failed: {}; run it yourself (or in a virtualenv whose python3 is first on PATH)",
             String::from_utf8_lossy(&o.stderr).trim()
