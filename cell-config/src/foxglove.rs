@@ -142,7 +142,7 @@ pub(crate) fn validate(cfg: &CellConfig) -> Result<(), Invalid> {
         if !f.topics.contains(t) {
             return bad(key, format!("'{t}' is not in foxglove.topics"));
         }
-        if r == 0 || r > cell_rate || cell_rate % r != 0 {
+        if r == 0 || r > cell_rate || !cell_rate.is_multiple_of(r) {
             return bad(
                 key,
                 format!(

@@ -52,7 +52,7 @@ impl Decimation {
         match self.0[s.topic()] {
             None => false,
             Some(1) => true,
-            Some(n) => s.cycle() % n == 0,
+            Some(n) => s.cycle().is_multiple_of(n),
         }
     }
 
