@@ -100,10 +100,11 @@ fn a_cpu_taken_from_the_path_excuses_the_misses_it_causes() {
     cell.wait_running(Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(500));
     // For one second, something above the whole cell takes CPU 1 for 2.6 ms
-    // right after each state robot-io publishes: the state is out, its
+    // right after each reference dmp publishes: the state is out, its
     // command is due while CPU 1 is taken. (A hog on its own clock, 2.6 ms
     // of every 3, let the path answer in the gaps once robot-io waited
-    // precisely: 0 misses in one run.)
+    // precisely: 0 misses in one run. A listener of the state is woken only
+    // after the command is in, since robot-io wakes dmp first (notes §49).)
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let instance = cell.instance.clone();
@@ -112,7 +113,7 @@ fn a_cpu_taken_from_the_path_excuses_the_misses_it_causes() {
             runtime::CellNode::new(&instance, &format!("recorder-hog-{}", std::process::id()))
                 .expect("hog node");
         let states = node
-            .subscriber(shared_types::services::JOINT_STATE)
+            .subscriber(shared_types::services::MOTION_REFERENCE)
             .expect("hog subscriber");
         let end = Instant::now() + Duration::from_secs(1);
         while Instant::now() < end && !s.load(Ordering::Relaxed) {
