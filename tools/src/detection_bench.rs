@@ -63,11 +63,7 @@ pub fn measure(
     live: Option<&RunReport>,
 ) -> Result<DetectionBench, String> {
     let sim = press_sim::run(cfg, cycles)?;
-    let rnn: Vec<Option<u64>> = sim
-        .results
-        .iter()
-        .map(|r| (r.outcome == shared_types::PressResult::SNAP).then_some(r.detection_seq))
-        .collect();
+    let rnn = sim.detections_that_ended_presses();
     let window = sim.window;
     let classifier = cfg.process_with_role(Role::Classifier).map(|(n, _)| n);
     Ok(DetectionBench {

@@ -89,6 +89,18 @@ impl DetectorScore {
     }
 }
 
+impl PressSim {
+    /// Per press, the state whose detection ended it (`None`: it ended
+    /// otherwise): the detector in the loop's first detections, for
+    /// [`DetectorScore::of`].
+    pub fn detections_that_ended_presses(&self) -> Vec<Option<u64>> {
+        self.results
+            .iter()
+            .map(|r| (r.outcome == PressResult::SNAP).then_some(r.detection_seq))
+            .collect()
+    }
+}
+
 /// Runs the task of `cfg` (mode `tasks`, with its press steps) for `cycles`
 /// cycles with the detector of `[classifier]`.
 pub fn run(cfg: &CellConfig, cycles: usize) -> Result<PressSim, String> {
@@ -186,11 +198,7 @@ mod tests {
         assert_eq!(sim.safe_stops, 0);
         // The RNN that ended the presses against the torque-rate detector
         // run beside it over the same states.
-        let rnn: Vec<Option<u64>> = sim
-            .results
-            .iter()
-            .map(|r| (r.outcome == PressResult::SNAP).then_some(r.detection_seq))
-            .collect();
+        let rnn = sim.detections_that_ended_presses();
         let w = (n_pre, n_post);
         let rnn = DetectorScore::of(&sim.results, &sim.truths, &rnn, w);
         let rate = DetectorScore::of(&sim.results, &sim.truths, &sim.shadow, w);
